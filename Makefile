@@ -1,0 +1,34 @@
+# twist-fmi: the two fresh-machine commands are `make cosim` and `make test`.
+# Each creates .venv and installs the project into it first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.twist-fmi-installed
+
+.PHONY: all venv fmus cosim test bench clean
+
+all: fmus
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+# Incremental: twist-fmi build hashes its inputs and does nothing when they are unchanged.
+fmus: $(STAMP)
+	$(BIN)/twist-fmi build
+
+cosim: fmus
+	$(BIN)/twist-fmi cosim examples/paper.toml --out build/cosim
+
+test: fmus
+	$(BIN)/python -m pytest
+
+bench: fmus
+	$(BIN)/python benchmarks/bench_step_loop.py
+
+clean:
+	rm -rf build

@@ -1,0 +1,109 @@
+"""The ``twist-fmi`` command line.
+
+Every sub-command is registered in :data:`COMMANDS` as ``(name, add_arguments, run)``.
+Bad input exits with status 2 and one line ``twist-fmi: error: ...``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from twist_fmi.errors import TwistFmiError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        self.exit(2, f"twist-fmi: error: {message}\n")
+
+
+# --- tune -------------------------------------------------------------------
+def _tune_args(p):
+    from analysis import paper
+    d = paper.TUNING
+    p.add_argument("--R", type=float, default=d.R, help="size of the initial domain G_R (default %(default)s)")
+    p.add_argument("--beta", type=float, default=d.beta, help="beta > 1 (default %(default)s)")
+    p.add_argument("--rho", type=float, default=d.rho, help="rho in (0,1) (default %(default)s)")
+    p.add_argument("--delta", type=float, default=None, help="delta; default: its lower bound times (1 + margin)")
+    p.add_argument("--N", type=float, default=d.N, help="disturbance bound (default %(default)s)")
+    p.add_argument("--Ts", type=float, default=d.Ts, help="prescribed convergence time [s] (default %(default)s)")
+    p.add_argument("--margin", type=float, default=None, help="relative margin above each bound (default 0.01)")
+    p.add_argument("--mu1", type=float, default=None, help="check these gains instead of choosing them")
+    p.add_argument("--mu2", type=float, default=None, help="check these gains instead of choosing them")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _tune_run(a):
+    from analysis import tuning
+    if (a.mu1 is None) != (a.mu2 is None):
+        raise TwistFmiError("--mu1 and --mu2 go together")
+    if a.mu1 is not None:
+        if a.delta is None:
+            raise TwistFmiError("--delta is needed to check given gains")
+        res = tuning.check(a.mu1, a.mu2, a.R, a.beta, a.rho, a.delta, a.N, a.Ts)
+    else:
+        margin = tuning.DEFAULT_MARGIN if a.margin is None else a.margin
+        res = tuning.tune(a.R, a.beta, a.rho, a.N, a.Ts, delta=a.delta, margin=margin)
+    if a.json:
+        print(json.dumps(res.as_dict(), indent=2))
+        return 0
+    print(f"Theorem 1 with R={res.R:g} beta={res.beta:g} rho={res.rho:g} delta={res.delta:.6g} N={res.N:g} Ts={res.Ts:g} s")
+    print(f"  delta > {res.delta_min:.6g}   (eq. Rbeta)")
+    print(f"  mu1   > {res.mu1_min:.6g}   (eq. C1)")
+    print(f"  mu2   > {res.mu2_min:.6g}   (eq. C2, for mu1 = {res.mu1:.6g})")
+    how = "given" if res.margin is None else f"chosen, margin {res.margin:g}"
+    print(f"  gains ({how}): mu1 = {res.mu1:.6g}, mu2 = {res.mu2:.6g}")
+    print(f"  eta = {res.eta:.6g} (eq. tau1param), T2 = {res.T2:.6g} s (eq. T2simplified) <= {res.T2_simple:.6g} s (eq. ineqT2)")
+    if res.satisfied:
+        print(f"  Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s")
+    else:
+        print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
+    return 0 if res.satisfied else 1
+
+
+# --- build --------------------------------------------------------------------
+def _build_args(p):
+    p.add_argument("--out", default="build/fmus", help="output directory (default %(default)s)")
+    p.add_argument("--force", action="store_true", help="rebuild even when nothing changed")
+
+
+def _build_run(a):
+    from twist_fmi import build
+    result = build.build_all(out=a.out, force=a.force)
+    for path in result.fmus:
+        print(path)
+    print("up to date: nothing to do" if not result.built else f"built {len(result.fmus)} FMUs")
+    return 0
+
+
+#: (name, help, add_arguments, run). Add new sub-commands here.
+COMMANDS = [
+    ("tune", "Theorem 1: gains mu1, mu2 and settling-time bound T2", _tune_args, _tune_run),
+    ("build", "compile the FMUs from fmu_src into build/fmus", _build_args, _build_run),
+]
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="twist-fmi", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name, help_, add_args, run in COMMANDS:
+        p = sub.add_parser(name, help=help_)
+        add_args(p)
+        p.set_defaults(_run=run)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except (TwistFmiError, ValueError) as exc:
+        print(f"twist-fmi: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("twist-fmi: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
