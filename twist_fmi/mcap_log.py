@@ -1,0 +1,344 @@
+"""MCAP logs of co-simulation runs: one file per run, readable by Foxglove.
+
+Layout of a log
+---------------
+* Profile ``ros2``; two channels with ``cdr`` message encoding and ``ros2msg``
+  schemas whose fields are all ``float64`` and named after FMU variables:
+
+  - ``/plant`` (schema ``twist_fmi/msg/Plant``): ``q`` [rad], ``qd`` [rad/s],
+    ``tau`` [N m] (the torque the plant holds over the step that starts at
+    this time) and ``omega`` (the disturbance in double-integrator units).
+  - ``/controller`` (schema ``twist_fmi/msg/Controller``): ``x1`` [rad],
+    ``x2`` [rad/s], ``u``, ``tau`` [N m] and ``V``, as read from the
+    controller at this communication point. (The FMU's ``V`` is the field ``v``:
+    ROS 2 field names must be lower case.)
+
+* One message per communication point on each topic, including t = 0. Message
+  k has ``log_time = publish_time = round(k * h * 1e9)`` ns (computed from the
+  integer k, never accumulated) and ``sequence = k``.
+* Metadata record ``experiment`` (the resolved experiment, flattened to
+  string key/values plus the whole thing as JSON under ``json``) and record
+  ``result`` (how the run ended).
+* Attachments: the experiment TOML and the modelDescription.xml of each FMU.
+
+The CDR payload of a message of n float64 fields is the 4-byte little-endian
+encapsulation header ``00 01 00 00`` followed by the n values, 8 bytes each
+(no padding: CDR aligns relative to the end of the header). The writer builds
+all payloads with numpy at once; ``tests/test_mcap_log.py`` checks that they
+are byte-identical to what ``mcap_ros2``'s encoder produces and that
+``mcap_ros2``'s decoder reads them back.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer as McapWriter
+
+PLANT_TOPIC = "/plant"
+CONTROLLER_TOPIC = "/controller"
+PLANT_FIELDS = ("q", "qd", "tau", "omega")
+#: Field names of the /controller messages. The FMU variable ``V`` is logged as
+#: ``v``: ROS 2 field names must match ``[a-z][a-z0-9_]*`` and mcap-ros2-support
+#: (like rosidl) rejects an upper-case name.
+CONTROLLER_FIELDS = ("x1", "x2", "u", "tau", "v")
+PLANT_SCHEMA = "twist_fmi/msg/Plant"
+CONTROLLER_SCHEMA = "twist_fmi/msg/Controller"
+TOPICS = {PLANT_TOPIC: (PLANT_SCHEMA, PLANT_FIELDS),
+          CONTROLLER_TOPIC: (CONTROLLER_SCHEMA, CONTROLLER_FIELDS)}
+
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+def msgdef(fields: Iterable[str]) -> str:
+    """The ros2msg definition of a flat message of float64 fields."""
+    return "".join(f"float64 {f}\n" for f in fields)
+
+
+def log_times_ns(n: int, h: float) -> np.ndarray:
+    """``round(k * h * 1e9)`` for k = 0..n-1 as int64 nanoseconds.
+
+    ``np.arange(n) * h`` is, element by element, the same float as ``k * h``,
+    and ``np.rint`` rounds half to even like Python's ``round``.
+    """
+    return np.rint(np.arange(n, dtype=np.float64) * float(h) * 1e9).astype(np.int64)
+
+
+def _library() -> str:
+    from importlib.metadata import version
+    try:
+        from twist_fmi import __version__ as tv
+    except Exception:  # pragma: no cover
+        tv = "?"
+    return f"twist-fmi/{tv} mcap/{version('mcap')}"
+
+
+def cdr_payloads(values: np.ndarray) -> bytes:
+    """CDR payloads of messages of float64 fields, concatenated.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n, f)
+        One row per message.
+
+    Returns
+    -------
+    bytes
+        ``n`` payloads of ``4 + 8 f`` bytes each.
+    """
+    v = np.ascontiguousarray(values, dtype="<f8")
+    n, f = v.shape
+    buf = np.empty((n, 4 + 8 * f), dtype=np.uint8)
+    buf[:, :4] = np.frombuffer(_CDR_LE, dtype=np.uint8)
+    buf[:, 4:] = v.view(np.uint8).reshape(n, 8 * f)
+    return buf.tobytes()
+
+
+class LogWriter:
+    """Write one run's MCAP file.
+
+    Use as a context manager (or call :meth:`finish` in a ``finally``): the
+    summary and footer are written even when the run stopped on an error or
+    on Ctrl-C, so the file is always a complete, indexed MCAP.
+
+    Parameters
+    ----------
+    path : path-like
+        Output file; its directory is created.
+    compression : str
+        ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
+    """
+
+    def __init__(self, path: str | os.PathLike, compression: str = "zstd"):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "wb")
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}[compression]
+        self._w = McapWriter(self._fh, compression=comp)
+        self._w.start(profile="ros2", library=_library())
+        self._channels = {}
+        for topic, (sname, fields) in TOPICS.items():
+            sid = self._w.register_schema(sname, SchemaEncoding.ROS2, msgdef(fields).encode())
+            self._channels[topic] = self._w.register_channel(
+                topic=topic, message_encoding=MessageEncoding.CDR, schema_id=sid)
+        self._finished = False
+
+    def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
+        self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
+
+    def add_metadata(self, name: str, data: Mapping[str, object]) -> None:
+        """A metadata record; values are converted with ``str`` (JSON for dicts and lists)."""
+        out = {}
+        for k, v in data.items():
+            out[str(k)] = v if isinstance(v, str) else json.dumps(v) if isinstance(v, (dict, list, tuple, bool)) or v is None else repr(v)
+        self._w.add_metadata(name, out)
+
+    def write_messages(self, h: float, plant: np.ndarray, controller: np.ndarray) -> int:
+        """Write the first ``len(plant)`` communication points, interleaved by time.
+
+        Parameters
+        ----------
+        h : float
+            Communication step [s]; message k gets log_time ``round(k h 1e9)`` ns.
+        plant : ndarray, shape (n, 4)
+            Columns :data:`PLANT_FIELDS`.
+        controller : ndarray, shape (n, 5)
+            Columns :data:`CONTROLLER_FIELDS`.
+
+        Returns
+        -------
+        int
+            Number of communication points written.
+        """
+        n = len(plant)
+        if len(controller) != n:
+            raise ValueError("plant and controller must have the same number of rows")
+        t = log_times_ns(n, h).tolist()
+        pp = cdr_payloads(plant)
+        cp = cdr_payloads(controller)
+        sp, sc = 4 + 8 * len(PLANT_FIELDS), 4 + 8 * len(CONTROLLER_FIELDS)
+        chp, chc = self._channels[PLANT_TOPIC], self._channels[CONTROLLER_TOPIC]
+        add = self._w.add_message
+        for k in range(n):
+            tk = t[k]
+            add(channel_id=chp, log_time=tk, publish_time=tk, sequence=k, data=pp[k * sp:(k + 1) * sp])
+            add(channel_id=chc, log_time=tk, publish_time=tk, sequence=k, data=cp[k * sc:(k + 1) * sc])
+        return n
+
+    def finish(self) -> None:
+        """Write the summary and footer and close the file (idempotent)."""
+        if self._finished:
+            return
+        self._finished = True
+        try:
+            self._w.finish()
+        finally:
+            self._fh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.finish()
+
+
+@dataclass
+class Log:
+    """A log read back into numpy arrays.
+
+    Attributes
+    ----------
+    path : Path
+    log_time_ns : ndarray of int64
+        Message log times [ns] (the same on both topics).
+    t : ndarray
+        ``log_time_ns * 1e-9`` [s].
+    plant, controller : dict of str -> ndarray
+        One float64 array per field.
+    metadata : dict of str -> dict of str -> str
+        Metadata records by name.
+    attachments : dict of str -> bytes
+    """
+
+    path: Path
+    log_time_ns: np.ndarray
+    t: np.ndarray
+    plant: dict
+    controller: dict
+    metadata: dict = field(default_factory=dict)
+    attachments: dict = field(default_factory=dict)
+
+    @property
+    def experiment(self) -> dict:
+        """The ``experiment`` metadata record's JSON, parsed."""
+        return json.loads(self.metadata["experiment"]["json"])
+
+    @property
+    def result(self) -> dict:
+        """The ``result`` metadata record's JSON, parsed ({} if absent)."""
+        rec = self.metadata.get("result")
+        return json.loads(rec["json"]) if rec and "json" in rec else {}
+
+
+def _fields_of(schema_data: bytes) -> list[str]:
+    names = []
+    for line in schema_data.decode().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        typ, name = line.split()[:2]
+        if typ != "float64":
+            raise ValueError(f"unsupported field type {typ!r} (twist-fmi logs have float64 fields only)")
+        names.append(name)
+    return names
+
+
+def read_log(path: str | os.PathLike) -> Log:
+    """Read a twist-fmi MCAP log into numpy arrays (values bit-exact).
+
+    Raises
+    ------
+    ValueError
+        If a topic is missing or a message is not a flat float64 CDR message.
+    """
+    path = Path(path)
+    chunks: dict[str, list[bytes]] = {t: [] for t in TOPICS}
+    times: dict[str, list[int]] = {t: [] for t in TOPICS}
+    fields: dict[str, list[str]] = {}
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            topic = channel.topic
+            if topic not in chunks:
+                continue
+            if topic not in fields:
+                fields[topic] = _fields_of(schema.data)
+            chunks[topic].append(message.data)
+            times[topic].append(message.log_time)
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+    arrays = {}
+    for topic in TOPICS:
+        if topic not in fields:
+            raise ValueError(f"{path}: no messages on {topic}")
+        nf = len(fields[topic])
+        size = 4 + 8 * nf
+        data = chunks[topic]
+        if any(len(d) != size or d[:2] != b"\x00\x01" for d in data):
+            raise ValueError(f"{path}: {topic}: expected little-endian CDR messages of {nf} float64 fields")
+        raw = np.frombuffer(b"".join(data), dtype=np.uint8).reshape(len(data), size)[:, 4:]
+        vals = np.ascontiguousarray(raw).view("<f8").reshape(len(data), nf)
+        arrays[topic] = {f: vals[:, i].astype(np.float64) for i, f in enumerate(fields[topic])}
+    tp = np.array(times[PLANT_TOPIC], dtype=np.int64)
+    tc = np.array(times[CONTROLLER_TOPIC], dtype=np.int64)
+    if not np.array_equal(tp, tc):
+        raise ValueError(f"{path}: /plant and /controller log times differ")
+    return Log(path=path, log_time_ns=tp, t=tp * 1e-9, plant=arrays[PLANT_TOPIC],
+               controller=arrays[CONTROLLER_TOPIC], metadata=metadata, attachments=attachments)
+
+
+def inspect(path: str | os.PathLike) -> str:
+    """A human-readable description of an MCAP file: topics, counts, time range, metadata."""
+    path = Path(path)
+    lines = [f"{path}"]
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        lines.append(f"  profile: {header.profile}   library: {header.library}")
+        if summary is None:
+            lines.append("  (no summary section: the file was not finished)")
+            return "\n".join(lines)
+        st = summary.statistics
+        if st is not None:
+            t0, t1 = st.message_start_time, st.message_end_time
+            lines.append(f"  messages: {st.message_count}   time range: {t0 * 1e-9:.9g} s .. {t1 * 1e-9:.9g} s"
+                         f"  ({t0} .. {t1} ns)")
+        lines.append("  topics:")
+        for cid, ch in sorted(summary.channels.items()):
+            sch = summary.schemas.get(ch.schema_id)
+            count = st.channel_message_counts.get(cid, 0) if st is not None else "?"
+            fields = ", ".join(_fields_of(sch.data)) if sch is not None and sch.encoding == SchemaEncoding.ROS2 else ""
+            lines.append(f"    {ch.topic:<12} {count:>8} msgs  {sch.name if sch else '?'} [{ch.message_encoding}]  ({fields})")
+        atts = list(reader.iter_attachments())
+        lines.append("  attachments: " + (", ".join(f"{a.name} ({len(a.data)} B)" for a in atts) or "none"))
+        for m in reader.iter_metadata():
+            lines.append(f"  metadata '{m.name}':")
+            for k, v in m.metadata.items():
+                if k == "json":
+                    continue
+                lines.append(f"    {k} = {v}")
+    return "\n".join(lines)
+
+
+def foxglove_layout() -> dict:
+    """A Foxglove layout with three stacked Plot panels: x1, x2 and u against time."""
+    def plot(title, path):
+        return {"title": title, "paths": [{"value": path, "enabled": True, "timestampMethod": "receiveTime"}],
+                "showXAxisLabels": True, "showYAxisLabels": True, "showLegend": True,
+                "legendDisplay": "floating", "showPlotValuesInLegend": False, "isSynced": True,
+                "xAxisVal": "timestamp", "sidebarDimension": 240}
+    ids = {"Plot!x1": plot("x1 = q - r [rad]", f"{CONTROLLER_TOPIC}.x1"),
+           "Plot!x2": plot("x2 = dq/dt [rad/s]", f"{CONTROLLER_TOPIC}.x2"),
+           "Plot!u": plot("u (twisting law)", f"{CONTROLLER_TOPIC}.u")}
+    return {"configById": ids, "globalVariables": {}, "userNodes": {}, "linkedGlobalVariables": [],
+            "playbackConfig": {"speed": 1, "messageOrder": "receiveTime"},
+            "layout": {"direction": "column", "first": "Plot!x1",
+                       "second": {"direction": "column", "first": "Plot!x2", "second": "Plot!u",
+                                  "splitPercentage": 50},
+                       "splitPercentage": 33.3}}
+
+
+def write_foxglove_layout(path: str | os.PathLike) -> Path:
+    """Write :func:`foxglove_layout` as JSON to ``path``."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(foxglove_layout(), indent=2) + "\n")
+    return p
