@@ -1,0 +1,142 @@
+/* The FMI ceremony shared by every twist-fmi model, for FMI 2.0 and FMI 3.0.
+ *
+ * A model is a directory with two files (see fmu_src/controller, fmu_src/pendulum):
+ *   config.h  its identity and its variable table, MODEL_VARIABLES(X), one row a
+ *             variable. The rows are the one declaration of each variable: the C
+ *             value references below, and (through twist_fmi/build.py, which runs
+ *             them through the C preprocessor) both modelDescription.xml files
+ *             come from them.
+ *   model.c   its physics: the model_* functions declared at the end of this file.
+ *
+ * fmi2.c and fmi3.c translate the standard's calls into the functions of fmu.c:
+ * the call-sequence state machine (a mode mask per call), get/set by value
+ * reference, logging, and the FMU state. No global state: every instance is
+ * independent.
+ */
+#ifndef TWIST_FMU_H
+#define TWIST_FMU_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "config.h"
+
+/* Status values: the numbers of fmi2Status and fmi3Status agree for these. */
+typedef enum { OK = 0, Warning = 1, Discard = 2, Error = 3, Fatal = 4 } Status;
+
+/* Interface modes; each FMI call states the modes it may be called in. */
+typedef enum {
+    StartAndEnd        = 1 << 0,
+    Instantiated       = 1 << 1,
+    InitializationMode = 1 << 2,
+    EventMode          = 1 << 3,
+    ContinuousTimeMode = 1 << 4,
+    StepMode           = 1 << 5,
+    Terminated         = 1 << 6
+} Mode;
+
+#define ANY_MODE (Instantiated | InitializationMode | EventMode | ContinuousTimeMode | StepMode | Terminated)
+
+typedef enum { ModelExchange, CoSimulation } InterfaceType;
+
+/* Columns of a MODEL_VARIABLES row (the same order everywhere):
+ *   X(id, type, causality, variability, start, unit, deps, derivative_of, description)
+ * type        Real | Boolean
+ * causality   parameter | calculatedParameter | input | output | local
+ * variability fixed | tunable | continuous | discrete
+ * start       the start value. FMI forbids a start in the XML for calculated
+ *             variables (outputs, calculatedParameters, derivatives); there it
+ *             is the value before initialization, and `initial` is "calculated".
+ * unit        the unit string ("" for Booleans)
+ * deps        for outputs and derivatives: the inputs and states they depend on,
+ *             a space-separated list of names ("" none, "*" all knowns)
+ * derivative_of  for a state derivative, the state's id; "" otherwise
+ * Value reference 0 is the independent variable `time`; the rows follow from 1. */
+enum {
+    vr_time = 0,
+#define TWIST_VR(id, type, caus, var, start, unit, deps, der, desc) vr_##id,
+    MODEL_VARIABLES(TWIST_VR)
+#undef TWIST_VR
+    N_VARIABLES
+};
+
+/* Everything that makes up the FMU state: copied as a whole by get/set FMU
+ * state and serialization, so it holds no pointers. */
+typedef struct {
+    double time;
+    double v[N_VARIABLES];   /* every variable's value, by value reference */
+    ModelData data;          /* model-specific internal state (config.h) */
+    bool dirty;              /* inputs or parameters changed since the last model_calculate */
+} FmuState;
+
+typedef void (*LogFn)(void *instance, Status status, const char *category, const char *message);
+
+typedef struct Instance {
+    FmuState s;
+    Mode mode;
+    InterfaceType type;
+    int fmiVersion;          /* 2 or 3 */
+    bool loggingOn;
+    char *name;
+    LogFn log;               /* set by fmi2.c / fmi3.c */
+    void *env;               /* the importer's environment pointer */
+    const void *callbacks;   /* FMI 2: the fmi2CallbackFunctions */
+    void *logMessage;        /* FMI 3: the fmi3LogMessageCallback */
+} Instance;
+
+/* --- fmu.c: shared by fmi2.c and fmi3.c ------------------------------------ */
+Instance *fmu_instantiate(const char *name, InterfaceType type, int fmiVersion, bool loggingOn,
+                          LogFn log, void *env);
+void fmu_free(Instance *inst);
+void fmu_reset(Instance *inst);
+void fmu_log(Instance *inst, Status status, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 3, 4)))
+#endif
+    ;
+#define fmu_error(inst, ...) fmu_log((inst), Error, __VA_ARGS__)
+
+/* true when `mode` allows the call; otherwise logs that `fn` is out of sequence */
+bool fmu_allowed(Instance *inst, const char *fn, int modes);
+const char *fmu_mode_name(Mode mode);
+const char *fmu_var_name(size_t vr);
+
+Status fmu_get_real(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, double value[]);
+Status fmu_set_real(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, const double value[]);
+Status fmu_get_bool(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, bool value[]);
+Status fmu_set_bool(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, const bool value[]);
+Status fmu_no_variables(Instance *inst, const char *fn, const char *type, size_t nvr);
+
+Status fmu_enter_initialization(Instance *inst, double startTime);
+Status fmu_exit_initialization(Instance *inst);
+Status fmu_do_step(Instance *inst, const char *fn, double currentCommunicationPoint, double h);
+
+Status fmu_get_state(Instance *inst, const char *fn, void **state);
+Status fmu_set_state(Instance *inst, const char *fn, const void *state);
+Status fmu_serialize(Instance *inst, const char *fn, const void *state, uint8_t out[], size_t size);
+Status fmu_deserialize(Instance *inst, const char *fn, const uint8_t in[], size_t size, void **state);
+size_t fmu_serialized_size(void);
+
+/* Model Exchange */
+Status fmu_set_time(Instance *inst, const char *fn, double time);
+Status fmu_get_states(Instance *inst, const char *fn, double x[], size_t nx);
+Status fmu_set_states(Instance *inst, const char *fn, const double x[], size_t nx);
+Status fmu_get_derivatives(Instance *inst, const char *fn, double dx[], size_t nx);
+Status fmu_get_nominals(Instance *inst, const char *fn, double nominals[], size_t nx);
+
+/* --- model.c: the physics ------------------------------------------------- */
+/* Check the parameters and compute the calculated parameters and initial state
+ * (on leaving initialization mode). Return Error with a message naming the
+ * variable and the condition it broke. */
+Status model_initialize(Instance *inst);
+/* Compute outputs (and derivatives) from the current inputs and state. */
+void model_calculate(Instance *inst);
+/* Advance a Co-Simulation step of size h from s.time. */
+Status model_do_step(Instance *inst, double h);
+/* Model Exchange: the continuous states (N_STATES of them). */
+void model_get_states(const Instance *inst, double x[]);
+void model_set_states(Instance *inst, const double x[]);
+void model_get_derivatives(Instance *inst, double dx[]);
+
+#endif

@@ -1,0 +1,52 @@
+/* TwistingController: identity and variable table (see fmu_src/common/fmu.h). */
+#ifndef CONFIG_H
+#define CONFIG_H
+
+#include "paper_defaults.h" /* the paper's example, generated from analysis/paper.py */
+
+#define MODEL_NAME "TwistingController"
+#define MODEL_IDENTIFIER TwistingController
+#define MODEL_DESCRIPTION "Twisting sliding-mode controller u = -mu2 sign(x1) - mu1 sign(x2) (eq. u2def) with the pendulum friction/gravity compensator of eq. tau and Theorem 1 gain tuning (eqs. C1-C2)"
+#define MODEL_HAS_ME 0
+#define N_STATES 0
+#define DEFAULT_STOP_TIME 2.0
+#define DEFAULT_STEP_SIZE 1e-3
+
+typedef struct {
+    double t0;       /* start time: sample instants are t0 + k sample_period */
+    double k_last;   /* index of the last sample taken */
+    int open;        /* the current time is a sample instant: outputs follow the inputs */
+} ModelData;
+
+/*  X(id, type, causality, variability, start, unit, deps, derivative_of, description) */
+#define MODEL_VARIABLES(X) \
+    X(q,      Real, input,  continuous, 0.0, "rad",    "",      "", "Measured angular position q") \
+    X(qd,     Real, input,  continuous, 0.0, "rad/s",  "",      "", "Measured angular velocity dq/dt") \
+    X(x1,     Real, output, continuous, 0.0, "rad",    "q",     "", "Position error x1 = q - r (sampled)") \
+    X(x2,     Real, output, continuous, 0.0, "rad/s",  "qd",    "", "Velocity error x2 = dq/dt (sampled)") \
+    X(u,      Real, output, continuous, 0.0, "rad/s2", "q qd",  "", "Twisting law u = -mu2 sign(x1) - mu1 sign(x2), sign(0) = 0 (eq. u2def)") \
+    X(tau,    Real, output, continuous, 0.0, "N.m",    "q qd",  "", "Torque u/b + fv x2 + m g l sin(x1 + r) (eq. tau); u if compensate = false") \
+    X(V,      Real, output, continuous, 0.0, "rad2/s2","q qd",  "", "Lyapunov function V = mu2 |x1| + x2^2/2 (eq. LyapTwisting)") \
+    X(r,      Real, parameter, tunable, PAPER_r, "rad", "", "", "Reference position r") \
+    X(mu1,    Real, parameter, fixed, PAPER_mu1, "rad/s2", "", "", "Gain mu1 on sign(x2), used when tune = false") \
+    X(mu2,    Real, parameter, fixed, PAPER_mu2, "rad/s2", "", "", "Gain mu2 on sign(x1), used when tune = false") \
+    X(tune,   Boolean, parameter, fixed, 0, "", "", "", "Compute mu1, mu2 from R, beta, rho, delta, N, Ts, margin with Theorem 1 (eqs. C1-C2)") \
+    X(R,      Real, parameter, fixed, PAPER_R, "rad2/s2", "", "", "Size of the initial domain G_R = {V <= R} (eq. G1def)") \
+    X(beta,   Real, parameter, fixed, PAPER_beta, "1", "", "", "Tuning variable beta > 1 (eq. Rbeta)") \
+    X(rho,    Real, parameter, fixed, PAPER_rho, "1", "", "", "Tuning variable rho in (0, 1) (eq. Rbeta)") \
+    X(delta,  Real, parameter, fixed, PAPER_delta, "1", "", "", "Tuning variable delta > sqrt(2R)(beta+1)/(beta-1) (eq. Rbeta)") \
+    X(N,      Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Disturbance bound |w| <= N (eq. disturbound)") \
+    X(Ts,     Real, parameter, fixed, PAPER_Ts, "s", "", "", "Prescribed convergence time Ts") \
+    X(margin, Real, parameter, fixed, TUNING_DEFAULT_MARGIN, "1", "", "", "Relative margin above the strict bounds of eqs. C1-C2 when tune = true") \
+    X(compensate, Boolean, parameter, fixed, 1, "", "", "", "Add the friction/gravity compensator of eq. tau; false: tau = u (any double integrator)") \
+    X(m,      Real, parameter, fixed, PAPER_m, "kg", "", "", "Pendulum mass m (Table 1)") \
+    X(l,      Real, parameter, fixed, PAPER_l, "m", "", "", "Distance l from the axis to the centre of mass (Table 1)") \
+    X(J,      Real, parameter, fixed, PAPER_J, "kg.m2", "", "", "Moment of inertia J about the centre of mass (Table 1)") \
+    X(g,      Real, parameter, fixed, PAPER_g, "m/s2", "", "", "Gravity acceleration g (Table 1)") \
+    X(fv,     Real, parameter, fixed, PAPER_fv, "N.m.s/rad", "", "", "Viscous friction coefficient fv (Table 1)") \
+    X(sample_period, Real, parameter, fixed, 0.0, "s", "", "", "Sampling period: 0 samples at every communication point; > 0 samples on its own clock and holds the outputs between samples") \
+    X(mu1_used, Real, calculatedParameter, fixed, PAPER_mu1, "rad/s2", "", "", "Gain mu1 in use (given or tuned)") \
+    X(mu2_used, Real, calculatedParameter, fixed, PAPER_mu2, "rad/s2", "", "", "Gain mu2 in use (given or tuned)") \
+    X(T2,     Real, calculatedParameter, fixed, 0.0, "s", "", "", "Settling-time estimate T2 of eq. T2simplified for the gains in use (inf when mu1 <= N or mu2 <= mu1 - N)")
+
+#endif

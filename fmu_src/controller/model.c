@@ -1,0 +1,88 @@
+/* TwistingController: the twisting law (eq. u2def), the compensator (eq. tau),
+ * the Lyapunov function (eq. LyapTwisting) and Theorem 1 tuning (eqs. C1-C2). */
+#include <math.h>
+
+#include "fmu.h"
+#include "tuning.h"
+
+#define V(name) (inst->s.v[vr_##name])
+
+static double sgn(double x) { return (x > 0.0) - (x < 0.0); } /* sign(0) = 0 */
+
+#define REQUIRE(cond, ...) \
+    do { if (!(cond)) { fmu_error(inst, __VA_ARGS__); return Error; } } while (0)
+
+Status model_initialize(Instance *inst) {
+    double mu1, mu2, bound;
+    REQUIRE(V(m) > 0.0, "m must be > 0, got %g", V(m));
+    REQUIRE(V(l) > 0.0, "l must be > 0, got %g", V(l));
+    REQUIRE(V(J) > 0.0, "J must be > 0, got %g", V(J));
+    REQUIRE(V(sample_period) >= 0.0, "sample_period must be >= 0, got %g", V(sample_period));
+    REQUIRE(V(N) >= 0.0, "N must be >= 0 (eq. disturbound), got %g", V(N));
+    if (V(tune) != 0.0) {
+        REQUIRE(V(R) > 0.0, "R must be > 0 (eq. Rbeta), got %g", V(R));
+        REQUIRE(V(beta) > 1.0, "beta must be > 1 (eq. Rbeta), got %g", V(beta));
+        REQUIRE(V(rho) > 0.0 && V(rho) < 1.0, "rho must lie in (0, 1) (eq. Rbeta), got %g", V(rho));
+        REQUIRE(V(Ts) > 0.0, "Ts must be > 0, got %g", V(Ts));
+        REQUIRE(V(margin) > 0.0, "margin must be > 0 (the bounds of eqs. C1-C2 are strict), got %g", V(margin));
+        bound = twist_delta_min(V(R), V(beta));
+        REQUIRE(V(delta) > bound, "delta must be > sqrt(2R)(beta+1)/(beta-1) = %g (eq. Rbeta), got %g", bound,
+                V(delta));
+        mu1 = twist_mu1_min(V(beta), V(delta), V(N), V(Ts)) * (1.0 + V(margin));
+        mu2 = twist_mu2_min(mu1, V(R), V(beta), V(rho), V(N)) * (1.0 + V(margin));
+    } else {
+        mu1 = V(mu1);
+        mu2 = V(mu2);
+        REQUIRE(mu1 > 0.0, "mu1 must be > 0, got %g", mu1);
+        REQUIRE(mu2 > 0.0, "mu2 must be > 0, got %g", mu2);
+    }
+    V(mu1_used) = mu1;
+    V(mu2_used) = mu2;
+    V(T2) = V(delta) > 0.0 ? twist_T2(mu1, mu2, V(N), V(delta)) : INFINITY;
+    if (!isfinite(V(T2)))
+        fmu_log(inst, Warning, "T2 is infinite: eq. T2simplified needs mu1 > N and mu2 > mu1 - N and delta > 0");
+    inst->s.data.t0 = inst->s.time;
+    inst->s.data.k_last = 0.0;
+    inst->s.data.open = 1;
+    return OK;
+}
+
+/* Sample: outputs from the inputs set now. */
+static void sample(Instance *inst) {
+    const double x1 = V(q) - V(r), x2 = V(qd);
+    const double mu1 = V(mu1_used), mu2 = V(mu2_used);
+    const double u = -mu2 * sgn(x1) - mu1 * sgn(x2);                       /* eq. u2def */
+    V(x1) = x1;
+    V(x2) = x2;
+    V(u) = u;
+    V(V) = mu2 * fabs(x1) + 0.5 * x2 * x2;                                  /* eq. LyapTwisting */
+    if (V(compensate) != 0.0)                                               /* eq. tau, b = 1/(m l^2 + J) */
+        V(tau) = u * (V(m) * V(l) * V(l) + V(J)) + V(fv) * x2 + V(m) * V(g) * V(l) * sin(x1 + V(r));
+    else
+        V(tau) = u;
+}
+
+void model_calculate(Instance *inst) {
+    /* Between sample instants the outputs hold the last sample. */
+    if (V(sample_period) == 0.0 || inst->s.data.open || inst->mode == InitializationMode) sample(inst);
+}
+
+Status model_do_step(Instance *inst, double h) {
+    const double Tsmp = V(sample_period);
+    double k, k_end;
+    int at_instant;
+    if (Tsmp == 0.0) return OK; /* samples at every communication point */
+    /* sample instants are t0 + k Tsmp; k_last is the last one at or before s.time */
+    k = (inst->s.time + h - inst->s.data.t0) / Tsmp;
+    at_instant = fabs(k - floor(k + 0.5)) < 1e-9;
+    k_end = at_instant ? floor(k + 0.5) : floor(k);
+    /* An instant strictly inside the step saw the inputs held over the step. */
+    if (k_end - (at_instant ? 1.0 : 0.0) > inst->s.data.k_last) sample(inst);
+    inst->s.data.k_last = k_end;
+    inst->s.data.open = at_instant;
+    return OK;
+}
+
+void model_get_states(const Instance *inst, double x[]) { (void)inst; (void)x; }
+void model_set_states(Instance *inst, const double x[]) { (void)inst; (void)x; }
+void model_get_derivatives(Instance *inst, double dx[]) { (void)inst; (void)dx; }

@@ -1,0 +1,40 @@
+/* Pendulum: identity and variable table (see fmu_src/common/fmu.h). */
+#ifndef CONFIG_H
+#define CONFIG_H
+
+#include "paper_defaults.h" /* the paper's example, generated from analysis/paper.py */
+
+#define MODEL_NAME "Pendulum"
+#define MODEL_IDENTIFIER Pendulum
+#define MODEL_DESCRIPTION "Simple pendulum of eq. pend, q'' = b (tau - fv q' - m g l sin q + d(t) + d_ext), b = 1/(m l^2 + J), with d(t) = A sin(w t) (eq. hit)"
+#define MODEL_HAS_ME 1
+#define N_STATES 2
+#define DEFAULT_STOP_TIME 2.0
+#define DEFAULT_STEP_SIZE 1e-3
+
+typedef struct {
+    double substeps; /* internal RK4 steps taken (Co-Simulation), for diagnostics */
+} ModelData;
+
+/*  X(id, type, causality, variability, start, unit, deps, derivative_of, description) */
+#define MODEL_VARIABLES(X) \
+    X(tau,    Real, input,  continuous, 0.0, "N.m",    "", "", "Actuator torque tau") \
+    X(d_ext,  Real, input,  continuous, 0.0, "N.m",    "", "", "External disturbance torque, added to d(t)") \
+    X(q,      Real, output, continuous, PAPER_q0, "rad",    "", "", "Angular position q (continuous state)") \
+    X(qd,     Real, output, continuous, PAPER_qd0, "rad/s",  "", "", "Angular velocity dq/dt (continuous state)") \
+    X(omega,  Real, output, continuous, 0.0, "rad/s2", "d_ext", "", "Disturbance in double-integrator units, b (d(t) + d_ext) (eq. varphipendulum)") \
+    X(der_q,  Real, local,  continuous, 0.0, "rad/s",  "qd", "q", "Derivative of q") \
+    X(der_qd, Real, local,  continuous, 0.0, "rad/s2", "q qd tau d_ext", "qd", "Derivative of dq/dt (eq. pend)") \
+    X(m,      Real, parameter, fixed, PAPER_m, "kg", "", "", "Pendulum mass m (Table 1)") \
+    X(l,      Real, parameter, fixed, PAPER_l, "m", "", "", "Distance l from the axis to the centre of mass (Table 1)") \
+    X(J,      Real, parameter, fixed, PAPER_J, "kg.m2", "", "", "Moment of inertia J about the centre of mass (Table 1)") \
+    X(g,      Real, parameter, fixed, PAPER_g, "m/s2", "", "", "Gravity acceleration g (Table 1)") \
+    X(fv,     Real, parameter, fixed, PAPER_fv, "N.m.s/rad", "", "", "Viscous friction coefficient fv (Table 1)") \
+    X(A,      Real, parameter, fixed, PAPER_A, "N.m", "", "", "Amplitude A of d(t) = A sin(w t) (eq. hit)") \
+    X(w,      Real, parameter, fixed, PAPER_w, "rad/s", "", "", "Angular frequency w of d(t) = A sin(w t) (eq. hit)") \
+    X(q0,     Real, parameter, fixed, PAPER_q0, "rad", "", "", "Initial angular position q(0)") \
+    X(qd0,    Real, parameter, fixed, PAPER_qd0, "rad/s", "", "", "Initial angular velocity dq/dt(0)") \
+    X(max_step, Real, parameter, fixed, 1e-4, "s", "", "", "Largest internal RK4 step in Co-Simulation; each communication step is split into equal substeps") \
+    X(b,      Real, calculatedParameter, fixed, 0.0, "1/(kg.m2)", "", "", "Input gain b = 1/(m l^2 + J) (eq. pend)")
+
+#endif
