@@ -76,10 +76,61 @@ def _build_run(a):
     return 0
 
 
+# --- cosim / inspect -------------------------------------------------------------
+def _cosim_args(p):
+    p.add_argument("experiment", help="experiment file, e.g. examples/paper.toml")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=None, help="FMI version (default: the file's run.fmi)")
+    p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default=None,
+                   help="co-simulation ordering (default: the file's run.ordering)")
+    p.add_argument("--h", type=float, default=None, help="communication step [s] (default: the file's run.h)")
+    p.add_argument("--out", default="build/cosim", help="output directory (default %(default)s)")
+    p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    p.add_argument("--json", action="store_true", help="print the summary rows as JSON instead of a table")
+
+
+def _cosim_run(a):
+    from twist_fmi import cosim, experiment, report
+    exp = experiment.load(a.experiment).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi)
+    results = cosim.run_all(exp, a.out, fmu_dir=a.fmu_dir)
+    rows = report.write(results, a.out)
+    if a.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print(f"{exp.name}: FMI {exp.fmi}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s, "
+              f"mu1 = {exp.mu1:g}, mu2 = {exp.mu2:g}, Ts = {exp.tuning['Ts']:g} s -> {a.out}/")
+        print(report.format_table(rows))
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {len(r.t)} of {r.n_steps + 1} points: {r.reason}",
+              file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _inspect_args(p):
+    p.add_argument("mcap", help="an MCAP log written by twist-fmi cosim")
+
+
+def _inspect_run(a):
+    import os
+    import struct
+    from mcap.exceptions import McapError
+    from twist_fmi import mcap_log
+    if not os.path.isfile(a.mcap):
+        raise TwistFmiError(f"{a.mcap}: no such file")
+    try:
+        text = mcap_log.inspect(a.mcap)
+    except (McapError, ValueError, EOFError, struct.error) as exc:  # a corrupt or non-MCAP file
+        raise TwistFmiError(f"{a.mcap}: cannot read as MCAP ({exc})") from None
+    print(text)
+    return 0
+
+
 #: (name, help, add_arguments, run). Add new sub-commands here.
 COMMANDS = [
     ("tune", "Theorem 1: gains mu1, mu2 and settling-time bound T2", _tune_args, _tune_run),
     ("build", "compile the FMUs from fmu_src into build/fmus", _build_args, _build_run),
+    ("cosim", "co-simulate an experiment file (MCAP logs, figures, summary)", _cosim_args, _cosim_run),
+    ("inspect", "print the topics, counts, time range and metadata of an MCAP log", _inspect_args, _inspect_run),
 ]
 
 
