@@ -192,27 +192,48 @@ def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     return fmu
 
 
-def _install_logger(fmu: LoadedFMU) -> None:
-    """Callbacks that append the FMU's log messages to ``fmu.messages``."""
-    msgs = fmu.messages
-    if fmu.fmi == 2:
+#: instance name -> message list of the FMU instantiated under that name
+_SINKS: dict[bytes, list] = {}
+_FMI2_CALLBACKS: list = []
+
+
+def _fmi2_callbacks():
+    """One process-wide fmi2CallbackFunctions.
+
+    fmpy's native logger proxy (which formats the variadic message) keeps the
+    Python logger of the *last* struct passed to ``addLoggerProxy`` in a
+    global, so a struct per FMU would send every FMU's messages to the last
+    one. Instead all FMI 2 instances share this struct and the logger routes
+    each message by its instance name.
+    """
+    if not _FMI2_CALLBACKS:
         from fmpy import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
 
         def logger(env, instance_name, status, category, message):
-            msgs.append((int(status), (category or b"").decode("utf-8", "replace"),
-                         (message or b"").decode("utf-8", "replace")))
+            sink = _SINKS.get(instance_name or b"")
+            if sink is not None:
+                sink.append((int(status), (category or b"").decode("utf-8", "replace"),
+                             (message or b"").decode("utf-8", "replace")))
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        from fmpy.logging import addLoggerProxy  # formats the variadic message in C
         addLoggerProxy(byref(cb))
-        fmu._keep[:] = [cb, logger]
+        _FMI2_CALLBACKS[:] = [cb, logger]
+    return _FMI2_CALLBACKS[0]
+
+
+def _install_logger(fmu: LoadedFMU) -> None:
+    """Callbacks that append the FMU's log messages to ``fmu.messages``."""
+    if fmu.fmi == 2:
+        fmu._keep[:] = [_fmi2_callbacks()]
     else:
         from fmpy.fmi3 import fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
+        msgs = fmu.messages
 
         def log_message(env, status, category, message):
             msgs.append((int(status), (category or b"").decode("utf-8", "replace"),
@@ -332,6 +353,7 @@ class _Instance:
         self.fatal = False
         fmu.messages.clear()
         name = instance_name.encode()
+        _SINKS[name] = fmu.messages
         if fmu.fmi == 2:
             from fmpy.fmi2 import fmi2CoSimulation
             res = Path(fmu.unzipdir, "resources").as_uri().encode()
