@@ -262,6 +262,12 @@ def read_log(path: str | os.PathLike) -> Log:
                 fields[topic] = _fields_of(schema.data)
             chunks[topic].append(message.data)
             times[topic].append(message.log_time)
+        summary = reader.get_summary()
+        if summary is not None:  # topics without messages still have their schema
+            for ch in summary.channels.values():
+                sch = summary.schemas.get(ch.schema_id)
+                if ch.topic in chunks and ch.topic not in fields and sch is not None:
+                    fields[ch.topic] = _fields_of(sch.data)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         attachments = {a.name: a.data for a in reader.iter_attachments()}
     arrays = {}
@@ -274,6 +280,8 @@ def read_log(path: str | os.PathLike) -> Log:
         if any(len(d) != size or d[:2] != b"\x00\x01" for d in data):
             raise ValueError(f"{path}: {topic}: expected little-endian CDR messages of {nf} float64 fields")
         raw = np.frombuffer(b"".join(data), dtype=np.uint8).reshape(len(data), size)[:, 4:]
+        if not data:
+            raw = np.zeros((0, 8 * nf), dtype=np.uint8)
         vals = np.ascontiguousarray(raw).view("<f8").reshape(len(data), nf)
         arrays[topic] = {f: vals[:, i].astype(np.float64) for i, f in enumerate(fields[topic])}
     tp = np.array(times[PLANT_TOPIC], dtype=np.int64)
