@@ -695,6 +695,9 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
             status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
             recorded = getattr(exc, "recorded", 0)
             interrupted = exc
+        except Exception as exc:  # e.g. a missing variable: log it as an error, then re-raise
+            status, reason = "error", f"{type(exc).__name__}: {exc}"
+            interrupted = exc
         wall = time.perf_counter() - t0
         P[:, 2] = C[:, 3]   # the torque the plant held over [t_k, t_k + h]
         result = RunResult(index=index, state=state, h=h, T=exp.T, ordering=exp.ordering, fmi=exp.fmi,
