@@ -262,3 +262,19 @@ def test_cli_cosim_writes_logs_figures_summary_and_table(fmu_dir, tmp_path, caps
     assert cli.main(["inspect", str(out / "paper_0.mcap")]) == 0
     text = capsys.readouterr().out
     assert "/plant" in text and "/controller" in text and "1001 msgs" in text and "ordering = jacobi" in text
+
+
+def test_chattering_band_scales_with_h_as_homogeneity_predicts(exp, fmu_dir):
+    """Levant: band(x1) ~ h^2 and band(x2) ~ h; each expected slope lies in the fit's 95 % interval."""
+    from analysis import chattering
+    hs = [1e-4, 2e-4, 5e-4, 1e-3, 2e-3]
+    b1, b2 = [], []
+    for h in hs:
+        res = cosim.run(exp.with_overrides(h=h), 0, fmu_dir=fmu_dir, progress=False)
+        assert res.ok
+        band = chattering.steady_band(res.t, res.x1, res.x2)
+        b1.append(band.x1)
+        b2.append(band.x2)
+    fit = chattering.homogeneity_fit(hs, b1, b2)
+    assert fit.x1.consistent(), fit.x1
+    assert fit.x2.consistent(), fit.x2
