@@ -57,7 +57,7 @@ def test_log_times_are_integer_ns_without_accumulation():
     assert int(t[-1]) == 2_000_000_000
 
 
-def test_decodes_with_mcap_ros2_and_payloads_match_its_encoder(tmp_path):
+def test_decodes_with_mcap_ros2_and_payload_layout(tmp_path):
     f = tmp_path / "run.mcap"
     plant, ctrl = _write(f, n=50)
     with open(f, "rb") as fh:
@@ -85,12 +85,15 @@ def test_decodes_with_mcap_ros2_and_payloads_match_its_encoder(tmp_path):
     np.testing.assert_array_equal(np.array(rows["/controller"]), ctrl)
     assert "experiment" in meta and "json" in meta["experiment"]
     assert atts["experiment.toml"].media_type == "application/toml"
-    # Our numpy-built payloads are byte-identical to mcap_ros2's own CDR encoder.
+    # The payload layout read_log relies on: CDR little-endian header, then the raw float64 values,
+    # exactly what mcap_ros2's encoder produces.
     for topic, (sname, fields) in mcap_log.TOPICS.items():
         enc = serialize_dynamic(sname, mcap_log.msgdef(fields))[sname]
         data = plant if topic == "/plant" else ctrl
         for k in (0, 1, 17, 49):
-            assert enc(dict(zip(fields, data[k].tolist()))) == raw[topic][k]
+            expected = b"\x00\x01\x00\x00" + data[k].astype("<f8").tobytes()
+            assert raw[topic][k] == expected
+            assert enc(dict(zip(fields, data[k].tolist()))) == expected
 
 
 def test_file_is_finished_when_the_writer_is_interrupted(tmp_path):

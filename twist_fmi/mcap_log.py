@@ -21,12 +21,13 @@ Layout of a log
   ``result`` (how the run ended).
 * Attachments: the experiment TOML and the modelDescription.xml of each FMU.
 
-The CDR payload of a message of n float64 fields is the 4-byte little-endian
-encapsulation header ``00 01 00 00`` followed by the n values, 8 bytes each
-(no padding: CDR aligns relative to the end of the header). The writer builds
-all payloads with numpy at once; ``tests/test_mcap_log.py`` checks that they
-are byte-identical to what ``mcap_ros2``'s encoder produces and that
-``mcap_ros2``'s decoder reads them back.
+Messages are written with ``mcap_ros2.writer.Writer`` (its CDR encoder), after
+the step loop, from the run's numpy arrays. The CDR payload of a message of n
+float64 fields is the 4-byte little-endian encapsulation header ``00 01 00 00``
+followed by the n values, 8 bytes each (CDR aligns relative to the end of the
+header, so there is no padding); :func:`read_log` relies on that layout to
+decode a whole topic with one ``numpy.frombuffer``, and
+``tests/test_mcap_log.py`` checks it against mcap_ros2's encoder and decoder.
 """
 from __future__ import annotations
 
@@ -39,7 +40,8 @@ from typing import Iterable, Mapping
 import numpy as np
 from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer as McapWriter
+from mcap.writer import CompressionType
+from mcap_ros2.writer import Writer as Ros2Writer
 
 PLANT_TOPIC = "/plant"
 CONTROLLER_TOPIC = "/controller"
@@ -70,36 +72,6 @@ def log_times_ns(n: int, h: float) -> np.ndarray:
     return np.rint(np.arange(n, dtype=np.float64) * float(h) * 1e9).astype(np.int64)
 
 
-def _library() -> str:
-    from importlib.metadata import version
-    try:
-        from twist_fmi import __version__ as tv
-    except Exception:  # pragma: no cover
-        tv = "?"
-    return f"twist-fmi/{tv} mcap/{version('mcap')}"
-
-
-def cdr_payloads(values: np.ndarray) -> bytes:
-    """CDR payloads of messages of float64 fields, concatenated.
-
-    Parameters
-    ----------
-    values : ndarray, shape (n, f)
-        One row per message.
-
-    Returns
-    -------
-    bytes
-        ``n`` payloads of ``4 + 8 f`` bytes each.
-    """
-    v = np.ascontiguousarray(values, dtype="<f8")
-    n, f = v.shape
-    buf = np.empty((n, 4 + 8 * f), dtype=np.uint8)
-    buf[:, :4] = np.frombuffer(_CDR_LE, dtype=np.uint8)
-    buf[:, 4:] = v.view(np.uint8).reshape(n, 8 * f)
-    return buf.tobytes()
-
-
 class LogWriter:
     """Write one run's MCAP file.
 
@@ -121,13 +93,9 @@ class LogWriter:
         self._fh = open(self.path, "wb")
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}[compression]
-        self._w = McapWriter(self._fh, compression=comp)
-        self._w.start(profile="ros2", library=_library())
-        self._channels = {}
-        for topic, (sname, fields) in TOPICS.items():
-            sid = self._w.register_schema(sname, SchemaEncoding.ROS2, msgdef(fields).encode())
-            self._channels[topic] = self._w.register_channel(
-                topic=topic, message_encoding=MessageEncoding.CDR, schema_id=sid)
+        self._w = Ros2Writer(self._fh, compression=comp)   # profile "ros2"
+        self._schemas = {topic: self._w.register_msgdef(sname, msgdef(fields))
+                         for topic, (sname, fields) in TOPICS.items()}
         self._finished = False
 
     def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
@@ -161,15 +129,15 @@ class LogWriter:
         if len(controller) != n:
             raise ValueError("plant and controller must have the same number of rows")
         t = log_times_ns(n, h).tolist()
-        pp = cdr_payloads(plant)
-        cp = cdr_payloads(controller)
-        sp, sc = 4 + 8 * len(PLANT_FIELDS), 4 + 8 * len(CONTROLLER_FIELDS)
-        chp, chc = self._channels[PLANT_TOPIC], self._channels[CONTROLLER_TOPIC]
-        add = self._w.add_message
+        prow = np.asarray(plant, dtype=np.float64).tolist()
+        crow = np.asarray(controller, dtype=np.float64).tolist()
+        sp, sc = self._schemas[PLANT_TOPIC], self._schemas[CONTROLLER_TOPIC]
+        write = self._w.write_message
         for k in range(n):
             tk = t[k]
-            add(channel_id=chp, log_time=tk, publish_time=tk, sequence=k, data=pp[k * sp:(k + 1) * sp])
-            add(channel_id=chc, log_time=tk, publish_time=tk, sequence=k, data=cp[k * sc:(k + 1) * sc])
+            write(PLANT_TOPIC, sp, dict(zip(PLANT_FIELDS, prow[k])), log_time=tk, publish_time=tk, sequence=k)
+            write(CONTROLLER_TOPIC, sc, dict(zip(CONTROLLER_FIELDS, crow[k])), log_time=tk, publish_time=tk,
+                  sequence=k)
         return n
 
     def finish(self) -> None:
@@ -273,7 +241,9 @@ def read_log(path: str | os.PathLike) -> Log:
     arrays = {}
     for topic in TOPICS:
         if topic not in fields:
-            raise ValueError(f"{path}: no messages on {topic}")
+            if chunks[topic]:
+                raise ValueError(f"{path}: {topic} has messages but no schema")
+            fields[topic] = list(TOPICS[topic][1])  # a run that stopped before its first message
         nf = len(fields[topic])
         size = 4 + 8 * nf
         data = chunks[topic]
