@@ -40,9 +40,9 @@ Hot path
 --------
 Value references live in preallocated ctypes arrays; FMU outputs are written
 by ``fmi2GetReal`` / ``fmi3GetFloat64`` straight into row k of preallocated
-numpy arrays through one reusable ctypes pointer whose address is updated per
-step, and the controller's inputs and the plant's torque are set from those
-same rows. No per-step allocation of arrays, no dict lookups. The MCAP log is
+numpy arrays (plant: q, qd, omega; controller: x1, x2, u, tau, V) through
+reusable ctypes pointers whose address is updated per step, and the
+controller's inputs and the plant's torque are set from those same rows. No per-step allocation of arrays, no dict lookups. The MCAP log is
 written after the loop (in a ``finally``), from those arrays.
 """
 from __future__ import annotations
@@ -463,7 +463,7 @@ def _progress(n: int, enabled: bool | None):
 
 
 def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
-          P: np.ndarray, C: np.ndarray, d_ext: np.ndarray | None, warnings: list,
+          Y: np.ndarray, C: np.ndarray, d_ext: np.ndarray | None, warnings: list,
           progress: bool | None) -> int:
     """The step loop. Returns the number of fully recorded points; raises _Stop."""
     fmi3 = ctrl.fmi == 3
@@ -472,19 +472,19 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
     vr_c_out = (c_uint * 5)(*(ctrl.fmu.vr(v) for v in CONTROLLER_COLUMNS))
     vr_p_tau = (c_uint * 1)(plant.fmu.vr("tau"))
     vr_p_d = (c_uint * 1)(plant.fmu.vr("d_ext"))
-    # Scratch row for the plant outputs (q, qd, omega): P's columns are q, qd, tau, omega.
-    yp = (c_double * 3)()
     # One reusable pointer per destination; only its address changes per step.
+    pY = POINTER(c_double)()
+    aY = c_void_p.from_buffer(pY)
     pC = POINTER(c_double)()
     aC = c_void_p.from_buffer(pC)
     pT = POINTER(c_double)()
     aT = c_void_p.from_buffer(pT)
     pD = POINTER(c_double)()
     aD = c_void_p.from_buffer(pD)
+    baseY, sY = Y.ctypes.data, Y.strides[0]
     baseC = C.ctypes.data
     sC = C.strides[0]
     baseD = d_ext.ctypes.data if d_ext is not None else 0
-    Pq, Pqd, Pw = P[:, 0], P[:, 1], P[:, 3]
     has_d = d_ext is not None
     cc, cp = ctrl.c, plant.c
     fn_c, fn_p = ctrl.fn, plant.fn
@@ -499,10 +499,11 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
 
     if jacobi:
         # libcosim-style initialisation pass: the controller sees x(0) before the first step.
-        st = getP(cp, vr_p_out, 3, yp, 3) if fmi3 else getP(cp, vr_p_out, 3, yp)
+        aY.value = baseY
+        st = getP(cp, vr_p_out, 3, pY, 3) if fmi3 else getP(cp, vr_p_out, 3, pY)
         if st:
             plant.check(st, "get q, qd, omega", 0.0, warnings)
-        st = setC(cc, vr_c_in, 2, yp, 2) if fmi3 else setC(cc, vr_c_in, 2, yp)
+        st = setC(cc, vr_c_in, 2, pY, 2) if fmi3 else setC(cc, vr_c_in, 2, pY)
         if st:
             ctrl.check(st, "set q, qd", 0.0, warnings)
 
@@ -513,21 +514,22 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
         for k0 in range(0, n + 1, chunk):
             for k in range(k0, min(k0 + chunk, n + 1)):
                 t = k * h
+                aY.value = baseY + sY * k
                 aC.value = baseC + sC * k
                 aT.value = baseC + sC * k + 24          # controller column 3: tau
                 if fmi3:
-                    st = getP(cp, vr_p_out, 3, yp, 3)
+                    st = getP(cp, vr_p_out, 3, pY, 3)
                     if st:
                         plant.check(st, "fmi3GetFloat64(q, qd, omega)", t, warnings)
                     if jacobi:
                         st = getC(cc, vr_c_out, 5, pC, 5)
                         if st:
                             ctrl.check(st, "fmi3GetFloat64(x1, x2, u, tau, V)", t, warnings)
-                        st = setC(cc, vr_c_in, 2, yp, 2)
+                        st = setC(cc, vr_c_in, 2, pY, 2)
                         if st:
                             ctrl.check(st, "fmi3SetFloat64(q, qd)", t, warnings)
                     else:
-                        st = setC(cc, vr_c_in, 2, yp, 2)
+                        st = setC(cc, vr_c_in, 2, pY, 2)
                         if st:
                             ctrl.check(st, "fmi3SetFloat64(q, qd)", t, warnings)
                         st = getC(cc, vr_c_out, 5, pC, 5)
@@ -541,9 +543,6 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
                         st = setP(cp, vr_p_d, 1, pD, 1)
                         if st:
                             plant.check(st, "fmi3SetFloat64(d_ext)", t, warnings)
-                    Pq[k] = yp[0]
-                    Pqd[k] = yp[1]
-                    Pw[k] = yp[2]
                     done = k + 1
                     if k == n:
                         break
@@ -558,18 +557,18 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
                     if term.value:
                         raise _Stop("terminated", f"{plant.fmu.name}: fmi3DoStep at t = {t:.9g} s asked to terminate: {plant.fmu.last_message()}")
                 else:
-                    st = getP(cp, vr_p_out, 3, yp)
+                    st = getP(cp, vr_p_out, 3, pY)
                     if st:
                         plant.check(st, "fmi2GetReal(q, qd, omega)", t, warnings)
                     if jacobi:
                         st = getC(cc, vr_c_out, 5, pC)
                         if st:
                             ctrl.check(st, "fmi2GetReal(x1, x2, u, tau, V)", t, warnings)
-                        st = setC(cc, vr_c_in, 2, yp)
+                        st = setC(cc, vr_c_in, 2, pY)
                         if st:
                             ctrl.check(st, "fmi2SetReal(q, qd)", t, warnings)
                     else:
-                        st = setC(cc, vr_c_in, 2, yp)
+                        st = setC(cc, vr_c_in, 2, pY)
                         if st:
                             ctrl.check(st, "fmi2SetReal(q, qd)", t, warnings)
                         st = getC(cc, vr_c_out, 5, pC)
@@ -583,9 +582,6 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
                         st = setP(cp, vr_p_d, 1, pD)
                         if st:
                             plant.check(st, "fmi2SetReal(d_ext)", t, warnings)
-                    Pq[k] = yp[0]
-                    Pqd[k] = yp[1]
-                    Pw[k] = yp[2]
                     done = k + 1
                     if k == n:
                         break
@@ -604,6 +600,15 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
         if bar is not None:
             bar.close()
     return done
+
+
+def _plant_block(Y: np.ndarray, C: np.ndarray, m: int) -> np.ndarray:
+    """The first m rows of the /plant columns q, qd, tau, omega."""
+    P = np.empty((m, 4))
+    P[:, 0:2] = Y[:m, 0:2]
+    P[:, 2] = C[:m, 3]   # the torque the plant held over [t_k, t_k + h]
+    P[:, 3] = Y[:m, 2]
+    return P
 
 
 def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/fmus",
@@ -657,7 +662,7 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
         d_ext = np.ascontiguousarray(d_ext, dtype=np.float64)
         if d_ext.shape != (n + 1,):
             raise TwistFmiError(f"d_ext: expected shape ({n + 1},), got {d_ext.shape}")
-    P = np.zeros((n + 1, 4))
+    Y = np.zeros((n + 1, 3))   # plant outputs q, qd, omega, written by the FMU
     C = np.zeros((n + 1, 5))
     warnings: list[str] = []
     calculated: dict = {}
@@ -687,7 +692,7 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
             plant.initialize(n * h, warnings)
             calculated = dict(zip(("mu1_used", "mu2_used", "T2"), ctrl.get_reals(["mu1_used", "mu2_used", "T2"])))
             t0 = time.perf_counter()
-            recorded = _loop(ctrl, plant, n, h, exp.ordering == "jacobi", P, C, d_ext, warnings, progress)
+            recorded = _loop(ctrl, plant, n, h, exp.ordering == "jacobi", Y, C, d_ext, warnings, progress)
         except _Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
@@ -699,10 +704,10 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
             status, reason = "error", f"{type(exc).__name__}: {exc}"
             interrupted = exc
         wall = time.perf_counter() - t0
-        P[:, 2] = C[:, 3]   # the torque the plant held over [t_k, t_k + h]
+        P = _plant_block(Y, C, recorded)
         result = RunResult(index=index, state=state, h=h, T=exp.T, ordering=exp.ordering, fmi=exp.fmi,
                            status=status, reason=reason, n_steps=n, t=np.arange(recorded) * h,
-                           plant=P[:recorded], controller=C[:recorded], calculated=calculated,
+                           plant=P, controller=C[:recorded], calculated=calculated,
                            warnings=warnings, mcap=Path(mcap) if mcap is not None else None,
                            wall_time=wall, experiment=exp)
     finally:
@@ -712,7 +717,7 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
         if writer is not None:
             try:
                 rec = recorded
-                writer.write_messages(h, P[:rec], C[:rec])
+                writer.write_messages(h, _plant_block(Y, C, rec), C[:rec])
                 writer.add_metadata("experiment", experiment_metadata(exp, index, cf, pf, calculated))
                 writer.add_metadata("result", {"status": status, "reason": reason or "",
                                                "points": rec, "n_steps": n,
