@@ -110,6 +110,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     Status status;
     if (!c) return fmi2Error;
     if (nvr > N_VARIABLES) { fmu_error(INST, "fmi2GetBoolean: %zu value references, more than there are variables", nvr); return fmi2Error; }
+    if (nvr > 0 && !value) { fmu_error(INST, "fmi2GetBoolean: NULL value array"); return fmi2Error; }
     status = fmu_get_bool(INST, "fmi2GetBoolean", vr, nvr, tmp);
     if (status == OK)
         for (i = 0; i < nvr; i++) value[i] = tmp[i] ? fmi2True : fmi2False;

@@ -44,6 +44,11 @@ Status model_do_step(Instance *inst, double h) {
     const double n = ceil(h / V(max_step) - 1e-9);
     const double dt = h / n, t0 = inst->s.time;
     double q = V(q), qd = V(qd), i;
+    if (!(n <= 1e8)) { /* would take hours, or never end once i + 1 == i */
+        fmu_error(inst, "a step of %g s with max_step = %g needs %g RK4 substeps, more than the 1e8 allowed", h,
+                  V(max_step), n);
+        return Error;
+    }
     for (i = 0.0; i < n; i += 1.0) { /* tau and d_ext are held over the step */
         const double t = t0 + i * dt;
         const double k1q = qd, k1v = accel(inst, t, q, qd);
