@@ -1,0 +1,135 @@
+"""Issue 2: libcosimpy (DNV libcosim, an independent FMI 2 importer) loads both FMI 2
+FMUs, connects them and steps them without error.
+
+Pendulum.q -> TwistingController.q, Pendulum.qd -> TwistingController.qd and
+TwistingController.tau -> Pendulum.tau, 1 s at h = 1 ms with libcosim's fixed-step
+(Jacobi) algorithm. The run must complete, every signal be recorded at every
+step, the connections must really carry the values (checked sample by sample),
+and the closed loop must bring the pendulum toward 0, which the same plant
+without the controller does not do.
+
+``real_trajectory`` reads a whole recorded trajectory from a libcosim time-series
+observer (see its docstring for why it calls libcosimc directly).
+"""
+from __future__ import annotations
+
+from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_uint32
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from libcosimpy.CosimEnums import CosimErrorCode, CosimVariableType
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimSlave import CosimLocalSlave
+from libcosimpy._internal import libcosimc, wrap_function
+
+H_NS = 1_000_000           # h = 1 ms, libcosim counts time in ns
+T_END_NS = 1_000_000_000   # 1 s
+N = T_END_NS // H_NS
+
+
+def real_trajectory(observer: CosimObserver, slave: int, vr: int, n_max: int = 1_000_000):
+    """All samples of a Real variable that a time-series observer recorded, from step 0.
+
+    Returns (t [s], step numbers, values) as numpy arrays. It calls libcosimc's
+    ``cosim_observer_slave_get_real_samples`` directly and keeps as many samples as
+    that function says it wrote: libcosimpy 0.0.6's ``time_series_real_samples``
+    instead trims its result by counting the step numbers equal to 0, so the sample
+    of step 0 costs it the last sample of the run.
+    """
+    get = wrap_function(lib=libcosimc(), funcname="cosim_observer_slave_get_real_samples",
+                        argtypes=[POINTER(CosimObserver), c_int, c_uint32, c_int64, c_size_t,
+                                  POINTER(c_double), POINTER(c_int64), POINTER(c_int64)],
+                        restype=c_int64)
+    values, steps, times = (c_double * n_max)(), (c_int64 * n_max)(), (c_int64 * n_max)()
+    n = get(observer.ptr(), slave, vr, 0, n_max, values, steps, times)
+    if n < 0:
+        raise RuntimeError(f"cosim_observer_slave_get_real_samples failed for slave {slave}, vr {vr}")
+    return (np.array(times[:n], dtype=np.int64) * 1e-9, np.array(steps[:n], dtype=np.int64),
+            np.array(values[:n]))
+
+
+@pytest.fixture(scope="module")
+def vrs(fmus):
+    return {name: {v.name: v.valueReference for v in read_model_description(str(fmus[name, 2])).modelVariables}
+            for name in ("Pendulum", "TwistingController")}
+
+
+def _run(fmus, vrs, connect_tau=True):
+    """Build and run the libcosim execution; return {(slave, variable): (t, steps, values)}."""
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_step_size(H_NS)
+    p = ex.add_local_slave(CosimLocalSlave(str(fmus["Pendulum", 2]), "pendulum"))
+    c = ex.add_local_slave(CosimLocalSlave(str(fmus["TwistingController", 2]), "controller"))
+    assert ex.num_slaves() == 2 and p >= 0 and c >= 0 and p != c
+    # libcosim read the same variables (names and value references) as fmpy
+    for index, name in ((p, "Pendulum"), (c, "TwistingController")):
+        seen = {v.name.decode(): v.reference for v in ex.slave_variables(index)}
+        assert seen == vrs[name]
+    P, C = vrs["Pendulum"], vrs["TwistingController"]
+    assert ex.connect_real_variables(p, P["q"], c, C["q"]) == 0
+    assert ex.connect_real_variables(p, P["qd"], c, C["qd"]) == 0
+    if connect_tau:
+        assert ex.connect_real_variables(c, C["tau"], p, P["tau"]) == 0
+    obs = CosimObserver.create_time_series()
+    assert ex.add_observer(obs)
+    watched = [(p, "Pendulum", v) for v in ("q", "qd", "tau")] + \
+              [(c, "TwistingController", v) for v in ("q", "qd", "x1", "u", "tau")]
+    for index, name, v in watched:
+        assert obs.start_time_series(index, vrs[name][v], CosimVariableType.REAL)
+    assert ex.simulate_until(T_END_NS)
+    status = ex.status()
+    assert status.current_time == T_END_NS
+    assert CosimErrorCode(status.error_code) == CosimErrorCode.SUCCESS
+    out = {(name, v): real_trajectory(obs, index, vrs[name][v]) for index, name, v in watched}
+    del ex, obs
+    return out
+
+
+@pytest.fixture(scope="module")
+def closed_loop(fmus, vrs):
+    return _run(fmus, vrs)
+
+
+def test_every_step_is_recorded(closed_loop):
+    for key, (t, steps, values) in closed_loop.items():
+        assert np.array_equal(steps, np.arange(N + 1)), key
+        assert np.array_equal(np.round(t * 1e9).astype(np.int64), steps * H_NS), key
+        assert np.all(np.isfinite(values)), key
+
+
+def test_connections_carry_the_values(closed_loop):
+    """Each input equals the output it is connected to, sample by sample, and the controller's
+    outputs follow from its inputs. libcosim samples an input as it was set for the step just
+    taken, i.e. the connected output of the step before (Jacobi); step 0 is the initial transfer."""
+    q, qd, tau_p = (closed_loop["Pendulum", v][2] for v in ("q", "qd", "tau"))
+    cq, cqd, x1, u, tau_c = (closed_loop["TwistingController", v][2] for v in ("q", "qd", "x1", "u", "tau"))
+    assert q[0] == 0.0 and qd[0] == 1.6  # the Pendulum's start values q0, qd0
+    assert cq[0] == q[0] and cqd[0] == qd[0]
+    assert np.array_equal(cq[1:], q[:-1]) and np.array_equal(cqd[1:], qd[:-1])
+    assert np.array_equal(tau_p[1:], tau_c[:-1])
+    assert np.ptp(tau_c) > 0.2  # the torque really switches sign (|tau| ~ (mu1 + mu2)(m l^2 + J) = 0.15)
+    # x1 = q - r with r = 0; u = -mu2 sign(x1) - mu1 sign(x2) with the default gains
+    assert np.array_equal(x1, cq)
+    assert np.array_equal(u, -33.24 * np.sign(x1) - 6.63 * np.sign(cqd))
+
+
+def test_closed_loop_converges(closed_loop):
+    """The twisting controller drives the pendulum from (0, 1.6) toward the origin."""
+    t, _, q = closed_loop["Pendulum", "q"]
+    qd = closed_loop["Pendulum", "qd"][2]
+    early, late = t <= 0.2, t >= 0.8
+    assert np.max(np.abs(q[late])) < 0.2 * np.max(np.abs(q[early]))
+    assert np.max(np.abs(qd[late])) < 0.5 * abs(qd[0])
+    assert np.max(np.abs(q[late])) < 0.01
+
+
+def test_open_loop_does_not_converge(fmus, vrs):
+    """Without the torque connection the same pendulum keeps swinging: the convergence
+    above is the controller's doing."""
+    res = _run(fmus, vrs, connect_tau=False)
+    t, _, q = res["Pendulum", "q"]
+    assert np.all(res["Pendulum", "tau"][2] == 0.0)
+    assert np.max(np.abs(q[t >= 0.8])) > 0.5 * np.max(np.abs(q[t <= 0.2]))
