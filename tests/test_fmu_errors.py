@@ -20,7 +20,6 @@ The same case list drives both levels.
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import subprocess

@@ -13,14 +13,13 @@ a master-side RK4 that reads time and states back from the FMU.
 from __future__ import annotations
 
 import math
+from ctypes import c_double
 
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model, FMU2Slave
 from fmpy.fmi3 import FMU3Model, FMU3Slave
-
-from ctypes import c_double
 
 
 class Fmu:
