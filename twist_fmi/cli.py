@@ -125,10 +125,37 @@ def _inspect_run(a):
     return 0
 
 
+# --- sweep ----------------------------------------------------------------------
+def _sweep_args(p):
+    p.add_argument("sweep", help="sweep file, e.g. examples/sweep.toml")
+    p.add_argument("--out", default="build/sweep", help="output directory (default %(default)s)")
+    p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    p.add_argument("--no-mcap", action="store_true", help="do not write one MCAP log per run")
+    p.add_argument("--json", action="store_true", help="print sweep.json instead of the table")
+
+
+def _sweep_run(a):
+    from twist_fmi import sweep
+    spec = sweep.load(a.sweep)
+    res = sweep.run(spec, a.out, fmu_dir=a.fmu_dir, mcap=not a.no_mcap)
+    if a.json:
+        print(json.dumps(res.as_dict(), indent=2, default=sweep._json_default))
+    else:
+        print(f"{spec.experiment.name}: FMI {spec.fmi}, mu1 = {spec.experiment.mu1:g}, mu2 = {spec.experiment.mu2:g}, "
+              f"Ts = {spec.experiment.tuning['Ts']:g} s, T = {spec.experiment.T:g} s -> {a.out}/")
+        print(res.table())
+    failed = [r for r in res.rows if r["status"] != "completed"]
+    for r in failed:
+        print(f"twist-fmi: {r['ordering']} h = {r['h']:g} run {r['run']}: {r['status']}: {r['reason']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 #: (name, help, add_arguments, run). Add new sub-commands here.
 COMMANDS = [
     ("tune", "Theorem 1: gains mu1, mu2 and settling-time bound T2", _tune_args, _tune_run),
     ("build", "compile the FMUs from fmu_src into build/fmus", _build_args, _build_run),
+    ("sweep", "sampling-rate robustness: co-simulate over h and orderings against the predictions",
+     _sweep_args, _sweep_run),
     ("cosim", "co-simulate an experiment file (MCAP logs, figures, summary)", _cosim_args, _cosim_run),
     ("inspect", "print the topics, counts, time range and metadata of an MCAP log", _inspect_args, _inspect_run),
 ]

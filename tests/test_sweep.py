@@ -1,0 +1,89 @@
+"""Sampling-rate sweeps: runs over h and orderings, failures recorded, predictions compared."""
+import json
+from pathlib import Path
+
+import pytest
+
+from twist_fmi import sweep
+from twist_fmi.cli import main
+from twist_fmi.errors import TwistFmiError
+
+PAPER = (Path(__file__).resolve().parent.parent / "examples" / "paper.toml").as_posix()
+
+
+def _spec(tmp_path, body):
+    f = tmp_path / "sweep.toml"
+    f.write_text(f'experiment = "{PAPER}"\n' + body)
+    return f
+
+
+@pytest.fixture(scope="module")
+def result(fmu_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep")
+    f = _spec(out, "[sweep]\nh = [5e-4, 1e-3, 3e-3, 2e-3]\norderings = ['gauss-seidel', 'jacobi']\n")
+    return sweep.run(sweep.load(f), out, fmu_dir=fmu_dir, mcap=False, progress=False), out
+
+
+def test_every_combination_is_run_and_a_failure_is_recorded(result):
+    res, out = result
+    assert len(res.rows) == 2 * 4 * 2
+    bad = [r for r in res.rows if r["h"] == 3e-3]
+    assert bad and all(r["status"] == "error" and "multiple" in r["reason"] for r in bad)
+    good = [r for r in res.rows if r["h"] != 3e-3]
+    assert all(r["status"] == "completed" for r in good)
+    saved = json.loads((out / "sweep.json").read_text())
+    assert len(saved["rows"]) == len(res.rows)
+    assert (out / "band_vs_h.png").stat().st_size > 10_000
+
+
+def test_jacobi_chatters_several_times_more_than_gauss_seidel(result):
+    res, _ = result
+    by = {(r["ordering"], r["h"], r["run"]): r for r in res.rows if r["status"] == "completed"}
+    for (o, h, i), r in by.items():
+        if o == "jacobi":
+            assert r["band_x1"] > 3 * by["gauss-seidel", h, i]["band_x1"]
+
+
+def test_gauss_seidel_band_lies_in_the_exact_sampled_loop_range(result):
+    res, _ = result
+    for r in res.rows:
+        if r["ordering"] == "gauss-seidel" and r["status"] == "completed":
+            lo, hi = r["exact_x1_range"]
+            assert 0.9 * lo <= r["band_x1"] <= 1.1 * hi, r
+            # the describing function under-predicts the peak by a factor of about 2-3
+            assert 1.5 < r["ratio_x1"] < 3.5
+
+
+def test_fits_and_guarantee(result):
+    res, _ = result
+    for o in ("gauss-seidel", "jacobi"):
+        fit = res.fits[o]
+        assert 1.6 < fit["x1"]["slope"] < 2.4 and 0.8 < fit["x2"]["slope"] < 1.2
+        # every completed run here settles before Ts inside G_R; h = 3e-3 failed
+        assert res.guarantee[o] == {"largest_h_holding": 2e-3, "smallest_h_failing": 3e-3}
+    table = res.table()
+    assert "gauss-seidel" in table and "Levant: 2" in table
+
+
+@pytest.mark.parametrize("body, match", [
+    ("[sweep]\nh = []\n", r"sweep.h: expected a non-empty list"),
+    ("[sweep]\nh = [0.001, -1]\n", r"sweep.h: expected"),
+    ("[sweep]\nh = [0.001]\norderings = ['gs']\n", r"sweep.orderings: expected"),
+    ("[sweep]\nh = [0.001]\ninitial_states = [5]\n", r"sweep.initial_states: expected .* 0..1"),
+    ("[sweep]\nh = [0.001]\nfmi = 4\n", r"sweep.fmi: expected 2 or 3"),
+    ("[sweep]\nh = [0.001]\nspeed = 1\n", r"sweep.speed: unknown key"),
+    ("extra = 1\n[sweep]\nh = [0.001]\n", r"extra: unknown key"),
+])
+def test_bad_sweep_files_name_the_key(tmp_path, body, match):
+    with pytest.raises(TwistFmiError, match=match):
+        sweep.load(_spec(tmp_path, body))
+
+
+def test_cli_sweep_reports_failures_and_exits_nonzero(tmp_path, fmu_dir, capsys):
+    f = _spec(tmp_path, "[sweep]\nh = [1e-3, 3e-3]\norderings = ['gauss-seidel']\ninitial_states = [1]\n")
+    rc = main(["sweep", str(f), "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir)])
+    out, err = capsys.readouterr()
+    assert rc == 1
+    assert "gauss-seidel 1.0e-03" in out
+    assert err.count("\n") == 1 and "h = 0.003 run 1: error" in err
+    assert len(list((tmp_path / "o").glob("*.mcap"))) == 1
