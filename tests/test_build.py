@@ -63,8 +63,9 @@ def test_every_variable_is_declared_once_and_both_versions_agree(fmus):
     for name in ("TwistingController", "Pendulum"):
         v2 = [(v.name, v.valueReference, v.causality, v.variability, v.start)
               for v in fmpy.read_model_description(str(fmus[name, 2])).modelVariables]
+        # FMI 3 has the independent variable `time` (value reference 0) too
         v3 = [(v.name, v.valueReference, v.causality, v.variability, v.start)
-              for v in fmpy.read_model_description(str(fmus[name, 3])).modelVariables]
+              for v in fmpy.read_model_description(str(fmus[name, 3])).modelVariables if v.name != "time"]
         assert v2 == v3
         assert len({n for n, *_ in v2}) == len(v2) and len({vr for _, vr, *_ in v2}) == len(v2)
 

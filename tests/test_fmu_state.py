@@ -28,7 +28,8 @@ class Fmu:
     def __init__(self, unpacked, name, fmi, me=False, params=None):
         d, md = unpacked[name, fmi]
         self.fmi, self.me = fmi, me
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        # value reference 0 is `time` in both versions (FMI 2 leaves it out of the XML)
+        self.vr = {"time": 0, **{v.name: v.valueReference for v in md.modelVariables}}
         self.types = {v.name: v.type for v in md.modelVariables}
         cls = {(2, False): FMU2Slave, (2, True): FMU2Model, (3, False): FMU3Slave, (3, True): FMU3Model}[fmi, me]
         kind = md.modelExchange if me else md.coSimulation

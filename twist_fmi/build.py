@@ -182,7 +182,10 @@ def _deps(m: Model, v: Variable, key) -> str | None:
 
 
 def model_description_fmi2(m: Model) -> str:
-    index = {v.c_id: k for k, v in enumerate(m.variables, start=1)}
+    # FMI 2 does not need the independent variable, and some importers (libcosim)
+    # insist on a start value that FMI 2 forbids it; value reference 0 stays `time`.
+    variables = [v for v in m.variables if v.causality != "independent"]
+    index = {v.c_id: k for k, v in enumerate(variables, start=1)}
     src = "\n".join(f'      <File name="{f}"/>' for f in ("fmu.c", "fmi2.c", "model.c"))
     out = ['<?xml version="1.0" encoding="UTF-8"?>',
            '<fmiModelDescription fmiVersion="2.0"',
@@ -204,7 +207,7 @@ def model_description_fmi2(m: Model) -> str:
             '  </LogCategories>',
             f'  <DefaultExperiment startTime="0" stopTime="{m.stop_time}" stepSize="{m.step_size}"/>',
             '  <ModelVariables>']
-    for k, v in enumerate(m.variables, start=1):
+    for k, v in enumerate(variables, start=1):
         attrs = f'name={quoteattr(v.name)} valueReference="{v.vr}" description={quoteattr(v.description)}'
         if v.causality != "local":
             attrs += f' causality="{v.causality}"'

@@ -17,6 +17,7 @@ Status model_initialize(Instance *inst) {
     REQUIRE(V(m) > 0.0, "m must be > 0, got %g", V(m));
     REQUIRE(V(l) > 0.0, "l must be > 0, got %g", V(l));
     REQUIRE(V(J) > 0.0, "J must be > 0, got %g", V(J));
+    REQUIRE(V(fv) >= 0.0, "fv must be >= 0, got %g", V(fv));
     REQUIRE(V(sample_period) >= 0.0, "sample_period must be >= 0, got %g", V(sample_period));
     REQUIRE(V(N) >= 0.0, "N must be >= 0 (eq. disturbound), got %g", V(N));
     if (V(tune) != 0.0) {
@@ -30,6 +31,9 @@ Status model_initialize(Instance *inst) {
                 V(delta));
         mu1 = twist_mu1_min(V(beta), V(delta), V(N), V(Ts)) * (1.0 + V(margin));
         mu2 = twist_mu2_min(mu1, V(R), V(beta), V(rho), V(N)) * (1.0 + V(margin));
+        REQUIRE(isfinite(mu1) && isfinite(mu2),
+                "the gains of eqs. C1-C2 overflow (mu1 = %g, mu2 = %g): Ts = %g is too small for delta = %g",
+                mu1, mu2, V(Ts), V(delta));
     } else {
         mu1 = V(mu1);
         mu2 = V(mu2);
