@@ -119,7 +119,7 @@ def _unquote(s: str) -> str:
 
 def describe(model_dir: Path, gen_dir: Path) -> Model:
     """Read a model's identity and variable table through the C preprocessor."""
-    cmd = [compiler(), "-E", "-P", f"-I{model_dir}", f"-I{gen_dir}", str(COMMON / "describe.c")]
+    cmd = [compiler(), "-E", "-P", f"-I{model_dir}", f"-I{gen_dir}", f"-I{COMMON}", str(COMMON / "describe.c")]
     try:
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     except (OSError, subprocess.CalledProcessError) as exc:
@@ -181,6 +181,18 @@ def _deps(m: Model, v: Variable, key) -> str | None:
     return " ".join(str(key(m.by_id(d))) for d in v.deps.split())
 
 
+def _units_categories_experiment(m: Model) -> list[str]:
+    """The elements between the interface types and the variables, the same in FMI 2 and 3."""
+    return (['  <UnitDefinitions>'] + [f'    <Unit name={quoteattr(u)}/>' for u in _units(m)] +
+            ['  </UnitDefinitions>', '  <LogCategories>',
+             '    <Category name="logStatusError" description="Errors: the parameter or call and the condition it broke"/>',
+             '    <Category name="logStatusWarning" description="Warnings"/>',
+             '    <Category name="logAll" description="Everything else (with debug logging on)"/>',
+             '  </LogCategories>',
+             f'  <DefaultExperiment startTime="0" stopTime="{m.stop_time}" stepSize="{m.step_size}"/>',
+             '  <ModelVariables>'])
+
+
 def model_description_fmi2(m: Model) -> str:
     # FMI 2 does not need the independent variable, and some importers (libcosim)
     # insist on a start value that FMI 2 forbids it; value reference 0 stays `time`.
@@ -199,14 +211,7 @@ def model_description_fmi2(m: Model) -> str:
     out += [f'  <CoSimulation modelIdentifier="{m.identifier}" canHandleVariableCommunicationStepSize="true"'
             ' canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true">',
             '    <SourceFiles>', src, '    </SourceFiles>', '  </CoSimulation>']
-    out += ['  <UnitDefinitions>'] + [f'    <Unit name={quoteattr(u)}/>' for u in _units(m)] + ['  </UnitDefinitions>']
-    out += ['  <LogCategories>',
-            '    <Category name="logStatusError" description="Errors: the parameter or call and the condition it broke"/>',
-            '    <Category name="logStatusWarning" description="Warnings"/>',
-            '    <Category name="logAll" description="Everything else (with debug logging on)"/>',
-            '  </LogCategories>',
-            f'  <DefaultExperiment startTime="0" stopTime="{m.stop_time}" stepSize="{m.step_size}"/>',
-            '  <ModelVariables>']
+    out += _units_categories_experiment(m)
     for k, v in enumerate(variables, start=1):
         attrs = f'name={quoteattr(v.name)} valueReference="{v.vr}" description={quoteattr(v.description)}'
         if v.causality != "local":
@@ -254,14 +259,7 @@ def model_description_fmi3(m: Model) -> str:
                 ' canSerializeFMUState="true"/>']
     out += [f'  <CoSimulation modelIdentifier="{m.identifier}" canHandleVariableCommunicationStepSize="true"'
             ' canGetAndSetFMUState="true" canSerializeFMUState="true" hasEventMode="false"/>']
-    out += ['  <UnitDefinitions>'] + [f'    <Unit name={quoteattr(u)}/>' for u in _units(m)] + ['  </UnitDefinitions>']
-    out += ['  <LogCategories>',
-            '    <Category name="logStatusError" description="Errors: the parameter or call and the condition it broke"/>',
-            '    <Category name="logStatusWarning" description="Warnings"/>',
-            '    <Category name="logAll" description="Everything else (with debug logging on)"/>',
-            '  </LogCategories>',
-            f'  <DefaultExperiment startTime="0" stopTime="{m.stop_time}" stepSize="{m.step_size}"/>',
-            '  <ModelVariables>']
+    out += _units_categories_experiment(m)
     for v in m.variables:
         tag = "Float64" if v.type == "Real" else "Boolean"
         attrs = f'name={quoteattr(v.name)} valueReference="{v.vr}" description={quoteattr(v.description)}'

@@ -3,6 +3,7 @@
 #define CONFIG_H
 
 #include "paper_defaults.h" /* the paper's example, generated from analysis/paper.py */
+#include "table1.h"
 
 #define MODEL_NAME "TwistingController"
 #define MODEL_IDENTIFIER TwistingController
@@ -39,11 +40,7 @@ typedef struct {
     X(Ts,     Real, parameter, fixed, PAPER_Ts, "s", "", "", "Prescribed convergence time Ts") \
     X(margin, Real, parameter, fixed, TUNING_DEFAULT_MARGIN, "1", "", "", "Relative margin above the strict bounds of eqs. C1-C2 when tune = true") \
     X(compensate, Boolean, parameter, fixed, 1, "", "", "", "Add the friction/gravity compensator of eq. tau; false: tau = u (any double integrator)") \
-    X(m,      Real, parameter, fixed, PAPER_m, "kg", "", "", "Pendulum mass m (Table 1)") \
-    X(l,      Real, parameter, fixed, PAPER_l, "m", "", "", "Distance l from the axis to the centre of mass (Table 1)") \
-    X(J,      Real, parameter, fixed, PAPER_J, "kg.m2", "", "", "Moment of inertia J about the centre of mass (Table 1)") \
-    X(g,      Real, parameter, fixed, PAPER_g, "m/s2", "", "", "Gravity acceleration g (Table 1)") \
-    X(fv,     Real, parameter, fixed, PAPER_fv, "N.m.s/rad", "", "", "Viscous friction coefficient fv (Table 1)") \
+    TABLE1_VARIABLES(X) \
     X(sample_period, Real, parameter, fixed, 0.0, "s", "", "", "Sampling period: 0 samples at every communication point; > 0 samples on its own clock and holds the outputs between samples") \
     X(mu1_used, Real, calculatedParameter, fixed, PAPER_mu1, "rad/s2", "", "", "Gain mu1 in use (given or tuned)") \
     X(mu2_used, Real, calculatedParameter, fixed, PAPER_mu2, "rad/s2", "", "", "Gain mu2 in use (given or tuned)") \

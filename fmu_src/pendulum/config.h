@@ -3,6 +3,7 @@
 #define CONFIG_H
 
 #include "paper_defaults.h" /* the paper's example, generated from analysis/paper.py */
+#include "table1.h"
 
 #define MODEL_NAME "Pendulum"
 #define MODEL_IDENTIFIER Pendulum
@@ -25,11 +26,7 @@ typedef struct {
     X(omega,  Real, output, continuous, 0.0, "rad/s2", "d_ext", "", "Disturbance in double-integrator units, b (d(t) + d_ext) (eq. varphipendulum)") \
     X(der_q,  Real, local,  continuous, 0.0, "rad/s",  "qd", "q", "Derivative of q") \
     X(der_qd, Real, local,  continuous, 0.0, "rad/s2", "q qd tau d_ext", "qd", "Derivative of dq/dt (eq. pend)") \
-    X(m,      Real, parameter, fixed, PAPER_m, "kg", "", "", "Pendulum mass m (Table 1)") \
-    X(l,      Real, parameter, fixed, PAPER_l, "m", "", "", "Distance l from the axis to the centre of mass (Table 1)") \
-    X(J,      Real, parameter, fixed, PAPER_J, "kg.m2", "", "", "Moment of inertia J about the centre of mass (Table 1)") \
-    X(g,      Real, parameter, fixed, PAPER_g, "m/s2", "", "", "Gravity acceleration g (Table 1)") \
-    X(fv,     Real, parameter, fixed, PAPER_fv, "N.m.s/rad", "", "", "Viscous friction coefficient fv (Table 1)") \
+    TABLE1_VARIABLES(X) \
     X(A,      Real, parameter, fixed, PAPER_A, "N.m", "", "", "Amplitude A of d(t) = A sin(w t) (eq. hit)") \
     X(w,      Real, parameter, fixed, PAPER_w, "rad/s", "", "", "Angular frequency w of d(t) = A sin(w t) (eq. hit)") \
     X(q0,     Real, parameter, fixed, PAPER_q0, "rad", "", "", "Initial angular position q(0)") \
