@@ -1,0 +1,314 @@
+"""Worst-case settling time of the perturbed twisting loop, in continuous time.
+
+Closed loop eqs. SISO + u2def with |w(t)| <= N (eq. disturbound), started on
+the boundary V = R of G_R (eqs. LyapTwisting, BG1def). Theorem 1 promises
+settling by T2 (eq. T2simplified) <= Ts; this module measures how
+conservative that is.
+
+Integration (exact)
+-------------------
+The disturbances considered are bang-bang, w = +-N, and switch only on the
+axes or on homogeneous curves |x1| = lam x2^2 inside a quadrant. Between
+events u + w is constant, so each arc is a parabola and the next event time
+(x2 = 0, x1 = 0 or the curve) is a root of a quadratic, solved in closed form.
+
+Zeno tail
+---------
+Twisting reaches 0 in finite time through infinitely many switches. We stop
+when V < v_stop and add a rigorous bound of the remaining time, valid for any
+|w| <= N when mu2 > mu1 + N (eq. C2): with c_a = mu2 + mu1 - N,
+c_b = mu2 - mu1 - N, c_c = mu2 - mu1 + N, a half-turn started on x1 = 0 with
+speed y takes at most k y, k = 1/c_a + 1/sqrt(c_a c_b), and the next crossing
+speed is at most q y, q = sqrt(c_c / c_a) < 1; so from speed y the rest takes
+at most k y / (1 - q). From a general state the time to the next x1 = 0 and
+the speed there are bounded the same way (:func:`remaining_time_bound`). The
+reported settling time is t_arcs + tail bound, so the true value lies in
+[settling_time - accuracy, settling_time].
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import optimize
+
+from analysis import paper
+from analysis.tuning import settling_time_bound
+
+#: Quadrant order of a policy: Q1 (x1>0, x2>0), Q2 (x1<0, x2>0), Q3, Q4 (x1>0, x2<0).
+QUADRANTS = ("Q1", "Q2", "Q3", "Q4")
+
+
+def _constants(mu1, mu2, N):
+    c_a, c_b, c_c = mu2 + mu1 - N, mu2 - mu1 - N, mu2 - mu1 + N
+    if not (mu1 > 0 and N >= 0 and c_b > 0):
+        raise ValueError(f"need mu1 > 0, N >= 0 and mu2 > mu1 + N (eq. C2), got mu1={mu1!r}, mu2={mu2!r}, N={N!r}")
+    return c_a, c_b, c_c
+
+
+def remaining_time_bound(x1: float, x2: float, mu1: float, mu2: float, N: float) -> float:
+    """Upper bound [s] on the time to reach 0 from (x1, x2), for any |w| <= N."""
+    c_a, c_b, c_c = _constants(mu1, mu2, N)
+    k, q = 1 / c_a + 1 / math.sqrt(c_a * c_b), math.sqrt(c_c / c_a)
+    if x1 * x2 > 0 or x1 == 0:           # moving away: decelerate to x2 = 0 first
+        X = abs(x1) + x2 * x2 / (2 * c_a)
+        t0 = abs(x2) / c_a + math.sqrt(2 * X / c_b)
+        y = math.sqrt(2 * c_c * X)
+    else:                                # returning to x1 = 0
+        t0 = math.sqrt(2 * abs(x1) / c_b)
+        y = math.sqrt(x2 * x2 + 2 * c_c * abs(x1))
+    return t0 + k * y / (1 - q)
+
+
+def _smallest_root(a, b, c, t_max):
+    """Smallest root of a t^2 + b t + c in (0, t_max), or inf."""
+    if a == 0:
+        roots = [-c / b] if b else []
+    else:
+        d = b * b - 4 * a * c
+        if d < 0:
+            return math.inf
+        sq = math.sqrt(d)
+        qq = -0.5 * (b + math.copysign(sq, b))
+        roots = [qq / a, c / qq] if qq else [0.0]
+    roots = [r for r in roots if 0 < r < t_max]
+    return min(roots) if roots else math.inf
+
+
+@dataclass(frozen=True)
+class Settling:
+    """One exact run: settling time [s], its accuracy [s], and switches counted."""
+
+    settling_time: float
+    accuracy: float
+    arcs: int
+
+
+def settle(x0, policy, mu1: float = paper.MU1, mu2: float = paper.MU2,
+           N: float = paper.TUNING.N, v_stop: float = 1e-10) -> Settling:
+    """Exact closed-loop run from x0 under a switching-curve disturbance policy.
+
+    Parameters
+    ----------
+    x0 : (float, float)
+        Initial state (x1, x2).
+    policy : sequence of 4 (lam, w_first, w_second)
+        Per quadrant (order :data:`QUADRANTS`): w = w_first until the state
+        crosses |x1| = lam x2^2, then w_second (|w| <= N). Along a trajectory
+        |x1|/x2^2 grows from 0 to inf in Q1, Q3 and falls in Q2, Q4.
+    mu1, mu2 : float
+        Gains (eq. u2def).
+    N : float
+        Disturbance bound (eq. disturbound).
+    v_stop : float
+        Stop when V (eq. LyapTwisting) < v_stop * V(x0); the tail is bounded.
+
+    Returns
+    -------
+    Settling
+    """
+    _constants(mu1, mu2, N)
+    for lam, wf, ws in policy:
+        if abs(wf) > N or abs(ws) > N or not lam >= 0:
+            raise ValueError(f"policy entries need lam >= 0 and |w| <= N={N!r}, got {(lam, wf, ws)!r}")
+    x1, x2 = float(x0[0]), float(x0[1])
+    stop = v_stop * (mu2 * abs(x1) + 0.5 * x2 * x2)
+    t, arcs = 0.0, 0
+    while mu2 * abs(x1) + 0.5 * x2 * x2 > stop:
+        s = math.copysign(1.0, x1 if x1 != 0 else x2)     # mirror into x1 >= 0
+        z1, z2 = s * x1, s * x2
+        out = z2 > 0 or z1 == 0
+        lam, wf, ws = policy[(0 if s > 0 else 2) if out else (3 if s > 0 else 1)]
+        first = (z1 < lam * z2 * z2) if out else (z1 > lam * z2 * z2)
+        for phase_first in ((True, False) if first else (False,)):
+            c = -(mu2 + mu1 if out else mu2 - mu1) + s * (wf if phase_first else ws)
+            if out:
+                t_end = -z2 / c
+            else:
+                t_end = 2 * z1 / (-z2 + math.sqrt(z2 * z2 - 2 * c * z1))
+            dt = _smallest_root(0.5 * c - lam * c * c, z2 - 2 * lam * z2 * c,
+                                z1 - lam * z2 * z2, t_end) if phase_first else math.inf
+            dt = min(dt, t_end)
+            z1, z2 = z1 + z2 * dt + 0.5 * c * dt * dt, z2 + c * dt
+            t += dt
+            arcs += 1
+            if dt == t_end:
+                z1, z2 = (z1, 0.0) if out else (0.0, z2)
+                break
+        x1, x2 = s * z1, s * z2
+    tail = remaining_time_bound(x1, x2, mu1, mu2, N) if (x1 or x2) else 0.0
+    return Settling(float(t + tail), float(tail), arcs)
+
+
+def simple_candidates(N: float) -> dict[str, tuple]:
+    """The bang-bang feedback and constant disturbances, as policies."""
+    def const(q1, q2, q3, q4):
+        return tuple((0.0, w, w) for w in (q1, q2, q3, q4))
+    return {
+        "+N": const(N, N, N, N), "-N": const(-N, -N, -N, -N),
+        "N sign(x2)": const(N, N, -N, -N), "-N sign(x2)": const(-N, -N, N, N),
+        "N sign(x1)": const(N, -N, -N, N), "-N sign(x1)": const(-N, N, N, -N),
+        "-N sign(x1 x2)": const(-N, N, -N, N), "N sign(x1 x2)": const(N, -N, N, -N),
+    }
+
+
+def symmetric_policy(lam_out, a, b, lam_ret, c, d):
+    """Odd-symmetric switching-curve policy: Q1 = (lam_out, a, b), Q4 = (lam_ret, c, d), Q3/Q2 negated."""
+    return ((lam_out, a, b), (lam_ret, -c, -d), (lam_out, -a, -b), (lam_ret, c, d))
+
+
+def boundary_state(p: float, R: float, mu2: float) -> tuple[float, float]:
+    """The point of V = R (eq. BG1def) with x1 >= 0 and x2 = p sqrt(2R), p in [-1, 1]."""
+    p = min(1.0, max(-1.0, p))
+    x2 = p * math.sqrt(2 * R)
+    return max(0.0, (R - 0.5 * x2 * x2) / mu2), x2
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """Result of :func:`search`.
+
+    Attributes
+    ----------
+    mu1, mu2, R, N, delta, Ts : float
+        Gains (eq. u2def), domain size (eq. G1def), disturbance bound, delta (eq. Rbeta), Ts [s].
+    settling_time : float
+        Worst settling time found [s] (true value within ``accuracy`` below it).
+    accuracy : float
+        Tail bound of that run [s].
+    x0 : tuple of float
+        Its initial state on V = R.
+    disturbance : str
+        A description of its disturbance policy.
+    policy : tuple
+        The policy itself (see :func:`settle`).
+    best_simple : float
+        Worst settling time [s] over the simple candidates alone.
+    best_simple_name : str
+        Which candidate gave it.
+    upper_bound : float
+        max over V = R of :func:`remaining_time_bound`, valid for any |w| <= N [s].
+    T2 : float
+        The bound of eq. T2simplified [s].
+    evaluations : int
+        Exact runs made.
+    """
+
+    mu1: float
+    mu2: float
+    R: float
+    N: float
+    delta: float
+    Ts: float
+    settling_time: float
+    accuracy: float
+    x0: tuple
+    disturbance: str
+    policy: tuple
+    best_simple: float
+    best_simple_name: str
+    upper_bound: float
+    T2: float
+    evaluations: int
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["x0"], d["policy"] = list(self.x0), [list(q) for q in self.policy]
+        return d
+
+    def plot(self, ax=None, v_stop: float = 1e-6):
+        """The worst trajectory in the phase plane, with the boundary V = R."""
+        if ax is None:
+            import matplotlib.pyplot as plt
+            ax = plt.figure().gca()
+        xs = _trajectory(self.x0, self.policy, self.mu1, self.mu2, self.N, v_stop)
+        ax.plot(xs[:, 0], xs[:, 1], label=f"worst found, {self.settling_time:.4g} s")
+        x2 = np.linspace(-1, 1, 201) * math.sqrt(2 * self.R)
+        x1 = (self.R - x2 * x2 / 2) / self.mu2
+        ax.plot(np.r_[x1, -x1], np.r_[x2, x2[::-1]], "k:", label="V = R")
+        ax.set_xlabel("x1")
+        ax.set_ylabel("x2")
+        ax.legend()
+        return ax
+
+
+def _trajectory(x0, policy, mu1, mu2, N, v_stop, dt=1e-4):
+    """Dense samples of the same dynamics, for plotting only (explicit small steps)."""
+    x, out = np.array(x0, float), [np.array(x0, float)]
+    stop = v_stop * (mu2 * abs(x[0]) + 0.5 * x[1] ** 2)
+    while mu2 * abs(x[0]) + 0.5 * x[1] ** 2 > stop and len(out) < 200000:
+        q = (0 if x[1] > 0 else 3) if x[0] > 0 else (1 if x[1] > 0 else 2)
+        lam, wf, ws = policy[q]
+        first = (abs(x[0]) < lam * x[1] ** 2) == (q in (0, 2))
+        u = -mu2 * np.sign(x[0]) - mu1 * np.sign(x[1]) + (wf if first else ws)
+        x = x + dt * np.array([x[1] + 0.5 * dt * u, u])
+        out.append(x)
+    return np.array(out)
+
+
+def search(mu1: float = paper.MU1, mu2: float = paper.MU2, R: float = paper.TUNING.R,
+           N: float = paper.TUNING.N, delta: float = paper.TUNING.delta, Ts: float = paper.TUNING.Ts,
+           n_x0: int = 17, restarts: int = 4, v_stop: float = 1e-10) -> WorstCase:
+    """Search initial states on V = R and disturbances |w| <= N for the slowest settling.
+
+    1. The simple candidates (:func:`simple_candidates`) from ``n_x0`` points on V = R.
+    2. For each of the 16 sign choices of an odd-symmetric switching-curve
+       policy (:func:`symmetric_policy`), Nelder-Mead over (p, log10 lam_out,
+       log10 lam_ret), started at the best simple start point and a coarse lam grid;
+       the ``restarts`` best combinations are refined further.
+
+    Returns
+    -------
+    WorstCase
+    """
+    for name, v in (("R", R), ("delta", delta), ("Ts", Ts)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+    _constants(mu1, mu2, N)
+    count = [0]
+
+    def run(p, policy):
+        count[0] += 1
+        return settle(boundary_state(p, R, mu2), policy, mu1, mu2, N, v_stop)
+
+    best = (-1.0, None)
+    ps = np.linspace(-1, 1, n_x0)
+    for name, pol in simple_candidates(N).items():
+        for p in ps:
+            r = run(p, pol)
+            if r.settling_time > best[0]:
+                best = (r.settling_time, (p, pol, name, r.accuracy))
+    best_simple, (p0, _, simple_name, _) = best[0], best[1]
+    lam0 = 1.0 / mu2                      # |x1| ~ x2^2/(2 mu) on the twisting arcs
+    found = []
+    for signs in itertools.product((N, -N), repeat=4):
+        def neg_time(z, signs=signs):
+            pol = symmetric_policy(lam0 * 10 ** z[1], signs[0], signs[1], lam0 * 10 ** z[2], signs[2], signs[3])
+            return -run(math.tanh(z[0]), pol).settling_time
+        z0 = max(([math.atanh(max(-0.999, min(0.999, p0))), lo, lr] for lo in (-1, 0, 1) for lr in (-1, 0, 1)),
+                 key=lambda z: -neg_time(z))
+        r = optimize.minimize(neg_time, z0, method="Nelder-Mead", options={"maxfev": 150, "xatol": 1e-3})
+        found.append((-r.fun, r.x, signs))
+    found.sort(key=lambda f: -f[0])
+    for i, (_, z, signs) in enumerate(found[:restarts]):
+        def neg_time(z, signs=signs):
+            pol = symmetric_policy(lam0 * 10 ** z[1], signs[0], signs[1], lam0 * 10 ** z[2], signs[2], signs[3])
+            return -run(math.tanh(z[0]), pol).settling_time
+        r = optimize.minimize(neg_time, z, method="Nelder-Mead", options={"maxfev": 600, "xatol": 1e-5, "fatol": 1e-9})
+        found[i] = (-r.fun, r.x, signs)
+    t_best, z, signs = max(found, key=lambda f: f[0])
+    if t_best > best_simple:
+        lo, lr = float(lam0 * 10 ** z[1]), float(lam0 * 10 ** z[2])
+        policy = symmetric_policy(lo, signs[0], signs[1], lr, signs[2], signs[3])
+        p = math.tanh(float(z[0]))
+        desc = (f"odd-symmetric switching curves: Q1 w={signs[0]:+g} then {signs[1]:+g} at |x1|={lo:.4g} x2^2; "
+                f"Q4 w={signs[2]:+g} then {signs[3]:+g} at |x1|={lr:.4g} x2^2 (Q3, Q2 negated)")
+    else:
+        p, policy, desc, _ = best[1]
+    r = run(p, policy)
+    upper = max(remaining_time_bound(*boundary_state(q, R, mu2), mu1, mu2, N) for q in np.linspace(-1, 1, 401))
+    return WorstCase(mu1, mu2, R, N, delta, Ts, r.settling_time, r.accuracy, boundary_state(p, R, mu2),
+                     desc, policy, best_simple, simple_name, upper,
+                     settling_time_bound(mu1, mu2, N, delta), count[0])

@@ -1,0 +1,97 @@
+"""Worst-case settling time search (analysis/worst_case.py)."""
+import math
+
+import matplotlib
+import numpy as np
+import pytest
+
+from analysis import paper
+from analysis import worst_case as wc
+from analysis.tuning import settling_time_bound
+
+matplotlib.use("Agg")
+MU1, MU2, N, R = paper.MU1, paper.MU2, paper.TUNING.N, paper.TUNING.R
+
+
+@pytest.fixture(scope="module")
+def result():
+    return wc.search()
+
+
+def test_constant_per_quadrant_matches_geometric_series():
+    # From (0, y) under w = N sign(x2): half-turn time y (1/c1 + 1/sqrt(c1 c4)), ratio sqrt(c4/c1).
+    y = 1.7
+    c1, c4 = MU2 + MU1 - N, MU2 - MU1 + N
+    closed = y * (1 / c1 + 1 / math.sqrt(c1 * c4)) / (1 - math.sqrt(c4 / c1))
+    r = wc.settle((0.0, y), wc.simple_candidates(N)["N sign(x2)"], MU1, MU2, N)
+    assert r.settling_time - r.accuracy <= closed + 1e-12 <= r.settling_time + 1e-12
+    assert r.accuracy < 1e-4
+
+
+def _fine(x0, policy, dt=2e-6, v_frac=1e-6):
+    """Independent small-step integration (u + w held per step) until V < v_frac V(x0).
+
+    Not further: once |x2| ~ dt (mu1 + mu2) the discretised loop chatters instead of settling.
+    """
+    x1, x2 = x0
+    stop, t = v_frac * (MU2 * abs(x1) + 0.5 * x2 * x2), 0.0
+    while MU2 * abs(x1) + 0.5 * x2 * x2 > stop:
+        q = (0 if x2 > 0 else 3) if x1 > 0 else (1 if x2 > 0 else 2)
+        lam, wf, ws = policy[q]
+        first = (abs(x1) < lam * x2 * x2) if q in (0, 2) else (abs(x1) > lam * x2 * x2)
+        a = -MU2 * math.copysign(1, x1) - MU1 * math.copysign(1, x2) + (wf if first else ws)
+        x1, x2, t = x1 + dt * x2 + 0.5 * a * dt * dt, x2 + a * dt, t + dt
+    return t, (x1, x2)
+
+
+def test_exact_runs_agree_with_small_step_integration():
+    pol = wc.symmetric_policy(0.1, N, -N, 1.0, N, -N)
+    x0 = wc.boundary_state(0.3, R, MU2)
+    exact = wc.settle(x0, pol, MU1, MU2, N)
+    total = []
+    for dt in (4e-6, 2e-6):
+        t, x_end = _fine(x0, pol, dt)
+        total.append(t + wc.settle(x_end, pol, MU1, MU2, N).settling_time)   # the rest: ~0.1%
+    # the small-step error is O(dt) (a switch is late by < dt): extrapolate to dt = 0
+    assert abs(total[1] - exact.settling_time) < abs(total[0] - exact.settling_time)
+    assert 2 * total[1] - total[0] == pytest.approx(exact.settling_time, rel=5e-4)
+
+
+def test_tail_bound_is_an_upper_bound():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x0 = wc.boundary_state(rng.uniform(-1, 1), R, MU2)
+        pol = wc.symmetric_policy(rng.uniform(0, 0.3), *rng.choice([N, -N], 2),
+                                  rng.uniform(0, 3), *rng.choice([N, -N], 2))
+        fine = wc.settle(x0, pol, MU1, MU2, N, v_stop=1e-12)
+        coarse = wc.settle(x0, pol, MU1, MU2, N, v_stop=1e-2)
+        assert coarse.settling_time >= fine.settling_time - fine.accuracy
+        assert wc.remaining_time_bound(*x0, MU1, MU2, N) >= fine.settling_time - fine.accuracy
+
+
+def test_search_beats_or_matches_best_simple_candidate(result):
+    simple = max(wc.settle(wc.boundary_state(p, R, MU2), pol, MU1, MU2, N).settling_time
+                 for pol in wc.simple_candidates(N).values() for p in np.linspace(-1, 1, 17))
+    assert result.best_simple == pytest.approx(simple)
+    assert result.settling_time >= simple
+    again = wc.settle(result.x0, result.policy, MU1, MU2, N)
+    assert again.settling_time == pytest.approx(result.settling_time, rel=1e-12)
+    V0 = MU2 * abs(result.x0[0]) + 0.5 * result.x0[1] ** 2
+    assert V0 == pytest.approx(R)
+    assert all(abs(w) <= N for q in result.policy for w in q[1:])
+
+
+def test_worst_case_within_theorem(result):
+    assert result.settling_time <= result.upper_bound <= result.T2 <= result.Ts
+    assert result.T2 == settling_time_bound(MU1, MU2, N, paper.TUNING.delta)
+    ax = result.plot(v_stop=1e-3)
+    matplotlib.pyplot.close(ax.figure)
+
+
+def test_bad_input_named():
+    with pytest.raises(ValueError, match="mu2 > mu1 \\+ N"):
+        wc.settle((0, 1), wc.simple_candidates(N)["+N"], MU1, MU1, N)
+    with pytest.raises(ValueError, match="\\|w\\| <= N"):
+        wc.settle((0, 1), wc.simple_candidates(2 * N)["+N"], MU1, MU2, N)
+    with pytest.raises(ValueError, match="R must be"):
+        wc.search(R=-1)
