@@ -150,6 +150,77 @@ def _sweep_run(a):
     return 1 if failed else 0
 
 
+# --- analyze / worst-case -------------------------------------------------------
+def _analyze_args(p):
+    from analysis import paper
+    p.add_argument("--h", type=float, default=None, help="ZOH sampling period [s]")
+    p.add_argument("--delay", type=float, default=0.0, help="pure delay [s] (default 0)")
+    p.add_argument("--actuator-T", type=float, default=0.0, help="actuator time constant [s] (default 0: none)")
+    p.add_argument("--actuator-order", type=int, default=1, help="order k of the actuator lag (default 1)")
+    p.add_argument("--mu1", type=float, default=paper.MU1, help="gain mu1 (default %(default)s)")
+    p.add_argument("--mu2", type=float, default=paper.MU2, help="gain mu2 (default %(default)s)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _analyze_run(a):
+    from analysis import describing_function, sampled
+    df = describing_function.predict(a.mu1, a.mu2, h=a.h, delay=a.delay,
+                                     actuator_T=a.actuator_T, actuator_order=a.actuator_order)
+    only_h = a.h is not None and not a.delay and not a.actuator_T
+    only_delay = a.h is None and a.delay and not a.actuator_T
+    exact = sampled.analyze(a.mu1, a.mu2, a.h) if only_h else None
+    delay = sampled.delay_orbit(a.mu1, a.mu2, a.delay) if only_delay else None
+    if a.json:
+        from dataclasses import asdict
+        print(json.dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
+                          "delay_orbit": delay and asdict(delay)}, indent=2))
+        return 0
+    print(f"describing function (mu1 = {df.mu1:g}, mu2 = {df.mu2:g}, h = {df.h}, delay = {df.delay:g} s, "
+          f"actuator T = {df.actuator_T:g} s order {df.actuator_order}):")
+    print(f"  a1 = {df.a1:.4g}, a2 = {df.a2:.4g}, omega = {df.omega:.5g} rad/s, period = {df.period:.4g} s")
+    if exact:
+        o = exact.df_orbit
+        print(f"exact sampled loop: {exact.summary}")
+        print(f"  orbit nearest the DF: period {o.samples}h, peak |x1| = {o.peak_x1:.4g}, "
+              f"peak |x2| = {o.peak_x2:.4g}, first harmonic a1 = {o.a1:.4g} ({o.stability})")
+    elif delay:
+        print(f"exact delay orbit: peak |x1| = {delay.peak_x1:.4g}, peak |x2| = {delay.peak_x2:.4g}, "
+              f"a1 = {delay.a1:.4g}, omega = {delay.omega:.5g} rad/s, period = {delay.period:.4g} s")
+    else:
+        print("exact analysis: only for a ZOH alone (--h) or a delay alone (--delay)")
+    return 0
+
+
+def _worst_case_args(p):
+    from analysis import paper
+    d = paper.TUNING
+    p.add_argument("--mu1", type=float, default=paper.MU1, help="gain mu1 (default %(default)s)")
+    p.add_argument("--mu2", type=float, default=paper.MU2, help="gain mu2 (default %(default)s)")
+    p.add_argument("--R", type=float, default=d.R, help="size of G_R; starts on V = R (default %(default)s)")
+    p.add_argument("--N", type=float, default=d.N, help="disturbance bound (default %(default)s)")
+    p.add_argument("--delta", type=float, default=d.delta, help="delta of T2 (default %(default)s)")
+    p.add_argument("--Ts", type=float, default=d.Ts, help="prescribed convergence time [s] (default %(default)s)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _worst_case_run(a):
+    from analysis import worst_case
+    r = worst_case.search(a.mu1, a.mu2, a.R, a.N, a.delta, a.Ts)
+    if a.json:
+        print(json.dumps(r.as_dict(), indent=2))
+        return 0
+    print(f"worst-case settling from V = R = {r.R:g} with |w| <= N = {r.N:g} (mu1 = {r.mu1:g}, mu2 = {r.mu2:g}), "
+          f"{r.evaluations} exact runs:")
+    print(f"  worst found: {r.settling_time:.6g} s (exact to {r.accuracy:.1g} s) from x0 = "
+          f"({r.x0[0]:.6g}, {r.x0[1]:.6g})")
+    print(f"  disturbance: {r.disturbance}")
+    print(f"  best simple candidate: {r.best_simple:.6g} s ({r.best_simple_name})")
+    print(f"  analytic bound for any |w| <= N: {r.upper_bound:.6g} s")
+    print(f"  T2 = {r.T2:.6g} s (eq. T2simplified), Ts = {r.Ts:g} s: worst found is "
+          f"{r.settling_time / r.T2:.1%} of T2, {r.settling_time / r.Ts:.1%} of Ts")
+    return 0
+
+
 #: (name, help, add_arguments, run). Add new sub-commands here.
 COMMANDS = [
     ("tune", "Theorem 1: gains mu1, mu2 and settling-time bound T2", _tune_args, _tune_run),
@@ -158,6 +229,10 @@ COMMANDS = [
      _sweep_args, _sweep_run),
     ("cosim", "co-simulate an experiment file (MCAP logs, figures, summary)", _cosim_args, _cosim_run),
     ("inspect", "print the topics, counts, time range and metadata of an MCAP log", _inspect_args, _inspect_run),
+    ("analyze", "chattering under sampling: describing function and exact sampled-loop orbits",
+     _analyze_args, _analyze_run),
+    ("worst-case", "worst-case settling time from V = R under |w| <= N, against T2 and Ts",
+     _worst_case_args, _worst_case_run),
 ]
 
 
