@@ -88,8 +88,12 @@ def _law(x1, x2, mu1, mu2):
     return -mu2 * np.sign(x1) - mu1 * np.sign(x2)
 
 
-def simulate(x0, mu1: float, mu2: float, h: float, steps: int):
+def simulate(x0, mu1: float, mu2: float, h: float, steps: int, delay_steps: int = 0):
     """Exact sampled loop from x0 (shape (2,) or (S, 2)) for ``steps`` samples.
+
+    With ``delay_steps = d`` the input held over [kh, (k+1)h) is the law at
+    x((k-d)h) (at x(0) while k < d): d = 1 is the extra step of a Jacobi
+    co-simulation master.
 
     Returns
     -------
@@ -98,15 +102,57 @@ def simulate(x0, mu1: float, mu2: float, h: float, steps: int):
     u : ndarray, shape (steps, ...)
         The held inputs u_k (eq. u2def).
     """
+    if int(delay_steps) != delay_steps or delay_steps < 0:
+        raise ValueError(f"delay_steps must be an integer >= 0, got {delay_steps!r}")
     x = np.array(x0, dtype=float)
     xs = np.empty((steps + 1,) + x.shape)
     us = np.empty((steps,) + x.shape[:-1])
     xs[0] = x
+    u0 = _law(x[..., 0], x[..., 1], mu1, mu2)
     for k in range(steps):
-        u = _law(x[..., 0], x[..., 1], mu1, mu2)
+        u = _law(xs[k - delay_steps, ..., 0], xs[k - delay_steps, ..., 1], mu1, mu2) if k >= delay_steps else u0
         x = np.stack([x[..., 0] + h * x[..., 1] + 0.5 * h * h * u, x[..., 1] + h * u], axis=-1)
         xs[k + 1], us[k] = x, u
     return xs, us
+
+
+@dataclass(frozen=True)
+class SteadyBand:
+    """Where the exact sampled loop settles from many initial states.
+
+    Attributes
+    ----------
+    h : float
+        Sampling period [s].
+    delay_steps : int
+        Extra delay in samples (0: Gauss-Seidel, 1: Jacobi).
+    x1_range, x2_range : tuple of float
+        (min, max) over the starts of the steady max |x1| [rad] and |x2|
+        [rad/s] at the samples (the last ``window`` samples of each run).
+    """
+
+    h: float
+    delay_steps: int
+    x1_range: tuple
+    x2_range: tuple
+
+
+def steady_band(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3, delay_steps: int = 0,
+                starts: int = 32, seed: int = 0, steps: int = 20000, window: int = 2000) -> SteadyBand:
+    """The band the sampled loop (eq. SISO with w = 0, eq. u2def held) settles in.
+
+    The starts are uniform in a box 100 times the ZOH describing-function
+    amplitudes (in x1 and x2); each runs ``steps`` samples. Measured at the
+    samples, as a co-simulation master sees x.
+    """
+    mu1, mu2, h = _check(mu1, mu2, h)
+    omega, a1 = dfm.zoh_closed_form(mu1, mu2, h)
+    rng = np.random.default_rng(seed)
+    x, _ = simulate(rng.uniform(-1, 1, (starts, 2)) * (100 * np.array([a1, a1 * omega])), mu1, mu2, h, steps,
+                    delay_steps)
+    tail = np.abs(x[-window:])
+    b1, b2 = tail[..., 0].max(axis=0), tail[..., 1].max(axis=0)
+    return SteadyBand(h, int(delay_steps), (float(b1.min()), float(b1.max())), (float(b2.min()), float(b2.max())))
 
 
 def _continuous(x, u, h, per_step=64):
@@ -353,9 +399,7 @@ def analyze(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3,
             starts: int = 32, seed: int = 0) -> SampledAnalysis:
     """Orbits, DF prediction and steady states from random starts for the sampled loop.
 
-    The random starts have |x1| up to 100 times the largest orbit's peak and
-    x2 to match; each is run 20000 samples and its peak |x1| over the last
-    2000 samples is its steady band.
+    The steady band from random starts is :func:`steady_band`'s.
     """
     mu1, mu2, h = _check(mu1, mu2, h)
     orbits = symmetric_orbits(mu1, mu2, h)
@@ -366,10 +410,7 @@ def analyze(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3,
     p2 = [o.peak_x2 for o in orbits]
     per = [o.period for o in orbits]
     df_orbit = min(orbits, key=lambda o: abs(o.period - df.period))
-    rng = np.random.default_rng(seed)
-    scale = 100 * np.array([max(p1), max(p2)])
-    x, _ = simulate(rng.uniform(-1, 1, (starts, 2)) * scale, mu1, mu2, h, 20000)
-    steady = np.abs(x[-2000:, :, 0]).max(axis=0)
+    steady = np.array(steady_band(mu1, mu2, h, 0, starts, seed).x1_range)
     attracting = any(o.stability == "attracting" for o in orbits)
     verdict = ("some orbit attracts" if attracting else
                "no orbit attracts: the steady state depends on the initial state")

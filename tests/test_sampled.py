@@ -106,3 +106,24 @@ def test_delay_orbit_matches_fine_simulation():
 def test_bad_h_named():
     with pytest.raises(ValueError, match="h must be"):
         sm.symmetric_orbits(MU1, MU2, 0.0)
+
+
+def test_steady_band_scales_exactly_with_h_and_grows_with_a_step_of_delay():
+    from analysis.sampled import steady_band
+    a = steady_band(h=1e-3, starts=8, steps=6000, window=1000)
+    b = steady_band(h=4e-3, starts=8, steps=6000, window=1000)
+    # homogeneity: (x1, x2) scale as (h^2, h) when the starts scale the same way
+    assert b.x1_range == pytest.approx(tuple(16 * v for v in a.x1_range), rel=1e-9)
+    assert b.x2_range == pytest.approx(tuple(4 * v for v in a.x2_range), rel=1e-9)
+    j = steady_band(h=1e-3, delay_steps=1, starts=8, steps=6000, window=1000)
+    assert j.x1_range[0] > 3 * a.x1_range[1]  # a Jacobi step of delay chatters several times more
+
+
+def test_delayed_simulation_holds_the_law_of_the_sample_before():
+    from analysis.sampled import _law, simulate
+    x, u = simulate([1e-4, -0.05], 6.63, 33.24, 1e-3, 50, delay_steps=1)
+    assert u[0] == _law(*x[0], 6.63, 33.24)
+    for k in range(1, 50):
+        assert u[k] == _law(*x[k - 1], 6.63, 33.24)
+    with pytest.raises(ValueError, match="delay_steps"):
+        simulate([0, 0], 1, 2, 1e-3, 5, delay_steps=-1)

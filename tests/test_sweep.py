@@ -44,14 +44,17 @@ def test_jacobi_chatters_several_times_more_than_gauss_seidel(result):
             assert r["band_x1"] > 3 * by["gauss-seidel", h, i]["band_x1"]
 
 
-def test_gauss_seidel_band_lies_in_the_exact_sampled_loop_range(result):
+def test_measured_band_lies_in_the_exact_sampled_loop_range(result):
+    """The co-simulated pendulum chatters where the exact sampled double integrator says, in both orderings."""
     res, _ = result
     for r in res.rows:
-        if r["ordering"] == "gauss-seidel" and r["status"] == "completed":
-            lo, hi = r["exact_x1_range"]
-            assert 0.9 * lo <= r["band_x1"] <= 1.1 * hi, r
-            # the describing function under-predicts the peak by a factor of about 2-3
-            assert 1.5 < r["ratio_x1"] < 3.5
+        if r["status"] == "completed":
+            for k in ("x1", "x2"):
+                lo, hi = r[f"exact_{k}_range"]
+                assert 0.9 * lo <= r[f"band_{k}"] <= 1.1 * hi, (k, r)
+            if r["ordering"] == "gauss-seidel":
+                # the describing function under-predicts the peak by a factor of about 2-3
+                assert 1.5 < r["ratio_x1"] < 3.5
 
 
 def test_fits_and_guarantee(result):

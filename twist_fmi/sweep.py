@@ -17,11 +17,12 @@ steady bands, max V, G_R) together with the predictions for that (ordering, h):
 * the describing function of :mod:`analysis.describing_function`: the ZOH
   double integrator of period h for Gauss-Seidel, and the same behind a pure
   delay of one step h for Jacobi (the step its ordering adds);
-* for Gauss-Seidel, the exact sampled loop of :mod:`analysis.sampled` (the
-  ZOH double integrator without disturbance): the range of steady peak |x1|
-  it settles to from many initial states. It is computed once at
-  h_ref = 1e-3 s and scaled by (h/h_ref)^2 and h/h_ref, which is exact: in
-  units (h^2, h, h) for (x1, x2, t) that loop does not depend on h;
+* the exact sampled loop of :func:`analysis.sampled.steady_band` (the ZOH
+  double integrator without disturbance, plus one sample of delay for
+  Jacobi): the range of the steady max |x1| and |x2| it settles to from many
+  initial states. It is computed once per ordering at h_ref = 1e-3 s and
+  scaled by (h/h_ref)^2 and h/h_ref, which is exact: in units (h^2, h, h) for
+  (x1, x2, t) that loop does not depend on h;
 * the band of x1 and x2 against h fitted per ordering in log-log
   (:func:`analysis.chattering.homogeneity_fit`; Levant's homogeneity: slopes 2 and 1).
 
@@ -120,12 +121,12 @@ H_REF = 1e-3
 
 
 @lru_cache(maxsize=16)
-def _sampled_x1_range(mu1: float, mu2: float) -> tuple:
-    return sampled.analyze(mu1, mu2, h=H_REF).steady_peak_x1_range
+def _steady_band(mu1: float, mu2: float, delay_steps: int) -> sampled.SteadyBand:
+    return sampled.steady_band(mu1, mu2, h=H_REF, delay_steps=delay_steps)
 
 
 def predictions(mu1: float, mu2: float, h: float, ordering: str) -> dict:
-    """Predicted chattering for one (h, ordering): the DF and, for Gauss-Seidel, the exact sampled loop."""
+    """Predicted chattering for one (h, ordering): the DF and the exact sampled loop."""
     out: dict = {}
     delay = h if ordering == "jacobi" else 0.0
     try:
@@ -133,10 +134,10 @@ def predictions(mu1: float, mu2: float, h: float, ordering: str) -> dict:
         out.update({"df_a1": p.a1, "df_a2": p.a2, "df_period": p.period})
     except ValueError as exc:
         out["df_error"] = str(exc)
-    if ordering == "gauss-seidel":
-        x1r = _sampled_x1_range(mu1, mu2)
-        s = (h / H_REF) ** 2
-        out["exact_x1_range"] = [x1r[0] * s, x1r[1] * s]
+    band = _steady_band(mu1, mu2, 1 if ordering == "jacobi" else 0)
+    s = h / H_REF
+    out["exact_x1_range"] = [band.x1_range[0] * s * s, band.x1_range[1] * s * s]
+    out["exact_x2_range"] = [band.x2_range[0] * s, band.x2_range[1] * s]
     return out
 
 
@@ -148,8 +149,10 @@ class SweepResult:
     ----------
     rows : list of dict
         One per run: the :func:`twist_fmi.report.summarize` entry plus the
-        predictions ``df_a1`` [rad], ``df_a2`` [rad/s], ``df_period`` [s] and
-        the ratios ``band_x1 / df_a1``, ``band_x2 / df_a2``.
+        predictions ``df_a1`` [rad], ``df_a2`` [rad/s], ``df_period`` [s],
+        ``exact_x1_range`` [rad] and ``exact_x2_range`` [rad/s], the ratios
+        ``ratio_x1 = band_x1 / df_a1``, ``ratio_x2 = band_x2 / df_a2``, and
+        ``V_band_over_R``.
     fits : dict
         ordering -> {"x1": PowerFit as dict, "x2": ...} over the completed runs
         (absent when fewer than two distinct h completed).
@@ -204,8 +207,9 @@ class SweepResult:
                 pr = sorted({(r["h"], r[df]) for r in rows if r.get(df) is not None})
                 if pr:
                     ax.loglog(*zip(*pr), "-", color=color, alpha=0.7, label=f"{o}: describing function")
-                ex = sorted((r["h"], *r["exact_x1_range"]) for r in rows if r.get("exact_x1_range"))
-                if key == "band_x1" and ex:
+                rk = "exact_x1_range" if key == "band_x1" else "exact_x2_range"
+                ex = sorted((r["h"], *r[rk]) for r in rows if r.get(rk))
+                if ex:
                     hh, lo, hi = zip(*ex)
                     ax.fill_between(hh, lo, hi, color=color, alpha=0.15, label=f"{o}: exact sampled loop")
         for ax, name, unit in ((axes[0], "x_1", "rad"), (axes[1], "x_2", "rad/s")):
