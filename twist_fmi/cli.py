@@ -170,10 +170,14 @@ def _analyze_run(a):
     only_delay = a.h is None and a.delay and not a.actuator_T
     exact = sampled.analyze(a.mu1, a.mu2, a.h) if only_h else None
     delay = sampled.delay_orbit(a.mu1, a.mu2, a.delay) if only_delay else None
+    # a ZOH behind a whole number of samples of delay (e.g. a Jacobi master: one)
+    steps = a.delay / a.h if a.h and a.delay and not a.actuator_T else None
+    steps = round(steps) if steps is not None and abs(steps - round(steps)) < 1e-9 else None
+    band = sampled.steady_band(a.mu1, a.mu2, a.h, delay_steps=steps or 0) if (only_h or steps) else None
     if a.json:
         from dataclasses import asdict
         print(json.dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
-                          "delay_orbit": delay and asdict(delay)}, indent=2))
+                          "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band)}, indent=2))
         return 0
     print(f"describing function (mu1 = {df.mu1:g}, mu2 = {df.mu2:g}, h = {df.h}, delay = {df.delay:g} s, "
           f"actuator T = {df.actuator_T:g} s order {df.actuator_order}):")
@@ -186,8 +190,13 @@ def _analyze_run(a):
     elif delay:
         print(f"exact delay orbit: peak |x1| = {delay.peak_x1:.4g}, peak |x2| = {delay.peak_x2:.4g}, "
               f"a1 = {delay.a1:.4g}, omega = {delay.omega:.5g} rad/s, period = {delay.period:.4g} s")
-    else:
-        print("exact analysis: only for a ZOH alone (--h) or a delay alone (--delay)")
+    elif not band:
+        print("exact analysis: only for a ZOH alone (--h), a ZOH behind whole samples of delay (--h, --delay k*h), "
+              "or a delay alone (--delay)")
+    if band:
+        print(f"exact sampled loop with {band.delay_steps} sample(s) of delay, steady band from random starts: "
+              f"max |x1| {band.x1_range[0]:.3g}..{band.x1_range[1]:.3g} rad, "
+              f"max |x2| {band.x2_range[0]:.3g}..{band.x2_range[1]:.3g} rad/s")
     return 0
 
 
