@@ -168,6 +168,18 @@ class SweepResult:
     def as_dict(self) -> dict:
         return {"rows": self.rows, "fits": self.fits, "guarantee": self.guarantee}
 
+    def ordering_ratios(self) -> dict:
+        """{"x1": [...], "x2": [...]}: Jacobi band over Gauss-Seidel band, per (h, initial state) where both completed."""
+        by = {(r["ordering"], r["h"], r["run"]): r for r in self.rows
+              if r["status"] == "completed" and r.get("band_x1")}
+        out: dict = {"x1": [], "x2": []}
+        for (o, h, i), r in by.items():
+            g = by.get(("gauss-seidel", h, i))
+            if o == "jacobi" and g is not None:
+                for k in out:
+                    out[k].append(r[f"band_{k}"] / g[f"band_{k}"])
+        return out if out["x1"] else {}
+
     def table(self) -> str:
         """The printed table: one line per run."""
         head = (f"{'ordering':<12} {'h [s]':>7} {'run':>3} {'settle [s]':>10} {'< Ts':>4} {'in G_R':>6} "
@@ -188,6 +200,11 @@ class SweepResult:
         for o, fit in self.fits.items():
             lines.append(f"{o}: band x1 ~ h^{fit['x1']['slope']:.3f} +/- {fit['x1']['slope_stderr']:.3f} (Levant: 2), "
                          f"band x2 ~ h^{fit['x2']['slope']:.3f} +/- {fit['x2']['slope_stderr']:.3f} (Levant: 1)")
+        ratios = self.ordering_ratios()
+        if ratios:
+            lines.append("jacobi / gauss-seidel band at equal h and initial state: "
+                         f"x1 {min(ratios['x1']):.2f}..{max(ratios['x1']):.2f}x, "
+                         f"x2 {min(ratios['x2']):.2f}..{max(ratios['x2']):.2f}x")
         for o, g in self.guarantee.items():
             lines.append(f"{o}: settles before Ts inside G_R from every initial state up to h = "
                          f"{f(g['largest_h_holding'], '.1e')} s; first h where it fails: {f(g['smallest_h_failing'], '.1e')}")
