@@ -41,7 +41,8 @@ FMU_SRC = ROOT / "fmu_src"
 COMMON = FMU_SRC / "common"
 #: model directory -> FMU name
 MODELS = {"controller": "TwistingController", "pendulum": "Pendulum"}
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
+CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow",
+          "-Wconversion", "-Werror"]
 GENERATION_TOOL = f"twist-fmi {__version__}"
 
 

@@ -42,7 +42,7 @@ static fmi3Instance instantiate(fmi3String name, fmi3String token, InterfaceType
         if (logMessage) logMessage(env, fmi3Error, "logStatusError", "out of memory");
         return NULL;
     }
-    inst->logMessage = (void *)logMessage;
+    inst->logMessage = (void (*)(void))logMessage;
     return inst;
 }
 

@@ -57,7 +57,7 @@ void fmu_log(Instance *inst, Status status, const char *fmt, ...) {
 
 bool fmu_allowed(Instance *inst, const char *fn, int modes) {
     if (!inst) return false;
-    if (inst->mode & modes) return true;
+    if ((int)inst->mode & modes) return true;
     fmu_error(inst, "%s must not be called in %s (call out of sequence)", fn, fmu_mode_name(inst->mode));
     return false;
 }

@@ -82,7 +82,7 @@ typedef struct Instance {
     LogFn log;               /* set by fmi2.c / fmi3.c */
     void *env;               /* the importer's environment pointer */
     const void *callbacks;   /* FMI 2: the fmi2CallbackFunctions */
-    void *logMessage;        /* FMI 3: the fmi3LogMessageCallback */
+    void (*logMessage)(void); /* FMI 3: the fmi3LogMessageCallback (a function pointer, cast back) */
 } Instance;
 
 /* --- fmu.c: shared by fmi2.c and fmi3.c ------------------------------------ */
