@@ -7,7 +7,7 @@ and each FMI version (2.0, 3.0) this
    ``fmu_src/common/describe.c`` through the C preprocessor, so the XML comes
    from the same ``MODEL_VARIABLES`` declaration as the C value references;
 2. writes ``modelDescription.xml`` (and, for FMI 3, ``sources/buildDescription.xml``);
-3. compiles the binary as C99 with ``-Wall -Wextra -Werror`` against the FMI
+3. compiles the binary as C99 with ``-Wall -Wextra -Wpedantic ... -Werror`` against the FMI
    headers of the installed fmpy (``fmpy/c-code``);
 4. zips binary, ``sources/`` (from which ``fmpy.build.build_platform_binary``
    rebuilds it) and ``documentation/index.html`` into ``build/fmus/fmi{2,3}/NAME.fmu``.
