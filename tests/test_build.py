@@ -85,10 +85,15 @@ def test_controller_outputs_declare_direct_feedthrough(fmus):
     md = fmpy.read_model_description(str(fmus["TwistingController", 2]))
     deps = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.outputs}
     assert deps["tau"] == ["q", "qd"] and deps["u"] == ["q", "qd"] and deps["x1"] == ["q"]
-    # and the plant has none from its inputs to q, qd: Gauss-Seidel has no algebraic loop
-    mp = fmpy.read_model_description(str(fmus["Pendulum", 2]))
-    pdeps = {u.variable.name: [d.name for d in u.dependencies] for u in mp.outputs}
-    assert pdeps["q"] == [] and pdeps["qd"] == []
+    # and the plant has none from its inputs to q, qd (they are its states): no algebraic loop
+    for fmi in (2, 3):
+        mp = fmpy.read_model_description(str(fmus["Pendulum", fmi]))
+        pdeps = {u.variable.name: [d.name for d in u.dependencies or []] for u in mp.outputs}
+        assert pdeps["q"] == ["q"] and pdeps["qd"] == ["qd"]
+        ders = {u.variable.name: sorted(d.name for d in u.dependencies or []) for u in mp.derivatives}
+        assert ders["der(q)"] == ["qd"]
+        if fmi == 3:  # time is a known in FMI 3; FMI 2 omits it, so der(qd) declares all knowns
+            assert ders["der(qd)"] == sorted(["time", "q", "qd", "tau", "d_ext"])
 
 
 @pytest.mark.parametrize("name, fmi", ALL)

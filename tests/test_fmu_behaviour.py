@@ -41,11 +41,14 @@ class Slave:
         vrs = [self.vr[n] for n in names]
         return self.s.getReal(vrs) if self.fmi == 2 else self.s.getFloat64(vrs)
 
-    def init(self, **params):
+    def init(self, start=0.0, **params):
         self.set(**params)
+        self.t = start
         if self.fmi == 2:
-            self.s.setupExperiment(startTime=0.0)
-        self.s.enterInitializationMode()
+            self.s.setupExperiment(startTime=start)
+            self.s.enterInitializationMode()
+        else:
+            self.s.enterInitializationMode(startTime=start)
         self.s.exitInitializationMode()
 
     def step(self, h):
@@ -167,6 +170,20 @@ def test_sample_period_samples_on_its_own_clock_and_holds(fmus, tmp_path, fmi, h
         want = _law(*x(fed), 0.0, paper.MU1, paper.MU2, False)
         assert trace[k, 0] == want[2], f"t={t}"
         assert trace[k, 1] == want[0], f"t={t}"
+    c.close()
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("start", [0.0, 1e4, 3.7e5])
+def test_sample_period_equal_to_h_is_every_point_even_late_in_a_long_run(fmus, tmp_path, fmi, start):
+    """t/sample_period ~ 1e9 must not lose or delay samples through rounding of t + h."""
+    h = 1e-4
+    c = Slave(fmus["TwistingController", fmi], fmi, tmp_path)
+    c.init(start=start, sample_period=h, compensate=False)
+    for k in range(300):
+        c.set(q=float(k), qd=0.0)
+        assert c.get("x1")[0] == float(k), f"k={k}"
+        c.step(h)
     c.close()
 
 

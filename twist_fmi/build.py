@@ -176,10 +176,15 @@ def _initial_unknowns(m):
     return [v for v in m.variables if _initial(v) == "calculated"]
 
 
-def _deps(m: Model, v: Variable, key) -> str | None:
-    if v.deps == "*":
+def _deps(m: Model, v: Variable, key, has_time: bool = True) -> str | None:
+    """The ``dependencies`` attribute, or None to omit it (= depends on all knowns).
+
+    FMI 2's XML leaves out the independent variable, so an unknown that depends
+    on time cannot list its dependencies there and declares none (all knowns)."""
+    names = v.deps.split()
+    if v.deps == "*" or ("time" in names and not has_time):
         return None
-    return " ".join(str(key(m.by_id(d))) for d in v.deps.split())
+    return " ".join(str(key(m.by_id(d))) for d in names)
 
 
 def _units_categories_experiment(m: Model) -> list[str]:
@@ -237,7 +242,7 @@ def model_description_fmi2(m: Model) -> str:
             return []
         rows = [f'    <{tag}>']
         for v in vs:
-            d = _deps(m, v, lambda x: index[x.c_id])
+            d = _deps(m, v, lambda x: index[x.c_id], has_time=False)
             rows.append(f'      <Unknown index="{index[v.c_id]}"' + ('' if d is None else f' dependencies="{d}"') + '/>')
         return rows + [f'    </{tag}>']
     out += unknowns("Outputs", _outputs(m))
@@ -369,6 +374,7 @@ def _inputs_hash() -> str:
         raise TwistFmiError(f"C compiler {compiler()!r} not found: {exc}") from None
     h.update(cc.encode())
     h.update(fmpy.__version__.encode())
+    h.update(GENERATION_TOOL.encode())  # the version goes into generationTool and the GUID
     h.update(paper_defaults_header().encode())
     return h.hexdigest()
 

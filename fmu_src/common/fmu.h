@@ -49,8 +49,9 @@ typedef enum { ModelExchange, CoSimulation } InterfaceType;
  *             variables (outputs, calculatedParameters, derivatives); there it
  *             is the value before initialization, and `initial` is "calculated".
  * unit        the unit string ("" for Booleans)
- * deps        for outputs and derivatives: the inputs and states they depend on,
- *             a space-separated list of names ("" none, "*" all knowns)
+ * deps        for outputs and derivatives: the knowns they depend on (inputs,
+ *             continuous states, `time`), a space-separated list of names
+ *             ("" none, "*" all knowns); an output that is a state lists itself
  * derivative_of  for a state derivative, the state's id; "" otherwise
  * Value reference 0 is the independent variable `time`; the rows follow from 1. */
 enum {

@@ -72,14 +72,17 @@ void model_calculate(Instance *inst) {
 }
 
 Status model_do_step(Instance *inst, double h) {
-    const double Tsmp = V(sample_period);
-    double k, k_end;
+    const double Tsmp = V(sample_period), t0 = inst->s.data.t0, t_end = inst->s.time + h;
+    /* the tolerance fmu_do_step allows on communication points, but under half a period */
+    const double tol = fmin(1e-9 * fmax(1.0, fabs(t_end)), 0.25 * Tsmp);
+    double k_end;
     int at_instant;
     if (Tsmp == 0.0) return OK; /* samples at every communication point */
-    /* sample instants are t0 + k Tsmp; k_last is the last one at or before s.time */
-    k = (inst->s.time + h - inst->s.data.t0) / Tsmp;
-    at_instant = fabs(k - floor(k + 0.5)) < 1e-9;
-    k_end = at_instant ? floor(k + 0.5) : floor(k);
+    /* sample instants are t0 + k Tsmp; k_last counts the last one at or before s.time */
+    k_end = fmax(inst->s.data.k_last, floor((t_end - t0) / Tsmp));
+    while (t0 + (k_end + 1.0) * Tsmp <= t_end + tol) k_end += 1.0;  /* at most a step or two */
+    while (k_end > inst->s.data.k_last && t0 + k_end * Tsmp > t_end + tol) k_end -= 1.0;
+    at_instant = k_end > inst->s.data.k_last && fabs(t0 + k_end * Tsmp - t_end) <= tol;
     /* An instant strictly inside the step saw the inputs held over the step. */
     if (k_end - (at_instant ? 1.0 : 0.0) > inst->s.data.k_last) sample(inst);
     inst->s.data.k_last = k_end;

@@ -21,11 +21,11 @@ typedef struct {
 #define MODEL_VARIABLES(X) \
     X(tau,    Real, input,  continuous, 0.0, "N.m",    "", "", "Actuator torque tau") \
     X(d_ext,  Real, input,  continuous, 0.0, "N.m",    "", "", "External disturbance torque, added to d(t)") \
-    X(q,      Real, output, continuous, PAPER_q0, "rad",    "", "", "Angular position q (continuous state)") \
-    X(qd,     Real, output, continuous, PAPER_qd0, "rad/s",  "", "", "Angular velocity dq/dt (continuous state)") \
-    X(omega,  Real, output, continuous, 0.0, "rad/s2", "d_ext", "", "Disturbance in double-integrator units, b (d(t) + d_ext) (eq. varphipendulum)") \
+    X(q,      Real, output, continuous, PAPER_q0, "rad",    "q", "", "Angular position q (continuous state)") \
+    X(qd,     Real, output, continuous, PAPER_qd0, "rad/s",  "qd", "", "Angular velocity dq/dt (continuous state)") \
+    X(omega,  Real, output, continuous, 0.0, "rad/s2", "time d_ext", "", "Disturbance in double-integrator units, b (d(t) + d_ext) (eq. varphipendulum)") \
     X(der_q,  Real, local,  continuous, 0.0, "rad/s",  "qd", "q", "Derivative of q") \
-    X(der_qd, Real, local,  continuous, 0.0, "rad/s2", "q qd tau d_ext", "qd", "Derivative of dq/dt (eq. pend)") \
+    X(der_qd, Real, local,  continuous, 0.0, "rad/s2", "time q qd tau d_ext", "qd", "Derivative of dq/dt (eq. pend)") \
     TABLE1_VARIABLES(X) \
     X(A,      Real, parameter, fixed, PAPER_A, "N.m", "", "", "Amplitude A of d(t) = A sin(w t) (eq. hit)") \
     X(w,      Real, parameter, fixed, PAPER_w, "rad/s", "", "", "Angular frequency w of d(t) = A sin(w t) (eq. hit)") \

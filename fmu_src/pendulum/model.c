@@ -41,7 +41,7 @@ void model_calculate(Instance *inst) {
 }
 
 Status model_do_step(Instance *inst, double h) {
-    const double n = ceil(h / V(max_step) - 1e-9);
+    const double n = fmax(1.0, ceil(h / V(max_step) - 1e-9));
     const double dt = h / n, t0 = inst->s.time;
     double q = V(q), qd = V(qd), i;
     if (!(n <= 1e8)) { /* would take hours, or never end once i + 1 == i */
