@@ -167,19 +167,32 @@ def switching_rate(t, u, window=None) -> float:
     return float(np.count_nonzero(np.diff(s)) / dur)
 
 
+def _settled_after(t, bad) -> float:
+    """The first sample time after the last sample where ``bad`` holds; 0 if none, inf if the last."""
+    t = np.asarray(t, dtype=float)
+    viol = np.nonzero(bad)[0]
+    if len(viol) == 0:
+        return float(t[0])
+    j = viol[-1]
+    return math.inf if j == len(t) - 1 else float(t[j + 1])
+
+
 def settling_time(t, x1, x2, band: Band, k: float = 2.0) -> float:
     """Time after which |x1| <= k band.x1 and |x2| <= k band.x2 for good [s].
 
     The first sample time after the last violating sample; 0 if none violates,
     ``inf`` if the last sample violates.
     """
-    t = np.asarray(t, dtype=float)
-    bad = (np.abs(np.asarray(x1)) > k * band.x1) | (np.abs(np.asarray(x2)) > k * band.x2)
-    viol = np.nonzero(bad)[0]
-    if len(viol) == 0:
-        return float(t[0])
-    j = viol[-1]
-    return math.inf if j == len(t) - 1 else float(t[j + 1])
+    return _settled_after(t, (np.abs(np.asarray(x1)) > k * band.x1) | (np.abs(np.asarray(x2)) > k * band.x2))
+
+
+def level_settling_time(t, x1, x2, mu2: float, level: float) -> float:
+    """Time after which V(x) = mu2 |x1| + x2^2/2 <= ``level`` for good [s] (same conventions).
+
+    Unlike :func:`settling_time` the target does not grow with the chattering:
+    with ``level`` a fixed fraction of R it measures practical convergence.
+    """
+    return _settled_after(t, lyapunov(x1, x2, mu2) > level)
 
 
 def lyapunov(x1, x2, mu2: float) -> np.ndarray:

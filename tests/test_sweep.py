@@ -62,10 +62,17 @@ def test_fits_and_guarantee(result):
     for o in ("gauss-seidel", "jacobi"):
         fit = res.fits[o]
         assert 1.6 < fit["x1"]["slope"] < 2.4 and 0.8 < fit["x2"]["slope"] < 1.2
-        # every completed run here settles before Ts inside G_R; h = 3e-3 failed
-        assert res.guarantee[o] == {"largest_h_holding": 2e-3, "smallest_h_failing": 3e-3}
+        # the guarantee, recomputed from the rows: stays in G_R and reaches V <= V_target R before Ts
+        rows = [r for r in res.rows if r["ordering"] == o]
+        good = {h: all(r["status"] == "completed" and r["stayed_in_G_R"] and r["settling_time_V"] is not None
+                       and r["settling_time_V"] <= 1.0 for r in rows if r["h"] == h) for h in {r["h"] for r in rows}}
+        first_bad = min(h for h, g in good.items() if not g)  # h = 3e-3 failed outright
+        assert res.guarantee[o]["smallest_h_failing"] == first_bad
+        assert res.guarantee[o]["largest_h_holding"] == max(h for h, g in good.items() if g and h < first_bad)
+    # the extra step of delay shrinks the usable h
+    assert res.guarantee["jacobi"]["largest_h_holding"] < res.guarantee["gauss-seidel"]["largest_h_holding"]
     table = res.table()
-    assert "gauss-seidel" in table and "Levant: 2" in table
+    assert "gauss-seidel" in table and "Levant: 2" in table and "V <= 0.05 R" in table
 
 
 @pytest.mark.parametrize("body, match", [
@@ -75,6 +82,7 @@ def test_fits_and_guarantee(result):
     ("[sweep]\nh = [0.001]\ninitial_states = [5]\n", r"sweep.initial_states: expected .* 0..1"),
     ("[sweep]\nh = [0.001]\nfmi = 4\n", r"sweep.fmi: expected 2 or 3"),
     ("[sweep]\nh = [0.001]\nspeed = 1\n", r"sweep.speed: unknown key"),
+    ("[sweep]\nh = [0.001]\nV_target = 1.5\n", r"sweep.V_target: expected a number in \(0, 1\)"),
     ("extra = 1\n[sweep]\nh = [0.001]\n", r"extra: unknown key"),
 ])
 def test_bad_sweep_files_name_the_key(tmp_path, body, match):

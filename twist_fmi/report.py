@@ -14,7 +14,14 @@ Summary entry of one run (``summary.json`` holds a list of these)
     |x2| <= 2 band_x2 at every later point (:func:`analysis.chattering.settling_time`
     with k = 2); ``null`` (JSON) if the last point is outside.
 ``settled_before_Ts``
-    ``settling_time <= Ts``.
+    ``settling_time <= Ts``, for a completed run whose chattering is small
+    against G_R (``V_band_over_R < 1``); a band as large as G_R settles nowhere.
+``V_band_over_R``
+    (mu2 band_x1 + band_x2^2/2) / R, the Lyapunov level of the band relative to R.
+``settling_time_V`` [s], ``V_target``
+    The time after which V(x) <= V_target R for good
+    (:func:`analysis.chattering.level_settling_time`), V_target = 0.05 unless
+    given; a target that does not grow with the band. ``null`` if never.
 ``max_V``, ``stayed_in_G_R``
     max over the run of V = mu2 |x1| + x2^2/2 and whether V <= R throughout.
 ``V0``, ``T2``, ``Ts``, ``R``, ``mu1``, ``mu2``
@@ -39,9 +46,10 @@ from analysis import chattering
 
 WINDOW = 0.25
 K_BAND = 2.0
+V_TARGET = 0.05
 
 
-def summarize(res) -> dict:
+def summarize(res, V_target: float = V_TARGET) -> dict:
     """The summary entry of one :class:`twist_fmi.cosim.RunResult` (see the module docstring)."""
     exp = res.experiment
     R, Ts = exp.tuning["R"], exp.tuning["Ts"]
@@ -55,11 +63,15 @@ def summarize(res) -> dict:
         return row
     t, x1, x2, u = res.t, res.x1, res.x2, res.u
     c = chattering.analyze(t, x1, x2, u, mu2=exp.mu2, R=R, window=WINDOW, k=K_BAND)
-    ts = c.settling_time
+    V_band = (exp.mu2 * c.band.x1 + c.band.x2 ** 2 / 2) / R
+    ts = c.settling_time if V_band < 1.0 else math.inf  # a band as large as G_R settles nowhere
+    tv = chattering.level_settling_time(t, x1, x2, exp.mu2, V_target * R)
     row.update({
         "band_x1": c.band.x1, "band_x2": c.band.x2, "band_window": [c.band.t_start, c.band.t_end],
+        "V_band_over_R": float(V_band),
         "settling_time": None if math.isinf(ts) else ts,
         "settled_before_Ts": bool(res.ok and ts <= Ts),
+        "V_target": V_target, "settling_time_V": None if math.isinf(tv) else tv,
         "max_V": c.level_set.max_V, "V0": c.level_set.V0, "stayed_in_G_R": c.level_set.stayed_in_G_R,
         "period_x1_median": None if math.isnan(c.cycles_x1.period_median) else c.cycles_x1.period_median,
         "amplitude_x1_median": None if math.isnan(c.cycles_x1.amplitude_median) else c.cycles_x1.amplitude_median,

@@ -9,6 +9,7 @@ A sweep file (``examples/sweep.toml``)::
     orderings = ["gauss-seidel", "jacobi"]   # default: both
     fmi = 2                           # default: the experiment's
     initial_states = [0, 1]           # indices into the experiment's; default: all
+    V_target = 0.05                   # practical settling: V <= V_target R; default 0.05
 
 For every (ordering, h, initial state) the sweep runs the co-simulation and
 records the summary entry of :func:`twist_fmi.report.summarize` (settling time,
@@ -27,9 +28,11 @@ steady bands, max V, G_R) together with the predictions for that (ordering, h):
   (:func:`analysis.chattering.homogeneity_fit`; Levant's homogeneity: slopes 2 and 1).
 
 Besides the bands, each run reports V_band/R, the Lyapunov level
-mu2 band_x1 + band_x2^2/2 of the chattering relative to the size R of G_R: the
-settling time into twice the band only means something while this is small,
-and the sweep counts a run whose V_band/R >= 1 as not settled.
+mu2 band_x1 + band_x2^2/2 of the chattering relative to the size R of G_R, and
+two settling times: into twice its own band (the summary's ``settling_time``,
+which a larger band reaches sooner) and into the fixed level set
+V <= V_target R (``settling_time_V``). The guarantee is judged on the second:
+a run keeps it if it stays in G_R and settles into V <= V_target R before Ts.
 
 A run that fails (an FMU error, a bad h) is recorded with its reason and the
 others still run.
@@ -54,7 +57,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-_SWEEP_KEYS = {"h", "orderings", "fmi", "initial_states"}
+_SWEEP_KEYS = {"h", "orderings", "fmi", "initial_states", "V_target"}
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,7 @@ class SweepSpec:
     orderings: tuple[str, ...]
     fmi: int
     initial_states: tuple[int, ...]
+    V_target: float = report.V_TARGET
     source: str | None = None
 
 
@@ -102,7 +106,10 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> SweepSpec:
     if not isinstance(idx, list) or not idx or not all(
             isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n for i in idx):
         raise _fail("sweep.initial_states", f"a non-empty list of indices in 0..{n - 1}", idx)
-    return SweepSpec(exp, tuple(float(h) for h in hs), tuple(orderings), int(fmi), tuple(idx), source)
+    vt = sw.get("V_target", report.V_TARGET)
+    if isinstance(vt, bool) or not isinstance(vt, (int, float)) or not 0 < vt < 1:
+        raise _fail("sweep.V_target", "a number in (0, 1), the fraction of R", vt)
+    return SweepSpec(exp, tuple(float(h) for h in hs), tuple(orderings), int(fmi), tuple(idx), float(vt), source)
 
 
 def load(path: str | os.PathLike) -> SweepSpec:
@@ -158,15 +165,17 @@ class SweepResult:
         (absent when fewer than two distinct h completed).
     guarantee : dict
         ordering -> the largest h at which every run completed, stayed in G_R
-        and settled before Ts (None if none did), and the smallest at which one did not.
+        and settled into V <= V_target R before Ts (None if none did), and the
+        smallest at which one did not.
     """
 
     rows: list = field(default_factory=list)
     fits: dict = field(default_factory=dict)
     guarantee: dict = field(default_factory=dict)
+    V_target: float = report.V_TARGET
 
     def as_dict(self) -> dict:
-        return {"rows": self.rows, "fits": self.fits, "guarantee": self.guarantee}
+        return {"V_target": self.V_target, "rows": self.rows, "fits": self.fits, "guarantee": self.guarantee}
 
     def ordering_ratios(self) -> dict:
         """{"x1": [...], "x2": [...]}: Jacobi band over Gauss-Seidel band, per (h, initial state) where both completed."""
@@ -182,7 +191,7 @@ class SweepResult:
 
     def table(self) -> str:
         """The printed table: one line per run."""
-        head = (f"{'ordering':<12} {'h [s]':>7} {'run':>3} {'settle [s]':>10} {'< Ts':>4} {'in G_R':>6} "
+        head = (f"{'ordering':<12} {'h [s]':>7} {'run':>3} {'settle [s]':>10} {'V<=tgt [s]':>10} {'in G_R':>6} "
                 f"{'band x1':>10} {'DF a1':>10} {'ratio':>5} {'band x2':>10} {'DF a2':>10} {'ratio':>5} {'exact x1 range':>21} {'Vband/R':>7}  status")
         lines = [head, "-" * len(head)]
 
@@ -191,7 +200,7 @@ class SweepResult:
         for r in self.rows:
             lines.append(
                 f"{r['ordering']:<12} {r['h']:>7.1e} {r['run']:>3} {f(r.get('settling_time'), '10.4f'):>10} "
-                f"{'yes' if r.get('settled_before_Ts') else 'no':>4} "
+                f"{f(r.get('settling_time_V'), '10.4f'):>10} "
                 f"{'-' if r.get('stayed_in_G_R') is None else ('yes' if r['stayed_in_G_R'] else 'no'):>6} "
                 f"{f(r.get('band_x1'), '10.3e'):>10} {f(r.get('df_a1'), '10.3e'):>10} {f(r.get('ratio_x1'), '5.2f'):>5} "
                 f"{f(r.get('band_x2'), '10.3e'):>10} {f(r.get('df_a2'), '10.3e'):>10} {f(r.get('ratio_x2'), '5.2f'):>5} "
@@ -206,7 +215,8 @@ class SweepResult:
                          f"x1 {min(ratios['x1']):.2f}..{max(ratios['x1']):.2f}x, "
                          f"x2 {min(ratios['x2']):.2f}..{max(ratios['x2']):.2f}x")
         for o, g in self.guarantee.items():
-            lines.append(f"{o}: settles before Ts inside G_R from every initial state up to h = "
+            lines.append(f"{o}: stays in G_R and settles into V <= {self.V_target:g} R before Ts from every "
+                         f"initial state up to h = "
                          f"{f(g['largest_h_holding'], '.1e')} s; first h where it fails: {f(g['smallest_h_failing'], '.1e')}")
         return "\n".join(lines)
 
@@ -245,7 +255,7 @@ class SweepResult:
 def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *, fmu_dir="build/fmus",
         mcap: bool = True, progress: bool | None = None) -> SweepResult:
     """Run every (ordering, h, initial state) of ``spec``; failures are recorded, never raised."""
-    res = SweepResult()
+    res = SweepResult(V_target=spec.V_target)
     exp0 = spec.experiment
     for ordering in spec.orderings:
         for h in spec.h:
@@ -256,7 +266,8 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *, fmu_dir="b
                 try:
                     exp = exp0.with_overrides(h=h, ordering=ordering, fmi=spec.fmi)
                     mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{ordering}_h{h:g}_{i}.mcap"
-                    row = report.summarize(cosim.run(exp, i, fmu_dir=fmu_dir, mcap=mc, progress=progress))
+                    row = report.summarize(cosim.run(exp, i, fmu_dir=fmu_dir, mcap=mc, progress=progress),
+                                           V_target=spec.V_target)
                 except TwistFmiError as exc:
                     row = {**base, "status": "error", "reason": str(exc)}
                 except Exception as exc:  # recorded, so that the other runs still finish
@@ -265,10 +276,6 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *, fmu_dir="b
                 for k, df in (("x1", "df_a1"), ("x2", "df_a2")):
                     b, a = row.get(f"band_{k}"), row.get(df)
                     row[f"ratio_{k}"] = b / a if b is not None and a else None
-                if row.get("band_x1") is not None:
-                    row["V_band_over_R"] = (exp0.mu2 * row["band_x1"] + row["band_x2"] ** 2 / 2) / exp0.tuning["R"]
-                    if row["V_band_over_R"] >= 1.0:  # chattering as large as G_R: nothing settles
-                        row["settling_time"], row["settled_before_Ts"] = None, False
                 res.rows.append(row)
     for ordering in spec.orderings:
         ok = [r for r in res.rows if r["ordering"] == ordering and r["status"] == "completed"
@@ -281,7 +288,9 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *, fmu_dir="b
                                   for k, f in (("x1", fit.x1), ("x2", fit.x2))}
         holds = {}
         for r in (r for r in res.rows if r["ordering"] == ordering):
-            good = r["status"] == "completed" and bool(r.get("settled_before_Ts")) and bool(r.get("stayed_in_G_R"))
+            tv = r.get("settling_time_V")
+            good = (r["status"] == "completed" and bool(r.get("stayed_in_G_R"))
+                    and tv is not None and tv <= exp0.tuning["Ts"])
             holds[r["h"]] = holds.get(r["h"], True) and good
         failing = [h for h, g in holds.items() if not g]
         first_fail = min(failing) if failing else None
