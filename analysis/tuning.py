@@ -229,8 +229,12 @@ def tune(R: float, beta: float, rho: float, N: float, Ts: float,
         raise ValueError(f"delta must be > sqrt(2R)(beta+1)/(beta-1) = {delta_min:.6g} (eq. Rbeta), got {delta!r}")
     mu1_min = mu1_lower_bound(beta, delta, N, Ts)
     mu1 = mu1_min * (1.0 + margin)
+    if not math.isfinite(mu1):
+        raise ValueError(f"the gains of eqs. C1-C2 overflow: Ts = {Ts!r} is too small for delta = {delta!r}")
     mu2_min = mu2_lower_bound(mu1, R, beta, rho, N)
     mu2 = mu2_min * (1.0 + margin)
+    if not math.isfinite(mu2):
+        raise ValueError(f"the gains of eqs. C1-C2 overflow: mu2 = beta mu1 is infinite for beta = {beta!r}")
     eta = (mu1 - N) / mu2
     return Tuning(R, beta, rho, delta, N, Ts, margin, delta_min, mu1_min, mu2_min,
                   mu1, mu2, eta, settling_time_bound(mu1, mu2, N, delta),

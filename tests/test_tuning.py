@@ -113,3 +113,8 @@ def test_cli_bad_input_is_one_line_and_nonzero():
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "beta must be > 1" in lines[0]
+
+
+def test_overflowing_gains_say_why():
+    with pytest.raises(ValueError, match=r"gains of eqs. C1-C2 overflow: Ts = 1e-320"):
+        tuning.tune(P.R, P.beta, P.rho, P.N, 1e-320)

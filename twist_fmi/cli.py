@@ -40,6 +40,8 @@ def _tune_run(a):
     if a.mu1 is not None:
         if a.delta is None:
             raise TwistFmiError("--delta is needed to check given gains")
+        if a.margin is not None:
+            raise TwistFmiError("--margin applies to chosen gains, not to given --mu1/--mu2")
         res = tuning.check(a.mu1, a.mu2, a.R, a.beta, a.rho, a.delta, a.N, a.Ts)
     else:
         margin = tuning.DEFAULT_MARGIN if a.margin is None else a.margin
@@ -261,6 +263,13 @@ def main(argv=None) -> int:
         return int(args._run(args) or 0)
     except (TwistFmiError, ValueError) as exc:
         print(f"twist-fmi: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output or input path that cannot be used
+        where = exc.filename if exc.filename is not None else ""
+        print(f"twist-fmi: error: {where}{': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("twist-fmi: error: out of memory (shorten run.T or enlarge run.h)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("twist-fmi: interrupted", file=sys.stderr)

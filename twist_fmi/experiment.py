@@ -275,10 +275,17 @@ def _check_table(prefix: str, table: Any, schema: dict) -> dict:
     return out
 
 
+#: Most communication steps in one run: the recorded trajectory takes 72 bytes a step.
+MAX_STEPS = 10**8
+
+
 def _check_multiple(T: float, h: float, tkey: str, hkey: str) -> None:
     n = round(T / h)
     if n < 1 or abs(n * h - T) > 1e-9 * T:
         raise TwistFmiError(f"{tkey}: expected an integer multiple of {hkey} = {h!r}, got {T!r}")
+    if n > MAX_STEPS:
+        raise TwistFmiError(f"{tkey}: expected at most {MAX_STEPS:.0e} steps of {hkey} = {h!r}, got {T!r} "
+                            f"({n:.3g} steps)")
 
 
 def parse(data: dict, *, name: str = "experiment", source: str | None = None,

@@ -1,0 +1,48 @@
+"""Bad command lines end with status 2 and one readable line, whichever sub-command."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = str(ROOT / "examples" / "paper.toml")
+
+
+def _run(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "twist_fmi.cli", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def a_file(tmp_path_factory):
+    f = tmp_path_factory.mktemp("cli") / "not_a_dir"
+    f.write_text("x")
+    return str(f)
+
+
+@pytest.mark.parametrize("make_args, text", [
+    (lambda f, d: ["cosim", PAPER, "--out", f, "--fmu-dir", d], "File exists"),
+    (lambda f, d: ["sweep", str(ROOT / "examples" / "sweep.toml"), "--out", f, "--no-mcap", "--fmu-dir", d],
+     "File exists"),
+    (lambda f, d: ["build", "--out", f], "Not a directory"),
+    (lambda f, d: ["cosim", f + "_missing.toml"], "cannot read"),
+    (lambda f, d: ["inspect", f], "cannot read as MCAP"),
+    (lambda f, d: ["tune", "--Ts", "1e-320"], "gains of eqs. C1-C2 overflow"),
+    (lambda f, d: ["tune", "--mu1", "6.63", "--mu2", "33.24", "--delta", "3.1", "--margin", "0.1"],
+     "--margin applies to chosen gains"),
+    (lambda f, d: ["cosim", PAPER, "--h", "-1"], "--h"),
+    (lambda f, d: ["cosim", PAPER, "--ordering", "random"], "invalid choice"),
+])
+def test_bad_invocations_give_one_line_and_status_2(a_file, fmu_dir, make_args, text):
+    r = _run(*make_args(a_file, str(fmu_dir)))
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("twist-fmi: error:") and text in lines[0], r.stderr
+
+
+def test_a_run_too_long_to_record_is_refused_before_it_starts(tmp_path):
+    f = tmp_path / "long.toml"
+    f.write_text('[run]\nh = 1e-3\nT = 1e9\n[[initial_states]]\nq0 = 0\nqd0 = 0\n')
+    r = _run("cosim", str(f))
+    assert r.returncode == 2 and "run.T: expected at most 1e+08 steps" in r.stderr
