@@ -64,6 +64,9 @@ def _gains(mu1: float, mu2: float) -> tuple[float, float]:
         raise ValueError(f"mu1 must be finite and > 0 (eq. u2def), got {mu1!r}")
     if not (math.isfinite(mu2) and mu2 > 0):
         raise ValueError(f"mu2 must be finite and > 0 (eq. u2def), got {mu2!r}")
+    if not mu2 > mu1:
+        raise ValueError(f"mu2 must be > mu1 (twisting convergence condition; eq. C2 asks "
+                         f"mu2 > beta mu1), got mu1={mu1!r}, mu2={mu2!r}")
     return mu1, mu2
 
 
@@ -73,7 +76,7 @@ class TwistingNonlinearity(ct.DescribingFunctionNonlinearity):
     Parameters
     ----------
     mu1, mu2 : float
-        Gains of eq. u2def, > 0.
+        Gains of eq. u2def, 0 < mu1 < mu2.
     """
 
     def __init__(self, mu1: float = paper.MU1, mu2: float = paper.MU2):
@@ -208,6 +211,42 @@ def _check_nonneg(name, v):
     return v
 
 
+def _phase_lag(w, h, delay, actuator_T, actuator_order):
+    """phi(w) = -pi - arg H(jw), increasing in w, for w h < 2 pi (the hold's gain is > 0)."""
+    return w * ((h or 0.0) / 2.0 + delay) + actuator_order * math.atan(w * actuator_T)
+
+
+def _omega_max(theta, w_c, h, delay, actuator_T, actuator_order):
+    """Upper end of the Nyquist grid: 10 w_c, capped so only the fundamental crossing is in range.
+
+    Harmonic balance needs arg H = -pi - theta (mod 2 pi), i.e. phi(w) = theta + 2 pi m. The
+    fundamental crossing (m = 0) lies in [w_c, 10 w_c] (phi(w) <= w lag, atan x <= x). Above it:
+
+    * a pure delay / the hold's h/2 lag meet phi = theta + 2 pi again (at (theta + 2 pi)/lag);
+    * the ZOH's gain sin(wh/2)/(wh/2) turns negative for w h > 2 pi, flipping the phase by pi,
+      so H also meets the DF ray at w h/2 = pi + theta (an alias, with a tiny residual).
+
+    So we stop where phi = theta + pi/2 (half-way to the nearest wrong phase) and below
+    w h = pi; phi is monotone there, hence a single crossing on the grid.
+    """
+    w_max = 10.0 * w_c
+    if h:
+        w_max = min(w_max, math.pi / h)         # w h/2 <= pi/2 < pi, the hold's gain stays > 0
+    target = theta + math.pi / 2.0
+    if _phase_lag(w_max, h, delay, actuator_T, actuator_order) > target:
+        lo, hi = w_c, w_max                     # phi(w_c) <= theta < target < phi(hi): bisect
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if _phase_lag(mid, h, delay, actuator_T, actuator_order) > target:
+                hi = mid
+            else:
+                lo = mid
+            if hi - lo <= 1e-12 * hi:
+                break
+        w_max = lo
+    return w_max
+
+
 def predict(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float | None = None,
             delay: float = 0.0, actuator_T: float = 0.0, actuator_order: int = 1,
             n_omega: int = 600, n_amplitude: int = 100) -> DFPrediction:
@@ -227,7 +266,9 @@ def predict(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float | None = No
         k >= 1.
     n_omega, n_amplitude : int
         Grid sizes of the Nyquist curve (a decade each side of the
-        estimated crossing) and of the DF amplitude ray.
+        estimated crossing, the upper end capped below the next frequency
+        where arg H = -pi - theta again, see :func:`_omega_max`) and of the
+        DF amplitude ray.
 
     Returns
     -------
@@ -236,7 +277,7 @@ def predict(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float | None = No
     Raises
     ------
     ValueError
-        On a bad parameter, if the loop has no lag (the pure double integrator
+        On a bad parameter (including mu2 <= mu1), if the loop has no lag (the pure double integrator
         of eq. SISO under eq. u2def converges, there is no crossing), or if
         python-control finds no crossing.
     """
@@ -254,9 +295,10 @@ def predict(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float | None = No
     if lag <= 0:
         raise ValueError("need h > 0, delay > 0 or actuator_T > 0: without lag the "
                          "twisting loop converges and there is no chattering to predict")
-    theta = math.atan2(mu1, mu2)
+    theta = math.atan2(mu1, mu2)            # in (0, pi/4) since 0 < mu1 < mu2
     w_c = theta / lag                       # exact for ZOH and delay, close for a lag
-    omega = np.geomspace(w_c / 10.0, w_c * 10.0, n_omega)
+    omega = np.geomspace(w_c / 10.0, _omega_max(theta, w_c, h, delay, actuator_T, actuator_order),
+                         n_omega)
     scale = w_c * w_c
     H = linear_part(omega, h, delay, actuator_T, actuator_order) * scale
     F = TwistingNonlinearity(mu1, mu2)
@@ -266,7 +308,8 @@ def predict(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float | None = No
     resp = ct.describing_function_response(H, F, A, omega=omega)
     if len(resp.intersections) == 0:
         raise ValueError("python-control found no describing-function crossing")
-    a_s, w = (float(v) for v in resp.intersections[0])
+    # the fundamental crossing is the lowest one (the grid should hold only it)
+    a_s, w = (float(v) for v in min(resp.intersections, key=lambda aw: aw[1]))
     a1 = a_s / scale
     # exact value at w (an FRD needs two grid points; the second is unused)
     H_exact = linear_part([w, 2 * w], h, delay, actuator_T, actuator_order).frdata[0, 0, 0]

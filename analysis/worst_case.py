@@ -16,7 +16,7 @@ Zeno tail
 ---------
 Twisting reaches 0 in finite time through infinitely many switches. We stop
 when V < v_stop and add a rigorous bound of the remaining time, valid for any
-|w| <= N when mu2 > mu1 + N (eq. C2): with c_a = mu2 + mu1 - N,
+|w| <= N when mu2 > mu1 + N (eq. C2) and mu1 > N: with c_a = mu2 + mu1 - N,
 c_b = mu2 - mu1 - N, c_c = mu2 - mu1 + N, a half-turn started on x1 = 0 with
 speed y takes at most k y, k = 1/c_a + 1/sqrt(c_a c_b), and the next crossing
 speed is at most q y, q = sqrt(c_c / c_a) < 1; so from speed y the rest takes
@@ -24,6 +24,9 @@ at most k y / (1 - q). From a general state the time to the next x1 = 0 and
 the speed there are bounded the same way (:func:`remaining_time_bound`). The
 reported settling time is t_arcs + tail bound, so the true value lies in
 [settling_time - accuracy, settling_time].
+
+As mu1 -> N, q -> 1 and the arcs needed grow without bound, so :func:`settle`
+integrates at most ``max_arcs`` (:data:`MAX_ARCS`) and raises ValueError beyond.
 """
 from __future__ import annotations
 
@@ -41,10 +44,20 @@ from analysis.tuning import settling_time_bound
 QUADRANTS = ("Q1", "Q2", "Q3", "Q4")
 
 
+#: Most arcs :func:`settle` integrates before giving up (about 1 s of work).
+MAX_ARCS = 1_000_000
+
+
 def _constants(mu1, mu2, N):
+    if not all(math.isfinite(v) for v in (mu1, mu2, N)):
+        raise ValueError(f"mu1, mu2 and N must be finite, got mu1={mu1!r}, mu2={mu2!r}, N={N!r}")
     c_a, c_b, c_c = mu2 + mu1 - N, mu2 - mu1 - N, mu2 - mu1 + N
     if not (mu1 > 0 and N >= 0 and c_b > 0):
         raise ValueError(f"need mu1 > 0, N >= 0 and mu2 > mu1 + N (eq. C2), got mu1={mu1!r}, mu2={mu2!r}, N={N!r}")
+    if not mu1 > N:
+        # q = sqrt(c_c/c_a) >= 1: the disturbance can stop the twisting from shrinking
+        raise ValueError(f"need mu1 > N (else |w| <= N can keep the twisting from converging), "
+                         f"got mu1={mu1!r}, N={N!r}")
     return c_a, c_b, c_c
 
 
@@ -87,7 +100,7 @@ class Settling:
 
 
 def settle(x0, policy, mu1: float = paper.MU1, mu2: float = paper.MU2,
-           N: float = paper.TUNING.N, v_stop: float = 1e-10) -> Settling:
+           N: float = paper.TUNING.N, v_stop: float = 1e-10, max_arcs: int = MAX_ARCS) -> Settling:
     """Exact closed-loop run from x0 under a switching-curve disturbance policy.
 
     Parameters
@@ -103,13 +116,26 @@ def settle(x0, policy, mu1: float = paper.MU1, mu2: float = paper.MU2,
     N : float
         Disturbance bound (eq. disturbound).
     v_stop : float
-        Stop when V (eq. LyapTwisting) < v_stop * V(x0); the tail is bounded.
+        Stop when V (eq. LyapTwisting) < v_stop * V(x0), 0 < v_stop; the tail is bounded.
+    max_arcs : int
+        Most arcs to integrate (default :data:`MAX_ARCS`). Each half-turn shrinks the
+        speed by at least q = sqrt(c_c/c_a) < 1, but q -> 1 as mu1 -> N, so the arcs
+        needed grow without bound there.
 
     Returns
     -------
     Settling
+
+    Raises
+    ------
+    ValueError
+        On bad gains or policy (mu1 > N and mu2 > mu1 + N are required), or if V
+        has not fallen below v_stop V(x0) after ``max_arcs`` arcs: this function
+        never returns an unsettled result.
     """
     _constants(mu1, mu2, N)
+    if not (math.isfinite(v_stop) and v_stop > 0):
+        raise ValueError(f"v_stop must be finite and > 0, got {v_stop!r}")
     for lam, wf, ws in policy:
         if abs(wf) > N or abs(ws) > N or not lam >= 0:
             raise ValueError(f"policy entries need lam >= 0 and |w| <= N={N!r}, got {(lam, wf, ws)!r}")
@@ -117,6 +143,11 @@ def settle(x0, policy, mu1: float = paper.MU1, mu2: float = paper.MU2,
     stop = v_stop * (mu2 * abs(x1) + 0.5 * x2 * x2)
     t, arcs = 0.0, 0
     while mu2 * abs(x1) + 0.5 * x2 * x2 > stop:
+        if arcs >= max_arcs:
+            raise ValueError(f"not settled after {arcs} arcs (max_arcs): V = "
+                             f"{mu2 * abs(x1) + 0.5 * x2 * x2:.3g} > v_stop V(x0) = {stop:.3g} "
+                             f"(mu1={mu1!r} close to N={N!r} shrinks V little per half-turn; "
+                             f"or v_stop={v_stop!r} is too small)")
         s = math.copysign(1.0, x1 if x1 != 0 else x2)     # mirror into x1 >= 0
         z1, z2 = s * x1, s * x2
         out = z2 > 0 or z1 == 0

@@ -119,3 +119,69 @@ def test_plot_draws_describing_function_plot():
 def test_bad_input_names_parameter(kw, word):
     with pytest.raises(ValueError, match=word):
         dfm.predict(**kw)
+
+
+# theta = atan(mu1/mu2) from 0.03 to 0.73: above ~0.35 (ZOH) the old 10 w_c grid also held the
+# alias crossing at w h/2 = pi + theta, and intersections[0] could be it (omega 7130 vs 848 rad/s).
+WIDE_MU1 = [1.0, 6.63, 15.0, 25.0, 30.0]
+
+
+@pytest.mark.parametrize("mu1", WIDE_MU1)
+@pytest.mark.parametrize("h", [1e-5, 1e-4, 1e-3, 1e-2])
+def test_zoh_closed_form_large_theta(mu1, h):
+    p = dfm.predict(mu1, MU2, h=h)
+    omega, a = dfm.zoh_closed_form(mu1, MU2, h)
+    assert p.omega == pytest.approx(omega, rel=1e-3)
+    assert p.a1 == pytest.approx(a, rel=1e-3)
+    assert p.residual < 1e-3
+
+
+@pytest.mark.parametrize("mu1", WIDE_MU1)
+@pytest.mark.parametrize("tau", [1e-5, 1e-4, 1e-3, 1e-2])
+def test_delay_closed_form_large_theta(mu1, tau):
+    p = dfm.predict(mu1, MU2, delay=tau)
+    omega, a = dfm.delay_closed_form(mu1, MU2, tau)
+    assert p.omega == pytest.approx(omega, rel=1e-3)
+    assert p.a1 == pytest.approx(a, rel=1e-3)
+    assert p.residual < 1e-3
+
+
+@pytest.mark.parametrize("mu1, mu2", [(15.0, 33.24), (20.0, 25.0)])
+def test_review_cases_take_the_fundamental_crossing(mu1, mu2):
+    # before the fix: omega 7130 (vs 847.8) and 7632 (vs 1349) rad/s, a1 off by 600x and 180x
+    h = 1e-3
+    p = dfm.predict(mu1, mu2, h=h)
+    omega, a = dfm.zoh_closed_form(mu1, mu2, h)
+    assert p.omega == pytest.approx(omega, rel=1e-3)
+    assert p.a1 == pytest.approx(a, rel=1e-3)
+    # the alias the old grid picked is a genuine (tiny-residual) crossing, just not the fundamental
+    theta = math.atan2(mu1, mu2)
+    w_alias = 2 * (math.pi + theta) / h
+    assert 10 * omega > w_alias
+    H = dfm.zoh_double_integrator(h, [w_alias, 2 * w_alias]).frdata[0, 0, 0]
+    assert np.angle(H) == pytest.approx(np.angle(-1 / (mu2 + 1j * mu1)), abs=1e-9)
+
+
+@pytest.mark.parametrize("mu1", [6.63, 30.0])
+@pytest.mark.parametrize("h, tau, T, k", [(1e-3, 0.0, 2e-3, 3), (None, 0.0, 1e-3, 4),
+                                          (1e-3, 5e-4, 1e-4, 2), (None, 1e-3, 1e-3, 1)])
+def test_lags_large_theta_by_harmonic_balance(mu1, h, tau, T, k):
+    # phi(w) = w (h/2 + tau) + k atan(wT) = theta, solved by bisection; |H| = pi a/(4M)
+    theta, m = math.atan2(mu1, MU2), math.hypot(mu1, MU2)
+    lo, hi = 1e-3, 1e9
+    for _ in range(200):
+        w = math.sqrt(lo * hi)
+        lo, hi = (w, hi) if w * ((h or 0) / 2 + tau) + k * math.atan(w * T) < theta else (lo, w)
+    g = math.sin(w * h / 2) / (w * h / 2) if h else 1.0
+    a = 4 * m * g / (math.pi * w**2 * (1 + (w * T) ** 2) ** (k / 2))
+    p = dfm.predict(mu1, MU2, h=h, delay=tau, actuator_T=T, actuator_order=k)
+    assert p.omega == pytest.approx(w, rel=1e-3)
+    assert p.a1 == pytest.approx(a, rel=1e-3)
+
+
+@pytest.mark.parametrize("mu1, mu2", [(33.24, 33.24), (40.0, 33.24), (6.63, 1.0)])
+def test_mu2_not_above_mu1_rejected(mu1, mu2):
+    with pytest.raises(ValueError, match=r"mu2 must be > mu1 \(twisting convergence condition"):
+        dfm.predict(mu1, mu2, h=1e-3)
+    with pytest.raises(ValueError, match="mu2 must be > mu1"):
+        dfm.TwistingNonlinearity(mu1, mu2)

@@ -95,3 +95,47 @@ def test_bad_input_named():
         wc.settle((0, 1), wc.simple_candidates(2 * N)["+N"], MU1, MU2, N)
     with pytest.raises(ValueError, match="R must be"):
         wc.search(R=-1)
+
+
+@pytest.mark.parametrize("mu1_minus_N", [0.0, -0.1, -5.0])
+def test_mu1_not_above_N_rejected(mu1_minus_N):
+    # mu1 = N made q = 1 (ZeroDivisionError in remaining_time_bound); mu1 < N made settle diverge
+    n = MU1 - mu1_minus_N
+    pol = wc.simple_candidates(n)["N sign(x2)"]
+    for call in (lambda: wc.settle((0.0, 1.0), pol, MU1, MU2, n),
+                 lambda: wc.remaining_time_bound(0.1, 1.0, MU1, MU2, n),
+                 lambda: wc.search(MU1, MU2, N=n)):
+        with pytest.raises(ValueError, match=r"need mu1 > N .*mu1=.*N="):
+            call()
+
+
+def test_non_finite_and_bad_v_stop_rejected():
+    with pytest.raises(ValueError, match="finite"):
+        wc.settle((0, 1), wc.simple_candidates(N)["+N"], MU1, math.inf, N)
+    with pytest.raises(ValueError, match="v_stop"):
+        wc.settle((0, 1), wc.simple_candidates(N)["+N"], MU1, MU2, N, v_stop=0.0)
+
+
+def test_arc_cap_raises_instead_of_hanging():
+    # mu1 = N + 1e-3: q = sqrt(c_c/c_a) ~ 1 - 6e-5, so 1e-10 takes ~ 8e5 arcs; cap it lower
+    pol = wc.simple_candidates(N)["N sign(x2)"]
+    with pytest.raises(ValueError, match="not settled after 1000 arcs"):
+        wc.settle((0.0, 1.0), pol, N + 1e-3, MU2, N, max_arcs=1000)
+    r = wc.settle((0.0, 1.0), pol, N + 1e-3, MU2, N, v_stop=1e-2, max_arcs=wc.MAX_ARCS)
+    assert r.arcs < wc.MAX_ARCS and r.settling_time > r.accuracy > 0
+    # mu1 = N + 1e-4 would need ~ 9e6 arcs: the default cap stops it (about a second)
+    with pytest.raises(ValueError, match=f"not settled after {wc.MAX_ARCS} arcs"):
+        wc.settle((0.0, 1.0), pol, N + 1e-4, MU2, N)
+
+
+@pytest.mark.parametrize("n", ["6.63", "7"])
+def test_cli_worst_case_mu1_not_above_N_exits_2(n):
+    # before: --N 6.63 gave a ZeroDivisionError traceback, --N 7 ran > 300 s with overflow warnings
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", "worst-case", "--N", n],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stdout == ""
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("twist-fmi: error: ") and "mu1 > N" in lines[0]
