@@ -187,6 +187,21 @@ def test_sample_period_equal_to_h_is_every_point_even_late_in_a_long_run(fmus, t
     c.close()
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_restoring_a_state_restores_its_mode(fmus, tmp_path, fmi):
+    p = Slave(fmus["Pendulum", fmi], fmi, tmp_path)
+    p.init()
+    p.step(1e-3)
+    state = p.s.getFMUstate() if fmi == 2 else p.s.getFMUState()
+    q1 = p.get("q")[0]
+    p.s.terminate()
+    (p.s.setFMUstate if fmi == 2 else p.s.setFMUState)(state)  # back in Step Mode at t = 1 ms
+    assert p.get("q")[0] == q1
+    p.step(1e-3)  # a terminated instance would refuse this
+    assert p.get("q")[0] != q1
+    p.close()
+
+
 def test_two_instances_are_independent(fmus, tmp_path):
     a = Slave(fmus["TwistingController", 2], 2, tmp_path, name="a")
     b = Slave(fmus["TwistingController", 2], 2, tmp_path, name="b")

@@ -81,6 +81,8 @@ CASES = {
     "C-J=0": _param(C, {"J": 0.0}, ["J must be > 0", "got 0"]),
     "C-sample_period<0": _param(C, {"sample_period": -1e-3}, ["sample_period must be >= 0", "got -0.001"]),
     "C-fv<0": _param(C, {"fv": -1e-3}, ["fv must be >= 0", "got -0.001"]),
+    "C-get-before-initialization": dict(model=C, ops=[("get", ["u"])],
+                                        expect=["must not be called in Instantiated", "out of sequence"]),
     "C-tune-gains-overflow": _param(C, {"tune": True, "Ts": 1e-320}, ["gains of eqs. C1-C2 overflow", "Ts = "]),
     "P-m=0": _param(P, {"m": 0.0}, ["m must be > 0", "got 0"]),
     "P-m<0": _param(P, {"m": -1.0}, ["m must be > 0", "got -1"]),

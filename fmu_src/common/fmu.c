@@ -155,9 +155,12 @@ static void calculate_if_dirty(Instance *inst) {
     }
 }
 
+/* Values can be read from initialization on (FMI 2.0 sec. 4.2.4, FMI 3.0 sec. 4.1.1). */
+#define GET_MODES (ANY_MODE & ~Instantiated)
+
 Status fmu_get_real(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, double value[]) {
     size_t i;
-    if (!fmu_allowed(inst, fn, ANY_MODE) || !valid_vrs(inst, fn, vr, nvr, value, TYPE_Real)) return Error;
+    if (!fmu_allowed(inst, fn, GET_MODES) || !valid_vrs(inst, fn, vr, nvr, value, TYPE_Real)) return Error;
     calculate_if_dirty(inst);
     inst->s.v[vr_time] = inst->s.time;
     for (i = 0; i < nvr; i++) value[i] = inst->s.v[vr[i]];
@@ -184,7 +187,7 @@ Status fmu_set_real(Instance *inst, const char *fn, const uint32_t vr[], size_t 
 
 Status fmu_get_bool(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, bool value[]) {
     size_t i;
-    if (!fmu_allowed(inst, fn, ANY_MODE) || !valid_vrs(inst, fn, vr, nvr, value, TYPE_Boolean)) return Error;
+    if (!fmu_allowed(inst, fn, GET_MODES) || !valid_vrs(inst, fn, vr, nvr, value, TYPE_Boolean)) return Error;
     for (i = 0; i < nvr; i++) value[i] = inst->s.v[vr[i]] != 0.0;
     return OK;
 }
@@ -258,6 +261,7 @@ Status fmu_do_step(Instance *inst, const char *fn, double t, double h) {
 typedef struct {
     uint32_t magic;
     uint32_t size;
+    int mode;        /* the interface mode is part of the state */
     FmuState s;
 } SavedState;
 
@@ -274,13 +278,15 @@ Status fmu_get_state(Instance *inst, const char *fn, void **state) {
     }
     saved->magic = STATE_MAGIC;
     saved->size = (uint32_t)sizeof *saved;
+    saved->mode = (int)inst->mode;
     saved->s = inst->s;
     *state = saved;
     return OK;
 }
 
 static bool valid_state(Instance *inst, const char *fn, const SavedState *saved) {
-    if (!saved || saved->magic != STATE_MAGIC || saved->size != sizeof *saved) {
+    if (!saved || saved->magic != STATE_MAGIC || saved->size != sizeof *saved ||
+        !(saved->mode & ANY_MODE) || (saved->mode & (saved->mode - 1))) { /* exactly one known mode */
         fmu_error(inst, "%s: not an FMU state of this model", fn);
         return false;
     }
@@ -291,6 +297,7 @@ Status fmu_set_state(Instance *inst, const char *fn, const void *state) {
     const SavedState *saved = (const SavedState *)state;
     if (!fmu_allowed(inst, fn, ANY_MODE) || !valid_state(inst, fn, saved)) return Error;
     inst->s = saved->s;
+    inst->mode = (Mode)saved->mode;
     return OK;
 }
 
