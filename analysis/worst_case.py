@@ -281,8 +281,13 @@ def _trajectory(x0, policy, mu1, mu2, N, v_stop, dt=1e-4):
 
 def search(mu1: float = paper.MU1, mu2: float = paper.MU2, R: float = paper.TUNING.R,
            N: float = paper.TUNING.N, delta: float = paper.TUNING.delta, Ts: float = paper.TUNING.Ts,
-           n_x0: int = 17, restarts: int = 4, v_stop: float = 1e-10) -> WorstCase:
+           n_x0: int = 17, restarts: int = 4, v_stop: float = 1e-10,
+           max_total_arcs: int = 50 * MAX_ARCS) -> WorstCase:
     """Search initial states on V = R and disturbances |w| <= N for the slowest settling.
+
+    ``max_total_arcs`` bounds the whole search (the paper's case takes about
+    6.5e5 arcs, under two seconds): past it, ValueError. It is reached when mu1 is
+    so close to N that every run needs nearly :data:`MAX_ARCS` arcs.
 
     1. The simple candidates (:func:`simple_candidates`) from ``n_x0`` points on V = R.
     2. For each of the 16 sign choices of an odd-symmetric switching-curve
@@ -299,10 +304,22 @@ def search(mu1: float = paper.MU1, mu2: float = paper.MU2, R: float = paper.TUNI
             raise ValueError(f"{name} must be finite and > 0, got {v!r}")
     _constants(mu1, mu2, N)
     count = [0]
+    arcs = [0]
 
     def run(p, policy):
         count[0] += 1
-        return settle(boundary_state(p, R, mu2), policy, mu1, mu2, N, v_stop)
+        left = max_total_arcs - arcs[0]
+        try:
+            if left <= 0:
+                raise ValueError("budget")
+            r = settle(boundary_state(p, R, mu2), policy, mu1, mu2, N, v_stop, max_arcs=min(MAX_ARCS, left))
+        except ValueError:
+            if left >= MAX_ARCS:
+                raise  # one run alone did not settle: settle's own message says why
+            raise ValueError(f"the worst-case search used its budget of max_total_arcs = {max_total_arcs} arcs "
+                             f"after {count[0] - 1} runs: mu1 = {mu1!r} is too close to N = {N!r}") from None
+        arcs[0] += r.arcs
+        return r
 
     best = (-1.0, None)
     ps = np.linspace(-1, 1, n_x0)

@@ -139,3 +139,9 @@ def test_cli_worst_case_mu1_not_above_N_exits_2(n):
     assert r.stdout == ""
     lines = r.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("twist-fmi: error: ") and "mu1 > N" in lines[0]
+
+
+def test_the_whole_search_has_a_budget():
+    # mu1 barely above N: every run needs ~1e5..1e6 arcs, so a small budget is reached quickly
+    with pytest.raises(ValueError, match=r"budget of max_total_arcs = 200000 arcs"):
+        wc.search(mu1=0.2 + 1e-3, mu2=33.24, N=0.2, max_total_arcs=200_000)
