@@ -127,20 +127,12 @@ WIDE_MU1 = [1.0, 6.63, 15.0, 25.0, 30.0]
 
 
 @pytest.mark.parametrize("mu1", WIDE_MU1)
-@pytest.mark.parametrize("h", [1e-5, 1e-4, 1e-3, 1e-2])
-def test_zoh_closed_form_large_theta(mu1, h):
-    p = dfm.predict(mu1, MU2, h=h)
-    omega, a = dfm.zoh_closed_form(mu1, MU2, h)
-    assert p.omega == pytest.approx(omega, rel=1e-3)
-    assert p.a1 == pytest.approx(a, rel=1e-3)
-    assert p.residual < 1e-3
-
-
-@pytest.mark.parametrize("mu1", WIDE_MU1)
-@pytest.mark.parametrize("tau", [1e-5, 1e-4, 1e-3, 1e-2])
-def test_delay_closed_form_large_theta(mu1, tau):
-    p = dfm.predict(mu1, MU2, delay=tau)
-    omega, a = dfm.delay_closed_form(mu1, MU2, tau)
+@pytest.mark.parametrize("lag", [1e-5, 1e-4, 1e-3, 1e-2])
+@pytest.mark.parametrize("kind, closed_form", [("h", dfm.zoh_closed_form), ("delay", dfm.delay_closed_form)])
+def test_closed_forms_large_theta(mu1, lag, kind, closed_form):
+    """ZOH of period h, or a pure delay tau: predict() against its closed form."""
+    p = dfm.predict(mu1, MU2, **{kind: lag})
+    omega, a = closed_form(mu1, MU2, lag)
     assert p.omega == pytest.approx(omega, rel=1e-3)
     assert p.a1 == pytest.approx(a, rel=1e-3)
     assert p.residual < 1e-3

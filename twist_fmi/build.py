@@ -143,10 +143,9 @@ def describe(model_dir: Path, gen_dir: Path) -> Model:
 
 
 # --- modelDescription.xml --------------------------------------------------------
-def _fmt_start(v: Variable, fmi: int) -> str:
+def _fmt_start(v: Variable) -> str:
     if v.type == "Boolean":
-        truth = float(v.start) != 0.0
-        return ("true" if truth else "false")
+        return "true" if float(v.start) != 0.0 else "false"
     return repr(float(v.start))
 
 
@@ -155,7 +154,7 @@ def _has_start(v: Variable) -> bool:
 
 
 def _initial(v: Variable) -> str | None:
-    if v.causality in ("output", "calculatedParameter") or (v.causality == "local"):
+    if v.causality in ("output", "calculatedParameter", "local"):
         return "calculated"
     return None
 
@@ -230,7 +229,7 @@ def model_description_fmi2(m: Model) -> str:
         if v.type == "Real" and v.unit:
             tattrs += f' unit={quoteattr(v.unit)}'
         if _has_start(v):
-            tattrs += f' start="{_fmt_start(v, 2)}"'
+            tattrs += f' start="{_fmt_start(v)}"'
         if v.derivative_of:
             tattrs += f' derivative="{index[v.derivative_of]}"'
         out += [f'    <!-- index {k} -->', f'    <ScalarVariable {attrs}>', f'      <{v.type}{tattrs}/>',
@@ -276,7 +275,7 @@ def model_description_fmi3(m: Model) -> str:
         if tag == "Float64" and v.unit:
             attrs += f' unit={quoteattr(v.unit)}'
         if _has_start(v):
-            attrs += f' start="{_fmt_start(v, 3)}"'
+            attrs += f' start="{_fmt_start(v)}"'
         if v.derivative_of:
             attrs += f' derivative="{m.by_id(v.derivative_of).vr}"'
         out.append(f'    <{tag} {attrs}/>')

@@ -42,7 +42,10 @@ Value references live in preallocated ctypes arrays; FMU outputs are written
 by ``fmi2GetReal`` / ``fmi3GetFloat64`` straight into row k of preallocated
 numpy arrays (plant: q, qd, omega; controller: x1, x2, u, tau, V) through
 reusable ctypes pointers whose address is updated per step, and the
-controller's inputs and the plant's torque are set from those same rows. No per-step allocation of arrays, no dict lookups. The MCAP log is
+controller's inputs and the plant's torque are set from those same rows. Each
+exchange call is bound once as a zero-argument ``functools.partial``, in the
+order the ordering asks for, so one loop body serves both FMI versions and both
+orderings. No per-step allocation of arrays, no dict lookups. The MCAP log is
 written after the loop (in a ``finally``), from those arrays.
 """
 from __future__ import annotations
@@ -59,6 +62,7 @@ import time
 import zipfile
 from ctypes import POINTER, byref, c_bool, c_double, c_int, c_uint, c_void_p
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -465,7 +469,13 @@ def _progress(n: int, enabled: bool | None):
 def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
           Y: np.ndarray, C: np.ndarray, d_ext: np.ndarray | None, warnings: list,
           progress: bool | None) -> int:
-    """The step loop. Returns the number of fully recorded points; raises _Stop."""
+    """The step loop. Returns the number of fully recorded points; raises _Stop.
+
+    Every exchange call is bound once, before the loop, as a zero-argument
+    ``functools.partial`` of the raw FMI function (its arguments never change;
+    only the addresses the reusable pointers hold do), in the order the
+    ordering asks for; only the doStep calls differ between FMI 2 and 3.
+    """
     fmi3 = ctrl.fmi == 3
     vr_p_out = (c_uint * 3)(*(plant.fmu.vr(v) for v in ("q", "qd", "omega")))
     vr_c_in = (c_uint * 2)(ctrl.fmu.vr("q"), ctrl.fmu.vr("qd"))
@@ -473,39 +483,46 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
     vr_p_tau = (c_uint * 1)(plant.fmu.vr("tau"))
     vr_p_d = (c_uint * 1)(plant.fmu.vr("d_ext"))
     # One reusable pointer per destination; only its address changes per step.
-    pY = POINTER(c_double)()
-    aY = c_void_p.from_buffer(pY)
-    pC = POINTER(c_double)()
-    aC = c_void_p.from_buffer(pC)
-    pT = POINTER(c_double)()
-    aT = c_void_p.from_buffer(pT)
-    pD = POINTER(c_double)()
-    aD = c_void_p.from_buffer(pD)
+    pY, pC, pT, pD = (POINTER(c_double)() for _ in range(4))
+    aY, aC, aT, aD = (c_void_p.from_buffer(p) for p in (pY, pC, pT, pD))
     baseY, sY = Y.ctypes.data, Y.strides[0]
-    baseC = C.ctypes.data
-    sC = C.strides[0]
+    baseC, sC = C.ctypes.data, C.strides[0]
     baseD = d_ext.ctypes.data if d_ext is not None else 0
-    has_d = d_ext is not None
+    get, put = ("fmi3GetFloat64", "fmi3SetFloat64") if fmi3 else ("fmi2GetReal", "fmi2SetReal")
+
+    def call(inst, name, vrs, n_vr, ptr, what):
+        f = partial(inst.fn[name], inst.c, vrs, n_vr, ptr, n_vr) if fmi3 else \
+            partial(inst.fn[name], inst.c, vrs, n_vr, ptr)
+        return f, inst, f"{name}({what})"
+
+    get_x = call(plant, get, vr_p_out, 3, pY, "q, qd, omega")
+    set_x = call(ctrl, put, vr_c_in, 2, pY, "q, qd")
+    get_u = call(ctrl, get, vr_c_out, 5, pC, "x1, x2, u, tau, V")
+    set_tau = call(plant, put, vr_p_tau, 1, pT, "tau")
+    # Gauss-Seidel: the controller sees x(t_k) before its outputs are read;
+    # Jacobi: its outputs (from the inputs of t_{k-1}) are read first.
+    exchange = [get_x, get_u, set_x, set_tau] if jacobi else [get_x, set_x, get_u, set_tau]
+    if d_ext is not None:
+        exchange.append(call(plant, put, vr_p_d, 1, pD, "d_ext"))
+
+    (e1, i1, w1), (e2, i2, w2), (e3, i3, w3), (e4, i4, w4) = exchange[:4]
+    e5, i5, w5 = exchange[4] if d_ext is not None else (None, None, None)
     cc, cp = ctrl.c, plant.c
-    fn_c, fn_p = ctrl.fn, plant.fn
     if fmi3:
-        getC, setC, stepC = fn_c["fmi3GetFloat64"], fn_c["fmi3SetFloat64"], fn_c["fmi3DoStep"]
-        getP, setP, stepP = fn_p["fmi3GetFloat64"], fn_p["fmi3SetFloat64"], fn_p["fmi3DoStep"]
-        ev, term, early, last = c_bool(), c_bool(), c_bool(), c_double()
-        rev, rterm, rearly, rlast = ctypes.pointer(ev), ctypes.pointer(term), ctypes.pointer(early), ctypes.pointer(last)
+        stepC, stepP, step = ctrl.fn["fmi3DoStep"], plant.fn["fmi3DoStep"], "fmi3DoStep"
+        term = c_bool()
+        flags = (ctypes.pointer(c_bool()), ctypes.pointer(term), ctypes.pointer(c_bool()), ctypes.pointer(c_double()))
+        ev, rterm, early, last = flags
     else:
-        getC, setC, stepC = fn_c["fmi2GetReal"], fn_c["fmi2SetReal"], fn_c["fmi2DoStep"]
-        getP, setP, stepP = fn_p["fmi2GetReal"], fn_p["fmi2SetReal"], fn_p["fmi2DoStep"]
+        stepC, stepP, step = ctrl.fn["fmi2DoStep"], plant.fn["fmi2DoStep"], "fmi2DoStep"
 
     if jacobi:
         # libcosim-style initialisation pass: the controller sees x(0) before the first step.
         aY.value = baseY
-        st = getP(cp, vr_p_out, 3, pY, 3) if fmi3 else getP(cp, vr_p_out, 3, pY)
-        if st:
-            plant.check(st, "get q, qd, omega", 0.0, warnings)
-        st = setC(cc, vr_c_in, 2, pY, 2) if fmi3 else setC(cc, vr_c_in, 2, pY)
-        if st:
-            ctrl.check(st, "set q, qd", 0.0, warnings)
+        for f, inst, what in (get_x, set_x):
+            st = f()
+            if st:
+                inst.check(st, what, 0.0, warnings)
 
     bar = _progress(n + 1, progress)
     chunk = max(1, (n + 1) // 200)
@@ -517,80 +534,40 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
                 aY.value = baseY + sY * k
                 aC.value = baseC + sC * k
                 aT.value = baseC + sC * k + 24          # controller column 3: tau
+                st = e1()
+                if st:
+                    i1.check(st, w1, t, warnings)
+                st = e2()
+                if st:
+                    i2.check(st, w2, t, warnings)
+                st = e3()
+                if st:
+                    i3.check(st, w3, t, warnings)
+                st = e4()
+                if st:
+                    i4.check(st, w4, t, warnings)
+                if e5 is not None:
+                    aD.value = baseD + 8 * k
+                    st = e5()
+                    if st:
+                        i5.check(st, w5, t, warnings)
+                done = k + 1
+                if k == n:
+                    break
                 if fmi3:
-                    st = getP(cp, vr_p_out, 3, pY, 3)
-                    if st:
-                        plant.check(st, "fmi3GetFloat64(q, qd, omega)", t, warnings)
-                    if jacobi:
-                        st = getC(cc, vr_c_out, 5, pC, 5)
-                        if st:
-                            ctrl.check(st, "fmi3GetFloat64(x1, x2, u, tau, V)", t, warnings)
-                        st = setC(cc, vr_c_in, 2, pY, 2)
-                        if st:
-                            ctrl.check(st, "fmi3SetFloat64(q, qd)", t, warnings)
-                    else:
-                        st = setC(cc, vr_c_in, 2, pY, 2)
-                        if st:
-                            ctrl.check(st, "fmi3SetFloat64(q, qd)", t, warnings)
-                        st = getC(cc, vr_c_out, 5, pC, 5)
-                        if st:
-                            ctrl.check(st, "fmi3GetFloat64(x1, x2, u, tau, V)", t, warnings)
-                    st = setP(cp, vr_p_tau, 1, pT, 1)
-                    if st:
-                        plant.check(st, "fmi3SetFloat64(tau)", t, warnings)
-                    if has_d:
-                        aD.value = baseD + 8 * k
-                        st = setP(cp, vr_p_d, 1, pD, 1)
-                        if st:
-                            plant.check(st, "fmi3SetFloat64(d_ext)", t, warnings)
-                    done = k + 1
-                    if k == n:
-                        break
-                    st = stepC(cc, t, h, True, rev, rterm, rearly, rlast)
-                    if st:
-                        ctrl.check(st, "fmi3DoStep", t, warnings)
-                    if term.value:
-                        raise _Stop("terminated", f"{ctrl.fmu.name}: fmi3DoStep at t = {t:.9g} s asked to terminate: {ctrl.fmu.last_message()}")
-                    st = stepP(cp, t, h, True, rev, rterm, rearly, rlast)
-                    if st:
-                        plant.check(st, "fmi3DoStep", t, warnings)
-                    if term.value:
-                        raise _Stop("terminated", f"{plant.fmu.name}: fmi3DoStep at t = {t:.9g} s asked to terminate: {plant.fmu.last_message()}")
+                    st = stepC(cc, t, h, True, ev, rterm, early, last)
+                    if st or term.value:
+                        _stepped(ctrl, st, term.value, step, t, warnings)
+                    st = stepP(cp, t, h, True, ev, rterm, early, last)
+                    if st or term.value:
+                        _stepped(plant, st, term.value, step, t, warnings)
                 else:
-                    st = getP(cp, vr_p_out, 3, pY)
-                    if st:
-                        plant.check(st, "fmi2GetReal(q, qd, omega)", t, warnings)
-                    if jacobi:
-                        st = getC(cc, vr_c_out, 5, pC)
-                        if st:
-                            ctrl.check(st, "fmi2GetReal(x1, x2, u, tau, V)", t, warnings)
-                        st = setC(cc, vr_c_in, 2, pY)
-                        if st:
-                            ctrl.check(st, "fmi2SetReal(q, qd)", t, warnings)
-                    else:
-                        st = setC(cc, vr_c_in, 2, pY)
-                        if st:
-                            ctrl.check(st, "fmi2SetReal(q, qd)", t, warnings)
-                        st = getC(cc, vr_c_out, 5, pC)
-                        if st:
-                            ctrl.check(st, "fmi2GetReal(x1, x2, u, tau, V)", t, warnings)
-                    st = setP(cp, vr_p_tau, 1, pT)
-                    if st:
-                        plant.check(st, "fmi2SetReal(tau)", t, warnings)
-                    if has_d:
-                        aD.value = baseD + 8 * k
-                        st = setP(cp, vr_p_d, 1, pD)
-                        if st:
-                            plant.check(st, "fmi2SetReal(d_ext)", t, warnings)
-                    done = k + 1
-                    if k == n:
-                        break
                     st = stepC(cc, t, h, 1)
                     if st:
-                        ctrl.check(st, "fmi2DoStep", t, warnings)
+                        _stepped(ctrl, st, False, step, t, warnings)
                     st = stepP(cp, t, h, 1)
                     if st:
-                        plant.check(st, "fmi2DoStep", t, warnings)
+                        _stepped(plant, st, False, step, t, warnings)
             if bar is not None:
                 bar.update(k - k0 + 1)
     except (_Stop, KeyboardInterrupt) as exc:
@@ -600,6 +577,15 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
         if bar is not None:
             bar.close()
     return done
+
+
+def _stepped(inst: _Instance, st: int, terminate: bool, fn: str, t: float, warnings: list) -> None:
+    """After a doStep that did not simply return OK: check its status, then its terminate request."""
+    if st:
+        inst.check(st, fn, t, warnings)
+    if terminate:
+        raise _Stop("terminated", f"{inst.fmu.name}: {fn} at t = {t:.9g} s asked to terminate: "
+                                  f"{inst.fmu.last_message()}")
 
 
 def _plant_block(Y: np.ndarray, C: np.ndarray, m: int) -> np.ndarray:
