@@ -12,6 +12,10 @@ and each FMI version (2.0, 3.0) this
 4. zips binary, ``sources/`` (from which ``fmpy.build.build_platform_binary``
    rebuilds it) and ``documentation/index.html`` into ``build/fmus/fmi{2,3}/NAME.fmu``.
 
+It also compiles the master's stepper (``twist_fmi/_stepper/stepper.c``, not an
+FMU: the compiled step loop of :mod:`twist_fmi.stepper`) with the same flags
+into ``build/fmus/stepper/``.
+
 The build is incremental: it hashes every input and does nothing when the hash
 and the outputs are unchanged.
 """
@@ -44,6 +48,8 @@ MODELS = {"controller": "TwistingController", "pendulum": "Pendulum"}
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow",
           "-Wconversion", "-Werror"]
 GENERATION_TOOL = f"twist-fmi {__version__}"
+#: The compiled step loop (host code of the master, not an FMU).
+STEPPER_SRC = ROOT / "twist_fmi" / "_stepper"
 
 
 def fmi_headers() -> Path:
@@ -354,15 +360,42 @@ def package(m: Model, model_dir: Path, gen_dir: Path, fmi: int, binary: Path, fm
     os.replace(tmp, fmu)
 
 
+def stepper_path(out: str | Path = ROOT / "build" / "fmus") -> Path:
+    """Where :func:`build_all` puts the compiled stepper library."""
+    return Path(out) / "stepper" / f"libtwist_stepper{fmpy.sharedLibraryExtension}"
+
+
+def stepper_command(out: Path, extra: tuple[str, ...] = ()) -> list[str]:
+    """The compiler command for the stepper: C99, the FMUs' warning flags, fmpy's FMI headers."""
+    return [compiler(), *CFLAGS, *extra, f"-I{STEPPER_SRC}", f"-I{fmi_headers()}",
+            str(STEPPER_SRC / "stepper.c"), "-o", str(out)]
+
+
+def compile_stepper(out: Path, extra: tuple[str, ...] = ()) -> Path:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    cmd = stepper_command(tmp, extra)
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise TwistFmiError(f"C compiler {compiler()!r} not found: {exc}") from None
+    if res.returncode != 0 or res.stderr.strip():
+        raise TwistFmiError(f"compiling the stepper failed:\n{res.stderr}")
+    os.replace(tmp, out)
+    return out
+
+
 @dataclass
 class BuildResult:
     fmus: list[Path]
     built: bool
+    stepper: Path | None = None
 
 
 def _inputs_hash() -> str:
     h = hashlib.sha256()
     files = sorted(p for p in FMU_SRC.rglob("*") if p.is_file())
+    files += sorted(p for p in STEPPER_SRC.glob("*") if p.is_file())
     files += [Path(__file__).resolve(), ROOT / "analysis" / "paper.py", ROOT / "analysis" / "tuning.py"]
     for f in files:
         h.update(str(f.relative_to(ROOT)).encode())
@@ -389,10 +422,12 @@ def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) ->
     if not out.is_absolute():
         out = Path.cwd() / out
     fmus = [fmu_path(name, fmi, out) for fmi in (2, 3) for name in MODELS.values()]
+    stepper = stepper_path(out)
     digest = _inputs_hash()
     stamp = out / ".build-stamp"
-    if not force and stamp.exists() and stamp.read_text() == digest and all(f.exists() for f in fmus):
-        return BuildResult(fmus, built=False)
+    if (not force and stamp.exists() and stamp.read_text() == digest and all(f.exists() for f in fmus)
+            and stepper.exists()):
+        return BuildResult(fmus, built=False, stepper=stepper)
     with tempfile.TemporaryDirectory(prefix="twist-fmi-build-") as tmp:
         tmp = Path(tmp)
         gen_root = tmp / "gen"
@@ -411,8 +446,9 @@ def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) ->
                 binary = tmp / f"{name}{fmi}{fmpy.sharedLibraryExtension}"
                 compile_binary(model_dir, gen_dir, fmi, binary)
                 package(m, model_dir, gen_dir, fmi, binary, fmu_path(name, fmi, out))
+    compile_stepper(stepper)
     stamp.write_text(digest)
-    return BuildResult(fmus, built=True)
+    return BuildResult(fmus, built=True, stepper=stepper)
 
 
 def clean(out: str | Path = ROOT / "build" / "fmus") -> None:

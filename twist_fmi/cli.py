@@ -74,6 +74,7 @@ def _build_run(a):
     result = build.build_all(out=a.out, force=a.force)
     for path in result.fmus:
         print(path)
+    print(result.stepper)
     print("up to date: nothing to do" if not result.built else f"built {len(result.fmus)} FMUs")
     return 0
 

@@ -1,0 +1,287 @@
+"""The compiled step loop: a plan of FMI calls executed in C, a block of steps per call.
+
+Python's floor for an FMI call made through ctypes is the argument conversion
+(about 0.7 µs per call, six calls per step); the FMUs' own compute is a few
+per cent of that. So the loop runs in ``twist_fmi/_stepper/stepper.c``
+(compiled by ``twist-fmi build`` into ``build/fmus/stepper/``), and Python
+keeps everything else: it builds the plan once, calls :meth:`Compiled.run` for
+a block of steps, and handles whatever status stopped the block exactly as the
+Python loop does (a Warning is logged and the block resumed at the next
+operation; anything else ends the run with the FMU's own message).
+
+A plan (see ``notes/PLAN_CONTRACT.md``) is a flat list of operations executed
+once per communication step k at ``t_k = k * h``:
+
+``get``
+    ``fmi2GetReal`` / ``fmi3GetFloat64`` of ``vrs`` into row k, columns ``cols``
+    of the recording buffer ``rec`` (float64, C order, one row per point);
+``set``
+    ``fmi2SetReal`` / ``fmi3SetFloat64`` of ``vrs`` from row k, columns ``cols``;
+``step``
+    ``fmi2DoStep(t_k, h, noSetFMUStatePriorToCurrentPoint=True)`` /
+    ``fmi3DoStep(...)``; skipped in the final row (only the exchange is done at t_n).
+
+The FMU's logger callback is the one the master registered; the FMU calls it
+during a block as it would from Python (ctypes takes the GIL for it).
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+from ctypes import (POINTER, Structure, byref, c_double, c_int, c_int32, c_int64, c_uint32, c_uint64,
+                    c_void_p)
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from twist_fmi.errors import TwistFmiError
+
+ABI = 1
+KINDS = {"get": 0, "set": 1, "step": 2}
+DONE, STOPPED = 0, 1
+#: tw_run's negative codes: what was wrong with the plan
+ERRORS = {
+    -1: "a NULL plan, array or stop record",
+    -2: "the plan's ABI version does not match the library",
+    -3: "a component with an FMI version other than 2 or 3, or a NULL instance or function",
+    -4: "an operation kind other than get, set, step",
+    -5: "an operation's component index is out of range",
+    -6: "an operation's value references run past the index arrays (off + n > n_index)",
+    -7: "a column outside [0, width) of the recording buffer",
+    -8: "an exchange longer than the scratch array",
+    -9: "an operation flagged contiguous whose columns are not",
+    -10: "steps or rows outside the recording buffer (k0, k1, op0 or k_final)",
+    -11: "a get/set of zero values",
+}
+
+
+class _Component(Structure):
+    _fields_ = [("fmi", c_int32), ("reserved", c_int32), ("instance", c_void_p),
+                ("get", c_void_p), ("set", c_void_p), ("step", c_void_p)]
+
+
+class _Op(Structure):
+    _fields_ = [("kind", c_int32), ("comp", c_int32), ("off", c_uint32), ("n", c_uint32),
+                ("contiguous", c_int32), ("reserved", c_int32)]
+
+
+class _Plan(Structure):
+    _fields_ = [("abi", c_uint32), ("n_components", c_uint32), ("n_ops", c_uint64),
+                ("components", POINTER(_Component)), ("ops", POINTER(_Op)),
+                ("vrs", POINTER(c_uint32)), ("cols", POINTER(c_int64)), ("n_index", c_uint64),
+                ("rec", POINTER(c_double)), ("n_rows", c_uint64), ("width", c_uint64),
+                ("scratch", POINTER(c_double)), ("n_scratch", c_uint64),
+                ("h", c_double), ("k_final", c_int64)]
+
+
+class _Stop(Structure):
+    _fields_ = [("k", c_int64), ("op", c_int64), ("status", c_int32), ("terminate", c_int32)]
+
+
+# --- the plan (the Python side of the contract) ----------------------------------
+@dataclass(frozen=True)
+class Component:
+    """One instantiated FMU as the stepper calls it.
+
+    Attributes
+    ----------
+    fmi : int
+        2 or 3.
+    instance : int
+        The ``fmi2Component`` / ``fmi3Instance`` pointer.
+    get, set, step
+        The raw ctypes functions ``fmi2GetReal``/``fmi3GetFloat64``,
+        ``fmi2SetReal``/``fmi3SetFloat64``, ``fmi2DoStep``/``fmi3DoStep``
+        (fmpy's ``slave._functions[...]``), or their addresses as ints.
+    name : str
+        For messages.
+    """
+
+    fmi: int
+    instance: int
+    get: object
+    set: object
+    step: object
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class Op:
+    """One operation of a plan: ``kind`` in get, set, step on component ``comp``."""
+
+    kind: str
+    comp: int
+    vrs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint32))
+    cols: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Operations executed once per step, over ``components``, into ``width`` columns."""
+
+    ops: tuple
+    components: tuple
+    width: int
+
+
+def _address(f) -> int:
+    if isinstance(f, int):
+        return f
+    if f is None:
+        return 0
+    return ctypes.cast(f, c_void_p).value or 0
+
+
+# --- the library ----------------------------------------------------------------
+_LIBS: dict[str, ctypes.CDLL] = {}
+
+
+def default_path() -> Path:
+    """``$TWIST_FMI_STEPPER`` if set, else where ``twist-fmi build`` puts it."""
+    env = os.environ.get("TWIST_FMI_STEPPER")
+    if env:
+        return Path(env)
+    from twist_fmi.build import stepper_path
+    return stepper_path()
+
+
+def library(path: str | os.PathLike | None = None) -> ctypes.CDLL | None:
+    """The compiled stepper, or None if it was not built (then the Python loop runs)."""
+    p = str(Path(path) if path is not None else default_path())
+    lib = _LIBS.get(p)
+    if lib is not None:
+        return lib
+    if not os.path.isfile(p):
+        return None
+    lib = ctypes.CDLL(p)
+    lib.tw_abi.restype = c_uint32
+    lib.tw_abi.argtypes = []
+    if lib.tw_abi() != ABI:
+        raise TwistFmiError(f"{p}: stepper ABI {lib.tw_abi()}, expected {ABI} (run `twist-fmi build`)")
+    for name in ("tw_run", "tw_check"):
+        fn = getattr(lib, name)
+        fn.restype = c_int
+        fn.argtypes = [POINTER(_Plan), c_int64, c_int64, c_int64, POINTER(_Stop)]
+    _LIBS[p] = lib
+    return lib
+
+
+def available(path: str | os.PathLike | None = None) -> bool:
+    try:
+        return library(path) is not None
+    except (OSError, TwistFmiError):
+        return False
+
+
+class Compiled:
+    """A plan bound to a recording buffer, ready to run blocks of steps in C.
+
+    Parameters
+    ----------
+    plan : Plan
+    rec : ndarray, float64, shape (n_rows, plan.width), C-contiguous
+        Row k holds the values at t_k; written by the gets, read by the sets.
+    h : float
+        Communication step [s].
+    k_final : int
+        The row in which the steps are skipped (the last point, n); -1: none.
+    lib : ctypes.CDLL, optional
+        Default: :func:`library`.
+    """
+
+    def __init__(self, plan: Plan, rec: np.ndarray, h: float, k_final: int, lib: ctypes.CDLL | None = None):
+        lib = lib if lib is not None else library()
+        if lib is None:
+            raise TwistFmiError("the compiled stepper is not built (run `twist-fmi build`, or use --engine python)")
+        if not isinstance(rec, np.ndarray) or rec.dtype != np.float64 or rec.ndim != 2 \
+                or not rec.flags.c_contiguous or not rec.flags.writeable:
+            raise TwistFmiError("rec: expected a writeable C-contiguous float64 array of 2 dimensions")
+        if rec.shape[1] != plan.width:
+            raise TwistFmiError(f"rec: {rec.shape[1]} columns, but the plan has width {plan.width}")
+        self.lib, self.plan, self.rec = lib, plan, rec
+        comps = (_Component * max(1, len(plan.components)))()
+        for i, c in enumerate(plan.components):
+            comps[i] = _Component(int(c.fmi), 0, int(c.instance or 0), _address(c.get), _address(c.set),
+                                  _address(c.step))
+        vrs, cols, ops = [], [], (_Op * max(1, len(plan.ops)))()
+        n_scratch = 1
+        for j, op in enumerate(plan.ops):
+            v = np.asarray(op.vrs, dtype=np.uint32).ravel()
+            c = np.asarray(op.cols, dtype=np.int64).ravel()
+            if op.kind not in KINDS:
+                raise TwistFmiError(f"plan op {j}: kind {op.kind!r}, expected one of get, set, step")
+            if op.kind != "step" and len(v) != len(c):
+                raise TwistFmiError(f"plan op {j} ({op.label or op.kind}): {len(v)} value references "
+                                    f"but {len(c)} columns")
+            contiguous = int(len(c) > 0 and bool(np.all(c == c[0] + np.arange(len(c)))))
+            if not contiguous:
+                n_scratch = max(n_scratch, len(c))
+            off = sum(len(x) for x in vrs)
+            ops[j] = _Op(KINDS[op.kind], int(op.comp), off, 0 if op.kind == "step" else len(v), contiguous, 0)
+            if op.kind != "step":
+                vrs.append(v)
+                cols.append(c)
+        self._vrs = np.ascontiguousarray(np.concatenate(vrs) if vrs else np.zeros(1, np.uint32))
+        self._cols = np.ascontiguousarray(np.concatenate(cols) if cols else np.zeros(1, np.int64))
+        self._scratch = np.zeros(n_scratch)
+        self._keep = (comps, ops)
+        self.c_plan = _Plan(ABI, len(plan.components), len(plan.ops),
+                            ctypes.cast(comps, POINTER(_Component)), ctypes.cast(ops, POINTER(_Op)),
+                            self._vrs.ctypes.data_as(POINTER(c_uint32)),
+                            self._cols.ctypes.data_as(POINTER(c_int64)),
+                            sum(len(x) for x in vrs),
+                            rec.ctypes.data_as(POINTER(c_double)), rec.shape[0], rec.shape[1],
+                            self._scratch.ctypes.data_as(POINTER(c_double)), n_scratch, float(h), int(k_final))
+        self._stop = _Stop()
+        self._pplan, self._pstop = byref(self.c_plan), byref(self._stop)
+
+    def check(self, k0: int = 0, op0: int = 0, k1: int | None = None) -> None:
+        """Only the C-side checks (no FMI call); raises TwistFmiError on a bad plan."""
+        k1 = self.rec.shape[0] if k1 is None else k1
+        rc = self.lib.tw_check(self._pplan, k0, op0, k1, self._pstop)
+        if rc < 0:
+            self._raise(rc)
+
+    def run(self, k0: int, op0: int, k1: int) -> tuple[int, int, int, bool]:
+        """Run steps k0..k1-1 (step k0 from operation op0).
+
+        Returns
+        -------
+        (k, op, status, terminate)
+            ``k == k1`` when every call returned OK; otherwise the step and
+            operation that returned ``status`` (FMI: 1 Warning, 2 Discard, 3
+            Error, 4 Fatal, 5 Pending) or, with ``terminate``, the FMI 3
+            doStep that asked to end the simulation.
+
+        Raises
+        ------
+        TwistFmiError
+            On a plan the stepper rejects (before any call).
+        """
+        rc = self.lib.tw_run(self._pplan, k0, op0, k1, self._pstop)
+        if rc < 0:
+            self._raise(rc)
+        s = self._stop
+        if rc == DONE:
+            return k1, 0, 0, False
+        return s.k, s.op, s.status, bool(s.terminate)
+
+    def _raise(self, rc: int):
+        op = self._stop.op
+        where = f" (operation {op}: {self.plan.ops[op].label or self.plan.ops[op].kind})" \
+            if 0 <= op < len(self.plan.ops) else ""
+        raise TwistFmiError(f"stepper: bad plan{where}: {ERRORS.get(rc, f'error {rc}')}")
+
+
+def execute(plan: Plan, rec: np.ndarray, k0: int, k1: int, h: float, k_final: int = -1,
+            op0: int = 0) -> tuple[int, int, int, bool]:
+    """Compile ``plan`` over ``rec`` and run steps k0..k1-1 once (see :meth:`Compiled.run`)."""
+    return Compiled(plan, rec, h, k_final).run(k0, op0, k1)
+
+
+def rows_complete(plan: Plan, k: int, op: int) -> int:
+    """Rows fully recorded when a block stopped at (k, op): row k too if every exchange preceded op."""
+    return k + 1 if all(o.kind == "step" for o in plan.ops[op:]) else k
