@@ -285,3 +285,56 @@ def execute(plan: Plan, rec: np.ndarray, k0: int, k1: int, h: float, k_final: in
 def rows_complete(plan: Plan, k: int, op: int) -> int:
     """Rows fully recorded when a block stopped at (k, op): row k too if every exchange preceded op."""
     return k + 1 if all(o.kind == "step" for o in plan.ops[op:]) else k
+
+
+#: Wall time of one block after the first: short enough for Ctrl-C, SIGTERM and
+#: the progress bar to react within it, long enough that the one ctypes call per
+#: block costs nothing (~1e-6 of it).
+BLOCK_SECONDS = 0.05
+FIRST_BLOCK = 1024
+
+
+def drive(compiled: Compiled, on_stop, bar=None, block_seconds: float | None = None) -> int:
+    """Run every row of ``compiled.rec`` in blocks; return the number of rows recorded.
+
+    The first block has :data:`FIRST_BLOCK` steps; the later ones are sized from
+    its wall time to last about ``block_seconds`` (default :data:`BLOCK_SECONDS`) each. Between blocks Python
+    runs: signal handlers (Ctrl-C), the progress ``bar`` (``bar.update(rows)``).
+
+    ``on_stop(k, op, status, terminate)`` handles a call that did not return OK:
+    it returns to resume the run at the next operation (a Warning, logged), or
+    raises to end it. An exception (also KeyboardInterrupt) leaves the running
+    count of complete rows in its ``recorded`` attribute.
+    """
+    import time
+    if block_seconds is None:
+        block_seconds = BLOCK_SECONDS
+    n_rows = compiled.rec.shape[0]
+    n_ops = len(compiled.plan.ops)
+    k = op = done = 0
+    size = FIRST_BLOCK
+    try:
+        while k < n_rows:
+            k_start, k1 = k, min(n_rows, k + size)
+            t0 = time.perf_counter()
+            k, op_stop, status, term = compiled.run(k, op, k1)
+            dt = time.perf_counter() - t0
+            stopped = k < k1     # a status other than OK, or a terminate request
+            now = rows_complete(compiled.plan, k, op_stop) if stopped else k1
+            if now > done:
+                prev, done = done, now
+                if bar is not None:
+                    bar.update(done - prev)
+            if stopped:
+                on_stop(k, op_stop, status, term)   # returns only to resume after a Warning
+                op = op_stop + 1
+                if op >= n_ops:
+                    k, op = k + 1, 0
+            else:
+                op = 0
+                if dt > 0 and k1 - k_start == size:
+                    size = int(min(max(FIRST_BLOCK, size * block_seconds / dt), 1 << 24))
+    except BaseException as exc:
+        exc.recorded = done
+        raise
+    return done
