@@ -285,6 +285,8 @@ class RunResult:
     mcap : Path or None
     wall_time : float
         Seconds spent in the step loop.
+    engine : str
+        ``"c"`` (the compiled stepper) or ``"python"`` (the reference loop).
     """
 
     index: int
@@ -304,6 +306,7 @@ class RunResult:
     mcap: Path | None
     wall_time: float
     experiment: Experiment | None = None
+    engine: str = "python"
 
     @property
     def ok(self) -> bool:
@@ -456,6 +459,22 @@ class _Instance:
                         del _CACHE[k]
 
 
+ENGINES = ("c", "python")
+
+
+def resolve_engine(engine: str | None) -> str:
+    """``"c"`` where the compiled stepper is built, else ``"python"``; or check the one asked for."""
+    from twist_fmi import stepper
+    if engine is None or engine == "auto":
+        return "c" if stepper.available() else "python"
+    if engine not in ENGINES:
+        raise TwistFmiError(f"engine: expected one of c, python, got {engine!r}")
+    if engine == "c" and not stepper.available():
+        raise TwistFmiError(f"engine c: the compiled stepper {stepper.default_path()} is not built "
+                            "(run `twist-fmi build`, or use --engine python)")
+    return engine
+
+
 def _progress(n: int, enabled: bool | None):
     if enabled is None:
         enabled = sys.stderr.isatty()
@@ -579,6 +598,66 @@ def _loop(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool,
     return done
 
 
+def _loop_c(ctrl: _Instance, plant: _Instance, n: int, h: float, jacobi: bool, rec: np.ndarray,
+            with_d_ext: bool, warnings: list, progress: bool | None) -> int:
+    """The same calls as :func:`_loop`, in the compiled stepper (:mod:`twist_fmi.stepper`).
+
+    ``rec`` columns: plant q, qd, omega (0-2); controller x1, x2, u, tau, V
+    (3-7); d_ext (8, filled by the caller) when ``with_d_ext``. Statuses are
+    handled by the same checks as in :func:`_loop`.
+    """
+    from twist_fmi import stepper
+    fmi3 = ctrl.fmi == 3
+    get, put, step = ("fmi3GetFloat64", "fmi3SetFloat64", "fmi3DoStep") if fmi3 else \
+        ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")
+    insts = (ctrl, plant)
+    comps = tuple(stepper.Component(i.fmi, i.c, i.fn[get], i.fn[put], i.fn[step], i.fmu.name) for i in insts)
+
+    def op(kind, inst, names, cols, what):
+        vrs = np.array([inst.fmu.vr(v) for v in names], dtype=np.uint32)
+        return stepper.Op(kind, insts.index(inst), vrs, np.asarray(cols, dtype=np.intp),
+                          f"{get if kind == 'get' else put}({what})")
+
+    get_x = op("get", plant, ("q", "qd", "omega"), (0, 1, 2), "q, qd, omega")
+    set_x = op("set", ctrl, ("q", "qd"), (0, 1), "q, qd")
+    get_u = op("get", ctrl, CONTROLLER_COLUMNS, (3, 4, 5, 6, 7), "x1, x2, u, tau, V")
+    set_tau = op("set", plant, ("tau",), (6,), "tau")
+    exchange = [get_x, get_u, set_x, set_tau] if jacobi else [get_x, set_x, get_u, set_tau]
+    if with_d_ext:
+        exchange.append(op("set", plant, ("d_ext",), (8,), "d_ext"))
+    steps = [stepper.Op("step", 0, label=step), stepper.Op("step", 1, label=step)]
+    plan = stepper.Plan(ops=tuple(exchange + steps), components=comps, width=rec.shape[1])
+
+    def on_stop(k, j, st, terminate):
+        o = plan.ops[j]
+        inst = insts[o.comp]
+        if o.kind == "step":
+            _stepped(inst, st, terminate, o.label, k * h, warnings)
+        else:
+            inst.check(st, o.label, k * h, warnings)
+
+    if jacobi:
+        # libcosim-style initialisation pass: the controller sees x(0) before the first step.
+        pre = stepper.Plan(ops=(get_x, set_x), components=comps, width=rec.shape[1])
+        compiled = stepper.Compiled(pre, rec[:1], h, 0)
+        k = op_ = 0
+        while k < 1:
+            k, j, st, term = compiled.run(k, op_, 1)
+            if k < 1:
+                (insts[pre.ops[j].comp]).check(st, pre.ops[j].label, 0.0, warnings)
+                op_ = j + 1
+                if op_ >= len(pre.ops):
+                    k = 1
+
+    compiled = stepper.Compiled(plan, rec, h, n)
+    bar = _progress(n + 1, progress)
+    try:
+        return stepper.drive(compiled, on_stop, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def _stepped(inst: _Instance, st: int, terminate: bool, fn: str, t: float, warnings: list) -> None:
     """After a doStep that did not simply return OK: check its status, then its terminate request."""
     if st:
@@ -600,7 +679,8 @@ def _plant_block(Y: np.ndarray, C: np.ndarray, m: int) -> np.ndarray:
 def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/fmus",
         controller_fmu: str | os.PathLike | None = None, plant_fmu: str | os.PathLike | None = None,
         mcap: str | os.PathLike | None = None, d_ext: np.ndarray | None = None,
-        extra_parameters: dict | None = None, progress: bool | None = None) -> RunResult:
+        extra_parameters: dict | None = None, progress: bool | None = None,
+        engine: str | None = None) -> RunResult:
     """Co-simulate one initial state of an experiment.
 
     Parameters
@@ -625,6 +705,10 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
     progress : bool, optional
         Progress bar on stderr; default: only when stderr is a TTY (and then
         only after the run has lasted 2 s).
+    engine : {"c", "python"}, optional
+        Who runs the step loop: the compiled stepper (:mod:`twist_fmi.stepper`,
+        the default wherever ``twist-fmi build`` built it) or the Python loop
+        (the reference). Both make the same calls and give bit-identical results.
 
     Returns
     -------
@@ -648,8 +732,15 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
         d_ext = np.ascontiguousarray(d_ext, dtype=np.float64)
         if d_ext.shape != (n + 1,):
             raise TwistFmiError(f"d_ext: expected shape ({n + 1},), got {d_ext.shape}")
-    Y = np.zeros((n + 1, 3))   # plant outputs q, qd, omega, written by the FMU
-    C = np.zeros((n + 1, 5))
+    engine = resolve_engine(engine)
+    if engine == "c":   # one buffer: q, qd, omega | x1, x2, u, tau, V | d_ext
+        rec = np.zeros((n + 1, 8 if d_ext is None else 9))
+        if d_ext is not None:
+            rec[:, 8] = d_ext
+        Y, C = rec[:, 0:3], rec[:, 3:8]
+    else:
+        Y = np.zeros((n + 1, 3))   # plant outputs q, qd, omega, written by the FMU
+        C = np.zeros((n + 1, 5))
     warnings: list[str] = []
     calculated: dict = {}
     status, reason, recorded = "completed", None, 0
@@ -678,7 +769,11 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
             plant.initialize(n * h, warnings)
             calculated = dict(zip(("mu1_used", "mu2_used", "T2"), ctrl.get_reals(["mu1_used", "mu2_used", "T2"])))
             t0 = time.perf_counter()
-            recorded = _loop(ctrl, plant, n, h, exp.ordering == "jacobi", Y, C, d_ext, warnings, progress)
+            if engine == "c":
+                recorded = _loop_c(ctrl, plant, n, h, exp.ordering == "jacobi", rec, d_ext is not None,
+                                   warnings, progress)
+            else:
+                recorded = _loop(ctrl, plant, n, h, exp.ordering == "jacobi", Y, C, d_ext, warnings, progress)
         except _Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
@@ -693,9 +788,9 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
         P = _plant_block(Y, C, recorded)
         result = RunResult(index=index, state=state, h=h, T=exp.T, ordering=exp.ordering, fmi=exp.fmi,
                            status=status, reason=reason, n_steps=n, t=np.arange(recorded) * h,
-                           plant=P, controller=C[:recorded], calculated=calculated,
+                           plant=P, controller=np.ascontiguousarray(C[:recorded]), calculated=calculated,
                            warnings=warnings, mcap=Path(mcap) if mcap is not None else None,
-                           wall_time=wall, experiment=exp)
+                           wall_time=wall, experiment=exp, engine=engine)
     finally:
         for inst in (ctrl, plant):
             if inst is not None:
@@ -756,10 +851,10 @@ def experiment_metadata(exp: Experiment, index: int, cf: LoadedFMU, pf: LoadedFM
 
 
 def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, fmu_dir="build/fmus",
-            progress: bool | None = None) -> list[RunResult]:
-    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None)."""
+            progress: bool | None = None, engine: str | None = None, mcap: bool = True) -> list[RunResult]:
+    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None or not mcap)."""
     results = []
     for i in range(len(exp.initial_states)):
-        mc = None if out_dir is None else Path(out_dir) / f"{exp.name}_{i}.mcap"
-        results.append(run(exp, i, fmu_dir=fmu_dir, mcap=mc, progress=progress))
+        mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{i}.mcap"
+        results.append(run(exp, i, fmu_dir=fmu_dir, mcap=mc, progress=progress, engine=engine))
     return results
