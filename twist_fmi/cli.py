@@ -89,12 +89,15 @@ def _cosim_args(p):
     p.add_argument("--out", default="build/cosim", help="output directory (default %(default)s)")
     p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary rows as JSON instead of a table")
+    p.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs (e.g. to time a run)")
+    p.add_argument("--engine", choices=("c", "python"), default=None,
+                   help="step loop: the compiled stepper (default, where built) or the Python reference loop")
 
 
 def _cosim_run(a):
     from twist_fmi import cosim, experiment, report
     exp = experiment.load(a.experiment).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi)
-    results = cosim.run_all(exp, a.out, fmu_dir=a.fmu_dir)
+    results = cosim.run_all(exp, a.out, fmu_dir=a.fmu_dir, engine=a.engine, mcap=not a.no_mcap)
     rows = report.write(results, a.out)
     if a.json:
         print(json.dumps(rows, indent=2))
