@@ -127,6 +127,15 @@ class Plan:
     width: int
 
 
+def _label(op) -> str:
+    """An op's name for messages: its ``label`` (ours) or ``names`` (algorithms.Op), else its kind."""
+    label = getattr(op, "label", "")
+    if label:
+        return label
+    names = getattr(op, "names", ())
+    return f"{op.kind}({', '.join(names)})" if names else op.kind
+
+
 def _address(f) -> int:
     if isinstance(f, int):
         return f
@@ -214,7 +223,7 @@ class Compiled:
             if op.kind not in KINDS:
                 raise TwistFmiError(f"plan op {j}: kind {op.kind!r}, expected one of get, set, step")
             if op.kind != "step" and len(v) != len(c):
-                raise TwistFmiError(f"plan op {j} ({op.label or op.kind}): {len(v)} value references "
+                raise TwistFmiError(f"plan op {j} ({_label(op)}): {len(v)} value references "
                                     f"but {len(c)} columns")
             contiguous = int(len(c) > 0 and bool(np.all(c == c[0] + np.arange(len(c)))))
             if not contiguous:
@@ -271,7 +280,7 @@ class Compiled:
 
     def _raise(self, rc: int):
         op = self._stop.op
-        where = f" (operation {op}: {self.plan.ops[op].label or self.plan.ops[op].kind})" \
+        where = f" (operation {op}: {_label(self.plan.ops[op])})" \
             if 0 <= op < len(self.plan.ops) else ""
         raise TwistFmiError(f"stepper: bad plan{where}: {ERRORS.get(rc, f'error {rc}')}")
 
@@ -338,3 +347,88 @@ def drive(compiled: Compiled, on_stop, bar=None, block_seconds: float | None = N
         exc.recorded = done
         raise
     return done
+
+
+# --- the executor interface of twist_fmi.algorithms ----------------------------------
+#: algorithms' status for an fmi3DoStep that returned OK/Warning with terminateSimulation
+TERMINATE = 6
+
+
+@dataclass(frozen=True)
+class _OpList:
+    ops: tuple
+    components: tuple
+    width: int
+
+
+class CExecutor:
+    """:class:`twist_fmi.algorithms.Plan` in the compiled stepper (``ENGINES["c"]``).
+
+    Same interface as :class:`twist_fmi.algorithms.PythonExecutor`: ``ex(k0, k1, i0)``
+    runs ``plan.ops`` over steps k0..k1-1 and returns ``(k, i, status)`` at the first
+    status other than OK (6: an FMI 3 doStep asked to terminate), ``(k1, 0, 0)`` when
+    all succeeded; ``run_from("init" | "final", k, i0)`` runs ``plan.init`` /
+    ``plan.final`` at row k and returns ``(i, status)``, ``(len, 0)`` when all succeeded.
+
+    ``block_steps(seconds)`` is the number of steps a block of about ``seconds``
+    takes, measured on the blocks run so far (the caller sizes its chunks with it).
+    """
+
+    def __init__(self, plan, rec: np.ndarray, h: float, lib: ctypes.CDLL | None = None):
+        self.plan = plan
+        width = plan.width
+        self._main = Compiled(_OpList(tuple(plan.ops), tuple(plan.components), width), rec, h, -1, lib)
+        self._once = {}
+        for which in ("init", "final"):
+            ops = tuple(getattr(plan, which, ()) or ())
+            self._once[which] = Compiled(_OpList(ops, tuple(plan.components), width), rec, h, -1, lib) \
+                if ops else None
+        self._steps = 0
+        self._seconds = 0.0
+
+    def __call__(self, k0: int, k1: int, i0: int = 0) -> tuple[int, int, int]:
+        import time
+        if k0 >= k1:
+            return k1, 0, 0
+        t0 = time.perf_counter()
+        k, i, st, term = self._main.run(k0, i0, k1)
+        self._seconds += time.perf_counter() - t0
+        self._steps += k - k0
+        if k >= k1:
+            return k1, 0, 0
+        if term and st < 2:
+            st = TERMINATE
+        return k, i, st
+
+    def block_steps(self, seconds: float | None = None, minimum: int = FIRST_BLOCK) -> int:
+        """Steps per block of about ``seconds`` (default :data:`BLOCK_SECONDS`), from the blocks so far."""
+        seconds = BLOCK_SECONDS if seconds is None else seconds
+        if self._steps < minimum or self._seconds <= 0:
+            return minimum
+        return int(min(max(minimum, self._steps * seconds / self._seconds), 1 << 24))
+
+    def run_once(self, which: str, k: int) -> tuple[int, int]:
+        return self.run_from(which, k, 0)
+
+    def run_from(self, which: str, k: int, i0: int) -> tuple[int, int]:
+        c = self._once[which]
+        if c is None:
+            return 0, 0
+        kk, i, st, term = c.run(k, i0, k + 1)
+        if kk >= k + 1:
+            return len(c.plan.ops), 0
+        if term and st < 2:
+            st = TERMINATE
+        return i, st
+
+
+def _register() -> None:
+    """Offer this executor to twist_fmi.algorithms as engine ``c`` (when that module exists)."""
+    try:
+        from twist_fmi import algorithms
+    except ImportError:  # pragma: no cover - before the systems split
+        return
+    algorithms.ENGINES.setdefault("c", CExecutor)
+
+
+_register()
