@@ -27,7 +27,9 @@ cosim: fmus
 test: fmus
 	$(BIN)/python -m pytest
 
+# bench_engines: the compiled stepper vs the Python loop, libcosim and a pure C master (issue 10)
 bench: fmus
+	$(BIN)/python benchmarks/bench_engines.py
 	$(BIN)/python benchmarks/bench_step_loop.py
 
 clean:

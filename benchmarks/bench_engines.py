@@ -1,0 +1,234 @@
+"""Step-loop engines side by side: the compiled stepper, the Python loop, libcosim, a pure C master.
+
+One process, the same FMU binaries, the paper's loop (examples/paper.toml, first
+initial state, Gauss-Seidel; libcosim runs its fixed-step algorithm), logging off,
+at h = 1e-3 s with the Pendulum's max_step = 1e-4 s (10 RK4 substeps per step) and
+with max_step = h (one substep). Every engine runs once per repeat, interleaved, so
+all see the same machine load; the table shows medians. Timings are of the step
+loop only (after instantiation and initialisation). Read the ratios, not the
+absolute numbers: the machine is shared.
+
+- ``benchmarks/c_master.c`` (built here) makes the same FMI calls in C on the same
+  binaries: the physical limit of the stepper's design. Its ``step`` mode runs only
+  the doSteps, which splits a step into the FMUs' compute, the exchange calls
+  (get/set), and what the stepper adds on top of the C master.
+- The compiled stepper, the Python loop and the C master must give bit-identical
+  trajectories (checked on every run).
+- Logging: the same compiled run with its MCAP log, against the stepping alone.
+
+    .venv/bin/python benchmarks/bench_engines.py [--repeats 7] [--T 20]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import subprocess
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import fmpy
+import numpy as np
+
+from twist_fmi import build, cosim, experiment
+
+ROOT = Path(__file__).resolve().parent.parent
+CTRL_OUT = ("x1", "x2", "u", "tau", "V")
+
+
+# --- the C master -------------------------------------------------------------------
+def build_c_master(tmp: Path) -> Path:
+    exe = tmp / "c_master"
+    cmd = [build.compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wconversion",
+           "-Werror", f"-I{build.fmi_headers()}", str(ROOT / "benchmarks" / "c_master.c"), "-o", str(exe), "-ldl"]
+    subprocess.run(cmd, check=True)
+    return exe
+
+
+@dataclasses.dataclass
+class Unpacked:
+    lib: str
+    token: str
+    resources: str
+    md: object
+
+    def vr(self, name):
+        return next(v.valueReference for v in self.md.modelVariables if v.name == name)
+
+    def params(self, values: dict) -> str:
+        types = {v.name: v.type for v in self.md.modelVariables}
+        items = [f"r{self.vr(k)}={float(v)!r}" for k, v in values.items() if types[k] != "Boolean"]
+        items += [f"b{self.vr(k)}={int(bool(v))}" for k, v in values.items() if types[k] == "Boolean"]
+        return ",".join(items) or "-"
+
+
+def unpack(path: Path, tmp: Path) -> Unpacked:
+    md = fmpy.read_model_description(str(path))
+    d = tmp / f"{path.parent.name}_{path.stem}"
+    with zipfile.ZipFile(path) as z:
+        z.extractall(d)
+    fmi = int(md.fmiVersion[0])
+    plat = fmpy.platform if fmi == 2 else fmpy.platform_tuple
+    lib = d / "binaries" / plat / f"{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    res = (d / "resources").as_uri() if fmi == 2 else str(d / "resources") + "/"
+    return Unpacked(str(lib), md.guid if fmi == 2 else md.instantiationToken, res, md)
+
+
+def start_values(exp, extra: dict) -> tuple[dict, dict]:
+    """What cosim.run sets on (controller, plant) before initialisation."""
+    c = dict(exp.controller_parameters())
+    p = dict(exp.plant_parameters(exp.initial_states[0]))
+    c.update(extra.get(cosim.CONTROLLER, {}))
+    p.update(extra.get(cosim.PLANT, {}))
+    return c, p
+
+
+def c_master(exe: Path, mode: str, exp, fmi: int, units: dict, extra: dict, out: Path | None) -> list[float]:
+    """Mode gs: [loop seconds]; mode split: [full loop seconds, doSteps-alone seconds]."""
+    c, p = units[cosim.CONTROLLER, fmi], units[cosim.PLANT, fmi]
+    cv, pv = start_values(exp, extra)
+    vrs = [p.vr(v) for v in ("q", "qd", "omega", "tau")] + [c.vr("q"), c.vr("qd")] + [c.vr(v) for v in CTRL_OUT]
+    args = [str(exe), mode, str(fmi), repr(exp.h), str(exp.n_steps), str(out) if out else "-",
+            c.lib, c.token, c.resources, c.params(cv), p.lib, p.token, p.resources, p.params(pv),
+            ",".join(map(str, vrs))]
+    res = subprocess.run(args, capture_output=True, text=True, check=True)
+    return [float(x) for x in res.stdout.split()[1::2]]
+
+
+# --- libcosim -----------------------------------------------------------------------
+def libcosim(exp, fmus: dict, extra: dict) -> float:
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.ERROR)
+    h_ns = round(exp.h * 1e9)
+    ex = CosimExecution.from_step_size(h_ns)
+    p = ex.add_local_slave(CosimLocalSlave(str(fmus[cosim.PLANT]), "plant"))
+    c = ex.add_local_slave(CosimLocalSlave(str(fmus[cosim.CONTROLLER]), "controller"))
+    refs = {i: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for i in (p, c)}
+    cv, pv = start_values(exp, extra)
+    for i, values in ((c, cv), (p, pv)):
+        for k, v in values.items():
+            ok = ex.boolean_initial_value(i, refs[i][k], bool(v)) if isinstance(v, bool) else \
+                ex.real_initial_value(i, refs[i][k], float(v))
+            assert ok, k
+    assert ex.connect_real_variables(p, refs[p]["q"], c, refs[c]["q"]) == 0   # libcosimc: 0 = success
+    assert ex.connect_real_variables(p, refs[p]["qd"], c, refs[c]["qd"]) == 0   # libcosimc: 0 = success
+    assert ex.connect_real_variables(c, refs[c]["tau"], p, refs[p]["tau"]) == 0   # libcosimc: 0 = success
+    t0 = time.perf_counter()
+    assert ex.simulate_until(exp.n_steps * h_ns)
+    return time.perf_counter() - t0
+
+
+# --- our engines ----------------------------------------------------------------------
+def ours(exp, engine: str, extra: dict, fmu_dir: Path, mcap: Path | None = None):
+    t0 = time.perf_counter()
+    res = cosim.run(exp, 0, fmu_dir=fmu_dir, engine=engine, extra_parameters=extra, progress=False, mcap=mcap)
+    total = time.perf_counter() - t0
+    assert res.ok, res.reason
+    assert res.engine == engine
+    return res, total
+
+
+def trajectory(res) -> np.ndarray:
+    """q, qd, omega, x1, x2, u, tau, V: the C master's layout."""
+    P, C = res.plant, res.controller
+    return np.column_stack([P[:, 0], P[:, 1], P[:, 3], C])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--T", type=float, default=20.0, help="stop time [s] (default %(default)s)")
+    ap.add_argument("--experiment", default=str(ROOT / "examples" / "paper.toml"))
+    a = ap.parse_args()
+    if a.repeats < 1:
+        ap.error("--repeats must be >= 1")
+    built = build.build_all()
+    fmu_dir = built.fmus[0].parent.parent
+    base = experiment.load(a.experiment)
+    exp = {fmi: dataclasses.replace(base, T=a.T).with_overrides(fmi=fmi, ordering="gauss-seidel") for fmi in (2, 3)}
+    h, n = exp[2].h, exp[2].n_steps
+    scenarios = {"max_step = 1e-4": {cosim.PLANT: {"max_step": 1e-4}}, "max_step = h": {cosim.PLANT: {"max_step": h}}}
+    rows = ["stepper", "python", "libcosim", "c_master", "stepper3", "c_master3", "python3", "steps_only",
+            "steps_only3", "split_full", "split_full3"]
+    times = {(s, r): [] for s in scenarios for r in rows}
+    log_total, plain_total = [], []
+    with tempfile.TemporaryDirectory(prefix="twist-fmi-bench-") as tmp:
+        tmp = Path(tmp)
+        exe = build_c_master(tmp)
+        units = {(name, fmi): unpack(cosim.fmu_paths(fmu_dir, fmi)[i], tmp)
+                 for fmi in (2, 3) for i, name in enumerate((cosim.CONTROLLER, cosim.PLANT))}
+        fmus2 = dict(zip((cosim.CONTROLLER, cosim.PLANT), cosim.fmu_paths(fmu_dir, 2)))
+        out = tmp / "traj.bin"
+        for _ in range(a.repeats):   # interleaved
+            for s, extra in scenarios.items():
+                for fmi, sfx in ((2, ""), (3, "3")):
+                    r, _t = ours(exp[fmi], "c", extra, fmu_dir)
+                    times[s, "stepper" + sfx].append(r.wall_time)
+                    ref = trajectory(r)
+                    r2, _t = ours(exp[fmi], "python", extra, fmu_dir)
+                    times[s, "python" + sfx].append(r2.wall_time)
+                    assert trajectory(r2).tobytes() == ref.tobytes(), "the engines disagree"
+                    times[s, "c_master" + sfx] += c_master(exe, "gs", exp[fmi], fmi, units, extra, out)
+                    got = np.fromfile(out).reshape(n + 1, 8)
+                    assert got.tobytes() == ref.tobytes(), "the C master and the stepper disagree"
+                    full, alone = c_master(exe, "split", exp[fmi], fmi, units, extra, None)
+                    times[s, "split_full" + sfx].append(full)
+                    times[s, "steps_only" + sfx].append(alone)
+                times[s, "libcosim"].append(libcosim(exp[2], fmus2, extra))
+            # logging: the same compiled run with and without its MCAP log (whole run() calls)
+            extra = scenarios["max_step = 1e-4"]
+            _r, t_plain = ours(exp[2], "c", extra, fmu_dir)
+            _r, t_log = ours(exp[2], "c", extra, fmu_dir, mcap=tmp / "log.mcap")
+            plain_total.append(t_plain)
+            log_total.append(t_log)
+
+    med = {k: statistics.median(v) for k, v in times.items()}
+    us = {k: v / n * 1e6 for k, v in med.items()}
+    names = {"stepper": "compiled stepper (--engine c)", "python": "Python loop (--engine python)",
+             "libcosim": "libcosim fixed-step (libcosimpy)", "c_master": "C master (benchmarks/c_master.c)",
+             "stepper3": "compiled stepper, FMI 3", "c_master3": "C master, FMI 3",
+             "python3": "Python loop, FMI 3"}
+    S = list(scenarios)
+    print(f"{Path(a.experiment).name}: Gauss-Seidel, h = {h:g} s, T = {a.T:g} s ({n} steps), logging off, "
+          f"FMI 2 unless noted; median of {a.repeats} interleaved repeats")
+    print(f"{'':36s}" + "".join(f"{s:>26s}" for s in S))
+    print(f"{'':36s}" + "".join(f"{'steps/s':>14s}{'us/step':>12s}" for _ in S))
+    for r, label in names.items():
+        print(f"  {label:34s}" + "".join(f"{n / med[s, r]:14,.0f}{us[s, r]:12.3f}" for s in S))
+
+    def ratio_line(label, num, den, target=None, invert=False):
+        cells = []
+        for s in S:
+            x = med[s, num] / med[s, den]
+            cells.append(f"{x:10.2f}x" + (f" {target[s]:>13s}" if target else " " * 14))
+        print(f"  {label:34s}" + "".join(f"{c:>26s}" for c in cells))
+
+    print("ratios (time of the second / time of the first = speed-up of the first)")
+    ratio_line("stepper vs libcosim", "libcosim", "stepper", {S[0]: "(target >= 5)", S[1]: "(target >= 15)"})
+    ratio_line("stepper vs Python loop", "python", "stepper")
+    ratio_line("stepper time / C master time", "stepper", "c_master", {s: "(target <= 1.5)" for s in S})
+    ratio_line("FMI 3 / FMI 2, stepper time", "stepper3", "stepper", {s: "(target <= 1.2)" for s in S})
+    ratio_line("FMI 3 / FMI 2, C master time", "c_master3", "c_master")
+    print("per-step split [us]: FMU compute (the doSteps alone) | exchange calls (the rest of the C master's step; "
+          "both from one C process, alternating blocks) | what the stepper adds (stepper - C master)")
+    for sfx, v in (("", "FMI 2"), ("3", "FMI 3")):
+        for s in S:
+            comp, calls = us[s, "steps_only" + sfx], us[s, "split_full" + sfx] - us[s, "steps_only" + sfx]
+            over = us[s, "stepper" + sfx] - us[s, "c_master" + sfx]
+            extra = f"; the Python loop adds {us[s, 'python' + sfx] - us[s, 'c_master' + sfx]:.3f}"
+            print(f"  {v}, {s:16s} {comp:7.3f} | {calls:7.3f} | {over:7.3f}   (stepper {us[s, 'stepper' + sfx]:.3f}"
+                  f"{extra})")
+    lt, pt = statistics.median(log_total), statistics.median(plain_total)
+    step_t = med[S[0], "stepper"]
+    print(f"logging ({S[0]}, FMI 2): the MCAP log adds {(lt - pt) / n * 1e6:.3f} us/step to a whole run, "
+          f"{(lt - pt) / step_t * 100:.0f} % of the stepping ({step_t / n * 1e6:.3f} us/step); "
+          f"the durable-logs issue's target is <= 25 %")
+    print("trajectories: stepper == Python loop == C master, bit for bit, on every run")
+
+
+if __name__ == "__main__":
+    main()
