@@ -200,24 +200,28 @@ def main() -> None:
     for r, label in names.items():
         print(f"  {label:34s}" + "".join(f"{n / med[s, r]:14,.0f}{us[s, r]:12.3f}" for s in S))
 
-    def ratio_line(label, num, den, target=None, invert=False):
+    def ratio_line(label, num, den, target=None):
+        """Median over the repeats of the paired ratio time(num) / time(den) (same repeat, same load)."""
         cells = []
         for s in S:
-            x = med[s, num] / med[s, den]
+            x = statistics.median(a / b for a, b in zip(times[s, num], times[s, den]))
             cells.append(f"{x:10.2f}x" + (f" {target[s]:>13s}" if target else " " * 14))
         print(f"  {label:34s}" + "".join(f"{c:>26s}" for c in cells))
 
-    print("ratios (time of the second / time of the first = speed-up of the first)")
+    print("ratios: median over the repeats of the ratio of the two times in the same repeat")
     ratio_line("stepper vs libcosim", "libcosim", "stepper", {S[0]: "(target >= 5)", S[1]: "(target >= 15)"})
     ratio_line("stepper vs Python loop", "python", "stepper")
     ratio_line("stepper time / C master time", "stepper", "c_master", {s: "(target <= 1.5)" for s in S})
     ratio_line("FMI 3 / FMI 2, stepper time", "stepper3", "stepper", {s: "(target <= 1.2)" for s in S})
     ratio_line("FMI 3 / FMI 2, C master time", "c_master3", "c_master")
-    print("per-step split [us]: FMU compute (the doSteps alone) | exchange calls (the rest of the C master's step; "
-          "both from one C process, alternating blocks) | what the stepper adds (stepper - C master)")
+    print("per-step split [us] of the stepper's step: FMU compute (doSteps) | exchange calls (get/set) | what the "
+          "stepper adds (stepper - C master). The C master's step is split by the share of the doSteps alone "
+          "(split mode: one C process, alternating blocks)")
     for sfx, v in (("", "FMI 2"), ("3", "FMI 3")):
         for s in S:
-            comp, calls = us[s, "steps_only" + sfx], us[s, "split_full" + sfx] - us[s, "steps_only" + sfx]
+            share = statistics.median(a / b for a, b in zip(times[s, "steps_only" + sfx], times[s, "split_full" + sfx]))
+            comp = us[s, "c_master" + sfx] * min(share, 1.0)
+            calls = us[s, "c_master" + sfx] - comp
             over = us[s, "stepper" + sfx] - us[s, "c_master" + sfx]
             extra = f"; the Python loop adds {us[s, 'python' + sfx] - us[s, 'c_master' + sfx]:.3f}"
             print(f"  {v}, {s:16s} {comp:7.3f} | {calls:7.3f} | {over:7.3f}   (stepper {us[s, 'stepper' + sfx]:.3f}"

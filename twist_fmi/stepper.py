@@ -145,7 +145,7 @@ def _address(f) -> int:
 
 
 # --- the library ----------------------------------------------------------------
-_LIBS: dict[str, ctypes.CDLL] = {}
+_LIBS: dict = {}
 
 
 def default_path() -> Path:
@@ -159,6 +159,10 @@ def default_path() -> Path:
 
 def library(path: str | os.PathLike | None = None) -> ctypes.CDLL | None:
     """The compiled stepper, or None if it was not built (then the Python loop runs)."""
+    if path is None:   # the hot case (once per run): no path arithmetic
+        lib = _LIBS.get(("default", os.environ.get("TWIST_FMI_STEPPER")))
+        if lib is not None:
+            return lib
     p = str(Path(path) if path is not None else default_path())
     lib = _LIBS.get(p)
     if lib is not None:
@@ -175,6 +179,8 @@ def library(path: str | os.PathLike | None = None) -> ctypes.CDLL | None:
         fn.restype = c_int
         fn.argtypes = [POINTER(_Plan), c_int64, c_int64, c_int64, POINTER(_Stop)]
     _LIBS[p] = lib
+    if path is None:
+        _LIBS[("default", os.environ.get("TWIST_FMI_STEPPER"))] = lib
     return lib
 
 
@@ -217,33 +223,32 @@ class Compiled:
                                   _address(c.step))
         vrs, cols, ops = [], [], (_Op * max(1, len(plan.ops)))()
         n_scratch = 1
-        for j, op in enumerate(plan.ops):
-            v = np.asarray(op.vrs, dtype=np.uint32).ravel()
-            c = np.asarray(op.cols, dtype=np.int64).ravel()
+        for j, op in enumerate(plan.ops):   # plain lists: a plan has a handful of small ops
             if op.kind not in KINDS:
                 raise TwistFmiError(f"plan op {j}: kind {op.kind!r}, expected one of get, set, step")
-            if op.kind != "step" and len(v) != len(c):
+            if op.kind == "step":
+                ops[j] = _Op(KINDS["step"], int(op.comp), 0, 0, 0, 0)
+                continue
+            v, c = [int(x) for x in op.vrs], [int(x) for x in op.cols]
+            if len(v) != len(c):
                 raise TwistFmiError(f"plan op {j} ({_label(op)}): {len(v)} value references "
                                     f"but {len(c)} columns")
-            contiguous = int(len(c) > 0 and bool(np.all(c == c[0] + np.arange(len(c)))))
+            contiguous = int(bool(c) and c == list(range(c[0], c[0] + len(c))))
             if not contiguous:
                 n_scratch = max(n_scratch, len(c))
-            off = sum(len(x) for x in vrs)
-            ops[j] = _Op(KINDS[op.kind], int(op.comp), off, 0 if op.kind == "step" else len(v), contiguous, 0)
-            if op.kind != "step":
-                vrs.append(v)
-                cols.append(c)
-        self._vrs = np.ascontiguousarray(np.concatenate(vrs) if vrs else np.zeros(1, np.uint32))
-        self._cols = np.ascontiguousarray(np.concatenate(cols) if cols else np.zeros(1, np.int64))
-        self._scratch = np.zeros(n_scratch)
+            ops[j] = _Op(KINDS[op.kind], int(op.comp), len(vrs), len(v), contiguous, 0)
+            vrs += v
+            cols += c
+        n_index = len(vrs)
+        self._vrs = (c_uint32 * max(1, n_index))(*vrs)
+        self._cols = (c_int64 * max(1, n_index))(*cols)
+        self._scratch = (c_double * n_scratch)()
         self._keep = (comps, ops)
         self.c_plan = _Plan(ABI, len(plan.components), len(plan.ops),
                             ctypes.cast(comps, POINTER(_Component)), ctypes.cast(ops, POINTER(_Op)),
-                            self._vrs.ctypes.data_as(POINTER(c_uint32)),
-                            self._cols.ctypes.data_as(POINTER(c_int64)),
-                            sum(len(x) for x in vrs),
-                            rec.ctypes.data_as(POINTER(c_double)), rec.shape[0], rec.shape[1],
-                            self._scratch.ctypes.data_as(POINTER(c_double)), n_scratch, float(h), int(k_final))
+                            ctypes.cast(self._vrs, POINTER(c_uint32)), ctypes.cast(self._cols, POINTER(c_int64)),
+                            n_index, rec.ctypes.data_as(POINTER(c_double)), rec.shape[0], rec.shape[1],
+                            ctypes.cast(self._scratch, POINTER(c_double)), n_scratch, float(h), int(k_final))
         self._stop = _Stop()
         self._pplan, self._pstop = byref(self.c_plan), byref(self._stop)
 
