@@ -80,27 +80,36 @@ def _build_run(a):
 
 # --- cosim / inspect -------------------------------------------------------------
 def _cosim_args(p):
-    p.add_argument("experiment", help="experiment file, e.g. examples/paper.toml")
-    p.add_argument("--fmi", type=int, choices=(2, 3), default=None, help="FMI version (default: the file's run.fmi)")
-    p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default=None,
+    from twist_fmi import algorithms
+    p.add_argument("experiment", help="experiment file (e.g. examples/paper.toml) or SSP archive (.ssp)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=None,
+                   help="FMI version of the FMUs named by model (default: the file's run.fmi)")
+    p.add_argument("--ordering", choices=tuple(algorithms.ALGORITHMS), default=None,
                    help="co-simulation ordering (default: the file's run.ordering)")
     p.add_argument("--h", type=float, default=None, help="communication step [s] (default: the file's run.h)")
+    p.add_argument("--T", type=float, default=None, help="stop time [s] (default: the file's run.T)")
     p.add_argument("--out", default="build/cosim", help="output directory (default %(default)s)")
     p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    p.add_argument("--engine", choices=tuple(algorithms.ENGINES), default="python",
+                   help="plan executor (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary rows as JSON instead of a table")
 
 
 def _cosim_run(a):
-    from twist_fmi import cosim, experiment, report
-    exp = experiment.load(a.experiment).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi)
-    results = cosim.run_all(exp, a.out, fmu_dir=a.fmu_dir)
+    from twist_fmi import cosim, experiment, report, twisting
+    exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi,
+                                                                         T=a.T)
+    results = cosim.run_all(exp, a.out, engine=a.engine)
     rows = report.write(results, a.out)
     if a.json:
         print(json.dumps(rows, indent=2))
     else:
-        print(f"{exp.name}: FMI {exp.fmi}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s, "
-              f"mu1 = {exp.mu1:g}, mu2 = {exp.mu2:g}, Ts = {exp.tuning['Ts']:g} s -> {a.out}/")
-        print(report.format_table(rows))
+        head = f"{exp.name}: FMI {exp.fmi}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s"
+        if twisting.controller_of(exp.system):
+            mu1, mu2 = twisting.gains(exp)
+            head += f", mu1 = {mu1:g}, mu2 = {mu2:g}, Ts = {twisting.parameters(exp)['Ts']:g} s"
+        print(f"{head} -> {a.out}/")
+        print(report.format_table(rows, exp))
     failed = [r for r in results if not r.ok]
     for r in failed:
         print(f"twist-fmi: run {r.index} stopped ({r.status}) after {len(r.t)} of {r.n_steps + 1} points: {r.reason}",
@@ -138,13 +147,15 @@ def _sweep_args(p):
 
 def _sweep_run(a):
     from twist_fmi import sweep
-    spec = sweep.load(a.sweep)
-    res = sweep.run(spec, a.out, fmu_dir=a.fmu_dir, mcap=not a.no_mcap)
+    from twist_fmi import twisting
+    spec = sweep.load(a.sweep, fmu_dir=a.fmu_dir)
+    res = sweep.run(spec, a.out, mcap=not a.no_mcap)
     if a.json:
         print(json.dumps(res.as_dict(), indent=2, default=sweep._json_default))
     else:
-        print(f"{spec.experiment.name}: FMI {spec.fmi}, mu1 = {spec.experiment.mu1:g}, mu2 = {spec.experiment.mu2:g}, "
-              f"Ts = {spec.experiment.tuning['Ts']:g} s, T = {spec.experiment.T:g} s -> {a.out}/")
+        mu1, mu2 = twisting.gains(spec.experiment)
+        print(f"{spec.experiment.name}: FMI {spec.fmi}, mu1 = {mu1:g}, mu2 = {mu2:g}, "
+              f"Ts = {twisting.parameters(spec.experiment)['Ts']:g} s, T = {spec.experiment.T:g} s -> {a.out}/")
         print(res.table())
     failed = [r for r in res.rows if r["status"] != "completed"]
     for r in failed:

@@ -1,59 +1,46 @@
-"""Experiment files (``examples/*.toml``): strict loading into a resolved :class:`Experiment`.
+"""Experiment files (``examples/*.toml``): a co-simulation system as data, checked strictly.
 
-An experiment file has these tables (every key is optional unless marked
-*required*; defaults are the paper's values from :mod:`analysis.paper`)::
+An experiment file describes a system and how to run it::
 
-    name = "paper"                 # optional; default: the file's stem
+    name = "paper"                  # optional; default: the file's stem
 
     [run]
-    h = 1e-3                       # communication step [s], > 0
-    T = 2.0                        # stop time [s], > 0, an integer multiple of h
-    ordering = "gauss-seidel"      # or "jacobi"
-    fmi = 2                        # FMI version of the FMUs: 2 or 3
+    h = 1e-3                        # communication step [s], > 0
+    T = 2.0                         # stop time [s], > 0, an integer multiple of h
+    ordering = "gauss-seidel"       # or "jacobi" (twist_fmi.algorithms.ALGORITHMS)
+    fmi = 2                         # FMI version of the FMUs named by model (2 or 3)
 
-    [controller]                   # TwistingController parameters
-    r = 0.0                        # reference position [rad]
-    tune = false                   # true: the FMU computes mu1, mu2 by Theorem 1
-    mu1 = 6.63                     # required when tune = false, forbidden when true
-    mu2 = 33.24                    # idem
-    compensate = true              # friction-gravity compensator of eq. tau
-    sample_period = 0.0            # [s]; 0: sample at every communication point
-
-    [tuning]                       # Theorem 1 inputs (eqs. Rbeta, C1, C2)
-    R = 2.0
-    beta = 5.0
-    rho = 0.5
-    delta = 3.1
-    N = 0.2
-    Ts = 1.0                       # [s]
-    margin = 0.01                  # used only when controller.tune = true
-
-    [plant]                        # Table 1, plus the plant's internal step
+    [[components]]                  # one or more, in the Gauss-Seidel order
+    name = "plant"                  # instance name: letters, digits, _
+    fmu = "Pendulum"                # one of our FMUs (build/fmus/fmi<run.fmi>/Pendulum.fmu),
+                                    # or a path to an .fmu file, relative to this file
+    [components.parameters]         # start values set before initialization
     m = 0.0474
-    l = 0.11
-    J = 3.11e-3
-    g = 9.81
-    fv = 2.43e-4
-    max_step = 1e-4                # max internal RK4 step [s]
 
-    [disturbance]                  # d(t) = A sin(w t), eq. hit
-    A = 7e-4
-    w = 2.0
+    [[connections]]                 # output -> input, at most one source per input
+    from = "plant.q"
+    to = "controller.q"
 
-    [[initial_states]]             # required, one or more; one run each
-    q0 = 0.0                       # [rad]
-    qd0 = 1.6                      # [rad/s]
+    [[initial_states]]              # optional: one run each, overriding start values
+    plant.q0 = 0.0                  # (TOML dotted keys: component.variable)
 
-Any unknown key, wrong type or out-of-range value raises
-:class:`~twist_fmi.errors.TwistFmiError` with one line naming the key and what
-was expected.
+    [log]                           # optional: what goes to the MCAP log, one topic each
+    plant = ["q", "qd", "tau"]      # outputs, or connected inputs (the value they hold)
+                                    # default: every component, all its Real outputs
+
+Every start value (in ``parameters`` and in ``initial_states``) and every
+connection is checked against the FMU's modelDescription
+(:mod:`twist_fmi.system`); under Gauss-Seidel an algebraic loop is refused.
+Any unknown key, wrong type or broken rule raises
+:class:`~twist_fmi.errors.TwistFmiError` with one line naming the key, the
+component or the variable and what was expected, before anything runs.
 """
 from __future__ import annotations
 
 import math
 import os
 import sys
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,24 +49,29 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
-from analysis import paper, tuning
 from twist_fmi.errors import TwistFmiError
 
-ORDERINGS = ("gauss-seidel", "jacobi")
 FMI_VERSIONS = (2, 3)
+#: Most communication steps in one run.
+MAX_STEPS = 10**8
+DEFAULT_FMU_DIR = "build/fmus"
+
+_TOP_KEYS = ("name", "run", "components", "connections", "initial_states", "log")
+_RUN_KEYS = ("h", "T", "ordering", "fmi")
+_COMPONENT_KEYS = ("name", "fmu", "parameters")
 
 
-@dataclass(frozen=True)
-class InitialState:
-    """One initial state of the pendulum: q(0) [rad], dq/dt(0) [rad/s]."""
+def orderings() -> tuple:
+    from twist_fmi.algorithms import ALGORITHMS
+    return tuple(ALGORITHMS)
 
-    q0: float
-    qd0: float
+
+ORDERINGS = ("gauss-seidel", "jacobi")
 
 
 @dataclass(frozen=True)
 class Experiment:
-    """A fully resolved experiment.
+    """A checked experiment: a system, how to run it, the runs, the log.
 
     Attributes
     ----------
@@ -88,20 +80,19 @@ class Experiment:
     h, T : float
         Communication step and stop time [s]; ``T`` is ``n_steps * h``.
     ordering : str
-        ``"gauss-seidel"`` or ``"jacobi"``.
+        An algorithm of :mod:`twist_fmi.algorithms` (``gauss-seidel``, ``jacobi``).
     fmi : int
-        FMI version of the FMUs to run (2 or 3).
-    controller, tuning, plant, disturbance : dict
-        Parameter tables, keyed by FMU variable name (``controller`` includes
-        ``r``, ``tune``, ``compensate``, ``sample_period`` and, when not tuned,
-        ``mu1``/``mu2``).
-    mu1, mu2 : float
-        The gains in use: given, or computed by :func:`analysis.tuning.tune`.
-    initial_states : tuple of InitialState
+        FMI version of the components that name one of our FMUs.
+    system : twist_fmi.system.System
+    initial_states : tuple of dict
+        ``{component: {variable: value}}`` overrides, one run each (one empty
+        dict when the file has none).
+    log : dict
+        ``{component: (variable, ...)}`` for the MCAP log.
     source : str or None
-        Path of the TOML file, if loaded from one.
-    toml_text : str
-        The TOML text (attached to every MCAP log).
+        The file it was read from.
+    text : str
+        The file's text (attached to every MCAP log).
     """
 
     name: str
@@ -109,134 +100,78 @@ class Experiment:
     T: float
     ordering: str
     fmi: int
-    controller: dict
-    tuning: dict
-    plant: dict
-    disturbance: dict
+    system: Any
     initial_states: tuple
-    mu1: float
-    mu2: float
+    log: dict
     source: str | None = None
-    toml_text: str = ""
-    tuning_result: dict = field(default_factory=dict)
+    text: str = ""
+    media_type: str = "application/toml"
+    data: dict = field(default_factory=dict, repr=False)
+    base_dir: str = "."
+    fmu_dir: str = DEFAULT_FMU_DIR
 
     @property
     def n_steps(self) -> int:
         """Number of communication steps, ``round(T / h)``."""
         return int(round(self.T / self.h))
 
-    def controller_parameters(self) -> dict[str, Any]:
-        """All TwistingController parameter values, keyed by FMU variable name."""
-        p = {k: v for k, v in self.controller.items()}
-        p.setdefault("mu1", self.mu1)
-        p.setdefault("mu2", self.mu2)
-        p.update(self.tuning)
-        for k in ("m", "l", "J", "g", "fv"):
-            p[k] = self.plant[k]
-        return p
+    @property
+    def components(self) -> tuple:
+        return self.system.components
 
-    def plant_parameters(self, state: InitialState) -> dict[str, Any]:
-        """All Pendulum parameter values for one initial state."""
-        p = dict(self.plant)
-        p.update(self.disturbance)
-        p["q0"] = state.q0
-        p["qd0"] = state.qd0
-        return p
+    def parameters(self, index: int) -> dict:
+        """``{component: {variable: value}}`` for run ``index``: the start values with its overrides."""
+        out = {c.name: dict(c.parameters) for c in self.system.components}
+        for comp, values in self.initial_states[index].items():
+            out[comp].update(values)
+        return out
+
+    def state(self, index: int) -> dict:
+        """Run ``index``'s overrides, flat: ``{"plant.q0": 0.0, ...}``."""
+        return {f"{c}.{v}": x for c, vals in self.initial_states[index].items() for v, x in vals.items()}
 
     def with_overrides(self, *, h: float | None = None, ordering: str | None = None,
-                       fmi: int | None = None) -> "Experiment":
+                       fmi: int | None = None, T: float | None = None) -> "Experiment":
         """A copy with command-line overrides applied and checked like the file."""
         new = self
-        if h is not None:
-            h = _number("--h", h, lo=0.0, lo_open=True)
-            new = replace(new, h=h)
-            _check_multiple(new.T, h, "run.T", "--h")
-        if ordering is not None:
-            new = replace(new, ordering=_choice("--ordering", ordering, ORDERINGS))
         if fmi is not None:
-            new = replace(new, fmi=int(_choice("--fmi", fmi, FMI_VERSIONS)))
+            fmi = int(_choice("--fmi", fmi, FMI_VERSIONS))
+            if fmi != self.fmi and self.data:
+                data = dict(self.data)
+                data["run"] = {**data.get("run", {}), "fmi": fmi}
+                new = parse(data, name=self.name, source=self.source, text=self.text,
+                            base_dir=self.base_dir, fmu_dir=self.fmu_dir)
+            else:
+                new = replace(new, fmi=fmi)
+        if h is not None or T is not None:
+            h2 = new.h if h is None else _number("--h", h)
+            T2 = new.T if T is None else _number("--T", T)
+            _check_multiple(T2, h2, "run.T" if T is None else "--T", "run.h" if h is None else "--h")
+            new = replace(new, h=h2, T=T2)
+        if ordering is not None:
+            new = replace(new, ordering=_choice("--ordering", ordering, orderings()))
+            new.system.check_ordering(new.ordering)
         return new
 
     def as_dict(self) -> dict:
-        d = asdict(self)
-        d["initial_states"] = [asdict(s) for s in self.initial_states]
-        d["n_steps"] = self.n_steps
-        d.pop("toml_text")
-        return d
+        """Everything that defines the runs, for the log's metadata."""
+        return {"name": self.name, "h": self.h, "T": self.T, "n_steps": self.n_steps, "ordering": self.ordering,
+                "fmi": self.fmi, "source": self.source,
+                "components": {c.name: {"fmu": c.source, "model": c.model, "parameters": c.parameters}
+                               for c in self.system.components},
+                "connections": [str(c) for c in self.system.connections],
+                "initial_states": list(self.initial_states), "log": {k: list(v) for k, v in self.log.items()}}
 
 
-# --- schema -------------------------------------------------------------------
-# key -> (kind, default, constraint). kind: "float", "bool", "str", "int".
-# constraint: (lo, lo_open, hi, hi_open) for numbers or a tuple of choices.
-_POS = (0.0, True, None, False)      # > 0
-_NONNEG = (0.0, False, None, False)  # >= 0
-_ANY = (None, False, None, False)
-
-_T = paper.TUNING
-_P = paper.TABLE1
-_D = paper.DISTURBANCE
-
-SCHEMA: dict[str, dict[str, tuple]] = {
-    "run": {
-        "h": ("float", 1e-3, _POS),
-        "T": ("float", 2.0, _POS),
-        "ordering": ("str", "gauss-seidel", ORDERINGS),
-        "fmi": ("int", 2, FMI_VERSIONS),
-    },
-    "controller": {
-        "r": ("float", paper.REFERENCE, _ANY),
-        "tune": ("bool", False, None),
-        "mu1": ("float", None, _POS),
-        "mu2": ("float", None, _POS),
-        "compensate": ("bool", True, None),
-        "sample_period": ("float", 0.0, _NONNEG),
-    },
-    "tuning": {
-        "R": ("float", _T.R, _POS),
-        "beta": ("float", _T.beta, (1.0, True, None, False)),
-        "rho": ("float", _T.rho, (0.0, True, 1.0, True)),
-        "delta": ("float", _T.delta, _POS),
-        "N": ("float", _T.N, _NONNEG),
-        "Ts": ("float", _T.Ts, _POS),
-        "margin": ("float", tuning.DEFAULT_MARGIN, _POS),
-    },
-    "plant": {
-        "m": ("float", _P.m, _POS),
-        "l": ("float", _P.l, _POS),
-        "J": ("float", _P.J, _NONNEG),
-        "g": ("float", _P.g, _ANY),
-        "fv": ("float", _P.fv, _NONNEG),
-        "max_step": ("float", 1e-4, _POS),
-    },
-    "disturbance": {
-        "A": ("float", _D.A, _ANY),
-        "w": ("float", _D.w, _ANY),
-    },
-}
-_STATE_KEYS = {"q0": ("float", None, _ANY), "qd0": ("float", None, _ANY)}
-_TOP_KEYS = ("name", *SCHEMA, "initial_states")
-
-
-def _describe_range(c) -> str:
-    lo, lo_open, hi, hi_open = c
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
-    if hi is not None:
-        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
-    return " and ".join(parts) if parts else "a finite number"
-
-
-def _number(key: str, value: Any, lo=None, lo_open=False, hi=None, hi_open=False) -> float:
+# --- checks ----------------------------------------------------------------------
+def _number(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise TwistFmiError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
     v = float(value)
     if not math.isfinite(v):
         raise TwistFmiError(f"{key}: expected a finite number, got {value!r}")
-    c = (lo, lo_open, hi, hi_open)
-    if (lo is not None and (v <= lo if lo_open else v < lo)) or \
-       (hi is not None and (v >= hi if hi_open else v > hi)):
-        raise TwistFmiError(f"{key}: expected a number {_describe_range(c)}, got {value!r}")
+    if v <= 0:
+        raise TwistFmiError(f"{key}: expected a number > 0, got {value!r}")
     return v
 
 
@@ -245,38 +180,6 @@ def _choice(key: str, value: Any, choices: tuple) -> Any:
         shown = ", ".join(repr(c) for c in choices)
         raise TwistFmiError(f"{key}: expected one of {shown}, got {value!r}")
     return value
-
-
-def _check_value(key: str, spec: tuple, value: Any) -> Any:
-    kind, _default, c = spec
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise TwistFmiError(f"{key}: expected a boolean (true or false), got {type(value).__name__} {value!r}")
-        return value
-    if kind == "str":
-        if not isinstance(value, str):
-            raise TwistFmiError(f"{key}: expected a string, got {type(value).__name__} {value!r}")
-        return _choice(key, value, c)
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise TwistFmiError(f"{key}: expected an integer, got {type(value).__name__} {value!r}")
-        return _choice(key, value, c)
-    return _number(key, value, *c)
-
-
-def _check_table(prefix: str, table: Any, schema: dict) -> dict:
-    if not isinstance(table, dict):
-        raise TwistFmiError(f"{prefix}: expected a table, got {type(table).__name__}")
-    out = {}
-    for k, v in table.items():
-        if k not in schema:
-            raise TwistFmiError(f"{prefix}.{k}: unknown key (expected one of {', '.join(schema)})")
-        out[k] = _check_value(f"{prefix}.{k}", schema[k], v)
-    return out
-
-
-#: Most communication steps in one run: the recorded trajectory takes 72 bytes a step.
-MAX_STEPS = 10**8
 
 
 def _check_multiple(T: float, h: float, tkey: str, hkey: str) -> None:
@@ -288,78 +191,169 @@ def _check_multiple(T: float, h: float, tkey: str, hkey: str) -> None:
                             f"({n:.3g} steps)")
 
 
-def parse(data: dict, *, name: str = "experiment", source: str | None = None,
-          toml_text: str = "") -> Experiment:
-    """Check a parsed TOML document and resolve it into an :class:`Experiment`.
+def _table(key: str, value: Any) -> dict:
+    if not isinstance(value, dict):
+        raise TwistFmiError(f"{key}: expected a table, got {type(value).__name__}")
+    return value
+
+
+def _unknown(key: str, table: dict, allowed: tuple) -> None:
+    for k in table:
+        if k not in allowed:
+            prefix = f"{key}." if key else ""
+            raise TwistFmiError(f"{prefix}{k}: unknown key (expected one of {', '.join(allowed)})")
+
+
+def _variable_ref(key: str, value: Any) -> tuple:
+    if not isinstance(value, str) or "." not in value:
+        raise TwistFmiError(f"{key}: expected \"component.variable\", got {value!r}")
+    comp, var = value.split(".", 1)
+    return comp, var
+
+
+def resolve_fmu(key: str, value: Any, fmi: int, base_dir: Path, fmu_dir: Path) -> Path:
+    """The FMU file a component names: one of ours by model name, or a path."""
+    if not isinstance(value, str) or not value:
+        raise TwistFmiError(f"{key}: expected the name of one of our FMUs or a path to an .fmu file, got {value!r}")
+    if "/" not in value and "\\" not in value and not value.endswith(".fmu"):
+        p = fmu_dir / f"fmi{fmi}" / f"{value}.fmu"
+        if not p.is_file():
+            ours = sorted(q.stem for q in (fmu_dir / f"fmi{fmi}").glob("*.fmu"))
+            raise TwistFmiError(f"{key}: {value!r} is not one of our FMUs in {fmu_dir}/fmi{fmi} "
+                                f"({', '.join(ours) or 'none built: run `twist-fmi build` first'}) nor an .fmu path")
+        return p
+    p = Path(value).expanduser()
+    if not p.is_absolute():
+        p = base_dir / p
+    if not p.is_file():
+        raise TwistFmiError(f"{key}: no FMU file {str(p)!r}")
+    return p
+
+
+def parse(data: dict, *, name: str = "experiment", source: str | None = None, text: str = "",
+          base_dir: str | os.PathLike = ".", fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) -> Experiment:
+    """Check a parsed experiment document and resolve it into an :class:`Experiment`.
 
     Raises
     ------
     TwistFmiError
-        One line naming the offending key and what was expected.
+        One line naming the offending key, component or variable and what was expected.
     """
-    for k in data:
-        if k not in _TOP_KEYS:
-            raise TwistFmiError(f"{k}: unknown key (expected one of {', '.join(_TOP_KEYS)})")
+    from twist_fmi import fmi as fmi_layer
+    from twist_fmi.system import Component, Connection, System, check_model, check_parameters
+    _unknown("", data, _TOP_KEYS)
     if "name" in data:
         name = data["name"]
-        if not isinstance(name, str) or not name or any(c in name for c in "/\\") :
+        if not isinstance(name, str) or not name or any(c in name for c in "/\\"):
             raise TwistFmiError(f"name: expected a non-empty string without path separators, got {name!r}")
-    tables = {}
-    for tname, schema in SCHEMA.items():
-        given = _check_table(tname, data.get(tname, {}), schema)
-        resolved = {k: (given[k] if k in given else spec[1]) for k, spec in schema.items()}
-        tables[tname] = (given, resolved)
+    run = _table("run", data.get("run", {}))
+    _unknown("run", run, _RUN_KEYS)
+    h = _number("run.h", run.get("h", 1e-3))
+    T = _number("run.T", run.get("T", 2.0))
+    _check_multiple(T, h, "run.T", "run.h")
+    ordering = run.get("ordering", "gauss-seidel")
+    if not isinstance(ordering, str):
+        raise TwistFmiError(f"run.ordering: expected a string, got {type(ordering).__name__} {ordering!r}")
+    _choice("run.ordering", ordering, orderings())
+    fmi = run.get("fmi", 2)
+    if isinstance(fmi, bool) or not isinstance(fmi, int):
+        raise TwistFmiError(f"run.fmi: expected an integer, got {type(fmi).__name__} {fmi!r}")
+    _choice("run.fmi", fmi, FMI_VERSIONS)
 
-    run = tables["run"][1]
-    _check_multiple(run["T"], run["h"], "run.T", "run.h")
+    base, fdir = Path(base_dir), Path(fmu_dir)
+    comps_raw = data.get("components")
+    if comps_raw is None:
+        raise TwistFmiError("components: required (expected one or more [[components]] tables with name and fmu)")
+    if not isinstance(comps_raw, list) or not comps_raw:
+        raise TwistFmiError("components: expected one or more [[components]] tables with name and fmu")
+    comps = []
+    for i, c in enumerate(comps_raw):
+        key = f"components[{i}]"
+        c = _table(key, c)
+        _unknown(key, c, _COMPONENT_KEYS)
+        for k in ("name", "fmu"):
+            if k not in c:
+                raise TwistFmiError(f"{key}.{k}: required")
+        cname = c["name"]
+        if not isinstance(cname, str):
+            raise TwistFmiError(f"{key}.name: expected a string, got {type(cname).__name__} {cname!r}")
+        path = resolve_fmu(f"{key}.fmu", c["fmu"], fmi, base, fdir)
+        fmu = fmi_layer.load_fmu(path)
+        comp = Component(name=cname, fmu=fmu, source=c["fmu"])
+        params = check_parameters(comp, _table(f"{key}.parameters", c.get("parameters", {})))
+        comps.append(replace(comp, parameters=params))
+    conns = []
+    for i, c in enumerate(_list("connections", data.get("connections", []))):
+        key = f"connections[{i}]"
+        c = _table(key, c)
+        _unknown(key, c, ("from", "to"))
+        for k in ("from", "to"):
+            if k not in c:
+                raise TwistFmiError(f"{key}.{k}: required (expected \"component.variable\")")
+        conns.append(Connection(_variable_ref(f"{key}.from", c["from"]), _variable_ref(f"{key}.to", c["to"])))
+    system = System(tuple(comps), tuple(conns))
+    system.check_ordering(ordering)
 
-    cgiven, ctrl = tables["controller"]
-    tun = tables["tuning"][1]
-    # Theorem 1's structural conditions (eq. Rbeta) beyond the per-key ranges.
-    dmin = tuning.delta_lower_bound(tun["R"], tun["beta"])
-    if not tun["delta"] > dmin:
-        raise TwistFmiError(f"tuning.delta: expected > sqrt(2R)(beta+1)/(beta-1) = {dmin:.6g} (eq. Rbeta), got {tun['delta']!r}")
-    if ctrl["tune"]:
-        for k in ("mu1", "mu2"):
-            if k in cgiven:
-                raise TwistFmiError(f"controller.{k}: not allowed when controller.tune = true (the gains come from Theorem 1)")
-        res = tuning.tune(tun["R"], tun["beta"], tun["rho"], tun["N"], tun["Ts"],
-                          delta=tun["delta"], margin=tun["margin"])
-        mu1, mu2 = res.mu1, res.mu2
-    else:
-        for k in ("mu1", "mu2"):
-            if k not in cgiven:
-                raise TwistFmiError(f"controller.{k}: required when controller.tune = false (expected a number > 0)")
-        mu1, mu2 = ctrl["mu1"], ctrl["mu2"]
-        res = tuning.check(mu1, mu2, tun["R"], tun["beta"], tun["rho"], tun["delta"], tun["N"], tun["Ts"])
-    ctrl = {k: v for k, v in ctrl.items() if v is not None}
-    ctrl["mu1"], ctrl["mu2"] = mu1, mu2
-
-    states = data.get("initial_states")
-    if states is None:
-        raise TwistFmiError("initial_states: required (expected one or more [[initial_states]] tables with q0, qd0)")
-    if not isinstance(states, list) or not states:
-        raise TwistFmiError("initial_states: expected one or more [[initial_states]] tables with q0, qd0")
-    init = []
-    for i, s in enumerate(states):
+    states = []
+    for i, s in enumerate(_list("initial_states", data.get("initial_states", [{}]) or [{}])):
         key = f"initial_states[{i}]"
-        got = _check_table(key, s, _STATE_KEYS)
-        for k in _STATE_KEYS:
-            if k not in got:
-                raise TwistFmiError(f"{key}.{k}: required (expected a number)")
-        init.append(InitialState(got["q0"], got["qd0"]))
+        s = _table(key, s)
+        over = {}
+        for cname, values in s.items():
+            comp = system.component(cname, f"{key}: ")
+            over[cname] = check_parameters(comp, _table(f"{key}.{cname}", values), f"{key}: ")
+        states.append(over)
+    for i, over in enumerate(states):
+        for comp in system.components:
+            where = f"initial_states[{i}]: " if comp.name in over else ""
+            try:
+                check_model(comp, {**comp.parameters, **over.get(comp.name, {})})
+            except TwistFmiError as exc:
+                raise TwistFmiError(f"{where}{exc}") from None
 
-    return Experiment(
-        name=name, h=run["h"], T=run["T"], ordering=run["ordering"], fmi=run["fmi"],
-        controller=ctrl, tuning=tun, plant=tables["plant"][1],
-        disturbance=tables["disturbance"][1], initial_states=tuple(init),
-        mu1=mu1, mu2=mu2, source=source, toml_text=toml_text,
-        tuning_result=res.as_dict(),
-    )
+    log = {}
+    connected_inputs = {c.end for c in conns}
+    raw_log = _table("log", data.get("log", {}))
+    for cname, names in raw_log.items():
+        comp = system.component(cname, "log: ")
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise TwistFmiError(f"log.{cname}: expected a list of variable names, got {names!r}")
+        outs = set(comp.outputs())
+        for n in names:
+            v = comp.variable(n, "log: ")
+            if n not in outs and (cname, n) not in connected_inputs:
+                raise TwistFmiError(f"log.{cname}: {n!r} has causality {v.causality} "
+                                    f"(expected a Real output or a connected input)")
+        _check_fields(cname, names)
+        log[cname] = tuple(names)
+    if not raw_log:
+        log = {c.name: tuple(c.outputs()) for c in system.components if c.outputs()}
+        for cname, names in log.items():
+            _check_fields(cname, names)
+
+    return Experiment(name=name, h=h, T=T, ordering=ordering, fmi=fmi, system=system,
+                      initial_states=tuple(states), log=log, source=source, text=text, data=data,
+                      base_dir=str(base), fmu_dir=str(fdir))
 
 
-def load(path: str | os.PathLike) -> Experiment:
-    """Load and check an experiment file.
+def _list(key: str, value: Any) -> list:
+    if not isinstance(value, list):
+        raise TwistFmiError(f"{key}: expected a list of tables ([[{key}]]), got {type(value).__name__}")
+    return value
+
+
+def _check_fields(cname: str, names) -> None:
+    from twist_fmi.mcap_log import field_name
+    seen: dict = {}
+    for n in names:
+        f = field_name(n)
+        if f in seen:
+            raise TwistFmiError(f"log.{cname}: {seen[f]!r} and {n!r} are both logged as the MCAP field {f!r}")
+        seen[f] = n
+
+
+def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) -> Experiment:
+    """Load and check an experiment file (TOML) or an SSP archive (``.ssp``).
 
     Raises
     ------
@@ -368,6 +362,9 @@ def load(path: str | os.PathLike) -> Experiment:
         message is one line naming the key and what was expected.
     """
     p = Path(path)
+    if p.suffix.lower() == ".ssp":
+        from twist_fmi import ssp
+        return ssp.load(p)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
@@ -377,6 +374,6 @@ def load(path: str | os.PathLike) -> Experiment:
     except tomllib.TOMLDecodeError as exc:
         raise TwistFmiError(f"{p}: not valid TOML ({exc})") from None
     try:
-        return parse(data, name=p.stem, source=str(p), toml_text=text)
+        return parse(data, name=p.stem, source=str(p), text=text, base_dir=p.parent, fmu_dir=fmu_dir)
     except TwistFmiError as exc:
         raise TwistFmiError(f"{p}: {exc}") from None

@@ -2,37 +2,34 @@
 
 Layout of a log
 ---------------
-* Profile ``ros2``; two channels with ``cdr`` message encoding and ``ros2msg``
-  schemas whose fields are all ``float64`` and named after FMU variables:
-
-  - ``/plant`` (schema ``twist_fmi/msg/Plant``): ``q`` [rad], ``qd`` [rad/s],
-    ``tau`` [N m] (the torque the plant holds over the step that starts at
-    this time) and ``omega`` (the disturbance in double-integrator units).
-  - ``/controller`` (schema ``twist_fmi/msg/Controller``): ``x1`` [rad],
-    ``x2`` [rad/s], ``u``, ``tau`` [N m] and ``V``, as read from the
-    controller at this communication point. (The FMU's ``V`` is the field ``v``:
-    ROS 2 field names must be lower case.)
-
+* Profile ``ros2``; one channel per logged component, topic ``/<component>``,
+  ``cdr`` message encoding and a ``ros2msg`` schema ``twist_fmi/msg/<Component>``
+  whose fields are all ``float64`` and named after the FMU variables (lower
+  case, other characters as ``_``: ROS 2 field names must match
+  ``[a-z][a-z0-9_]*``, so the FMU's ``V`` is the field ``v``). For the paper's
+  system: ``/plant`` (q, qd, tau, omega; tau is the torque the plant holds over
+  the step that starts at this time) and ``/controller`` (x1, x2, u, tau, v).
 * One message per communication point on each topic, including t = 0. Message
   k has ``log_time = publish_time = round(k * h * 1e9)`` ns (computed from the
   integer k, never accumulated) and ``sequence = k``.
 * Metadata record ``experiment`` (the resolved experiment, flattened to
   string key/values plus the whole thing as JSON under ``json``) and record
   ``result`` (how the run ended).
-* Attachments: the experiment TOML and the modelDescription.xml of each FMU.
+* Attachments: the experiment file and the modelDescription.xml of each FMU.
 
 Messages are written with ``mcap_ros2.writer.Writer`` (its CDR encoder), after
-the step loop, from the run's numpy arrays. The CDR payload of a message of n
-float64 fields is the 4-byte little-endian encapsulation header ``00 01 00 00``
-followed by the n values, 8 bytes each (CDR aligns relative to the end of the
-header, so there is no padding); :func:`read_log` relies on that layout to
-decode a whole topic with one ``numpy.frombuffer``, and
+the step loop, from the run's recording buffer. The CDR payload of a message
+of n float64 fields is the 4-byte little-endian encapsulation header
+``00 01 00 00`` followed by the n values, 8 bytes each (CDR aligns relative to
+the end of the header, so there is no padding); :func:`read_log` relies on
+that layout to decode a whole topic with one ``numpy.frombuffer``, and
 ``tests/test_mcap_log.py`` checks it against mcap_ros2's encoder and decoder.
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping
@@ -43,17 +40,22 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType
 from mcap_ros2.writer import Writer as Ros2Writer
 
-PLANT_TOPIC = "/plant"
-CONTROLLER_TOPIC = "/controller"
-PLANT_FIELDS = ("q", "qd", "tau", "omega")
-#: Field names of the /controller messages. The FMU variable ``V`` is logged as
-#: ``v``: ROS 2 field names must match ``[a-z][a-z0-9_]*`` and mcap-ros2-support
-#: (like rosidl) rejects an upper-case name.
-CONTROLLER_FIELDS = ("x1", "x2", "u", "tau", "v")
-PLANT_SCHEMA = "twist_fmi/msg/Plant"
-CONTROLLER_SCHEMA = "twist_fmi/msg/Controller"
-TOPICS = {PLANT_TOPIC: (PLANT_SCHEMA, PLANT_FIELDS),
-          CONTROLLER_TOPIC: (CONTROLLER_SCHEMA, CONTROLLER_FIELDS)}
+
+
+def field_name(variable: str) -> str:
+    """The ROS 2 field name of an FMU variable: lower case, ``[a-z][a-z0-9_]*`` (``V`` -> ``v``)."""
+    f = re.sub(r"[^a-z0-9_]", "_", variable.lower())
+    return f if re.match(r"^[a-z]", f) else "f_" + f
+
+
+def schema_name(component: str) -> str:
+    """``twist_fmi/msg/<Component>``: the component's name with its first letter upper case."""
+    return f"twist_fmi/msg/{component[:1].upper()}{component[1:]}"
+
+
+def topics_for(log: dict) -> dict:
+    """{topic: (schema name, fields)} for ``{component: [variable, ...]}``."""
+    return {f"/{comp}": (schema_name(comp), tuple(field_name(v) for v in names)) for comp, names in log.items()}
 
 _CDR_LE = b"\x00\x01\x00\x00"
 
@@ -83,19 +85,22 @@ class LogWriter:
     ----------
     path : path-like
         Output file; its directory is created.
+    topics : dict
+        ``{topic: (schema name, field names)}``, in the order messages are interleaved.
     compression : str
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
     """
 
-    def __init__(self, path: str | os.PathLike, compression: str = "zstd"):
+    def __init__(self, path: str | os.PathLike, topics: Mapping[str, tuple], compression: str = "zstd"):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.path, "wb")
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}[compression]
         self._w = Ros2Writer(self._fh, compression=comp)   # profile "ros2"
+        self.topics = {t: (s, tuple(f)) for t, (s, f) in topics.items()}
         self._schemas = {topic: self._w.register_msgdef(sname, msgdef(fields))
-                         for topic, (sname, fields) in TOPICS.items()}
+                         for topic, (sname, fields) in self.topics.items()}
         self._finished = False
 
     def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
@@ -108,36 +113,34 @@ class LogWriter:
             out[str(k)] = v if isinstance(v, str) else json.dumps(v) if isinstance(v, (dict, list, tuple, bool)) or v is None else repr(v)
         self._w.add_metadata(name, out)
 
-    def write_messages(self, h: float, plant: np.ndarray, controller: np.ndarray) -> int:
-        """Write the first ``len(plant)`` communication points, interleaved by time.
+    def write_messages(self, h: float, data: Mapping[str, np.ndarray]) -> int:
+        """Write the communication points of every topic, interleaved by time.
 
         Parameters
         ----------
         h : float
             Communication step [s]; message k gets log_time ``round(k h 1e9)`` ns.
-        plant : ndarray, shape (n, 4)
-            Columns :data:`PLANT_FIELDS`.
-        controller : ndarray, shape (n, 5)
-            Columns :data:`CONTROLLER_FIELDS`.
+        data : {topic: ndarray, shape (n, n_fields)}
+            One array per topic of :attr:`topics`, columns in its field order,
+            all with the same number of rows n.
 
         Returns
         -------
         int
             Number of communication points written.
         """
-        n = len(plant)
-        if len(controller) != n:
-            raise ValueError("plant and controller must have the same number of rows")
+        rows = {t: np.asarray(data[t], dtype=np.float64).tolist() for t in self.topics}
+        ns = {len(r) for r in rows.values()}
+        if len(ns) > 1:
+            raise ValueError("every topic must have the same number of rows")
+        n = ns.pop() if ns else 0
         t = log_times_ns(n, h).tolist()
-        prow = np.asarray(plant, dtype=np.float64).tolist()
-        crow = np.asarray(controller, dtype=np.float64).tolist()
-        sp, sc = self._schemas[PLANT_TOPIC], self._schemas[CONTROLLER_TOPIC]
+        plan = [(topic, self._schemas[topic], fields, rows[topic]) for topic, (_, fields) in self.topics.items()]
         write = self._w.write_message
         for k in range(n):
             tk = t[k]
-            write(PLANT_TOPIC, sp, dict(zip(PLANT_FIELDS, prow[k])), log_time=tk, publish_time=tk, sequence=k)
-            write(CONTROLLER_TOPIC, sc, dict(zip(CONTROLLER_FIELDS, crow[k])), log_time=tk, publish_time=tk,
-                  sequence=k)
+            for topic, schema, fields, r in plan:
+                write(topic, schema, dict(zip(fields, r[k])), log_time=tk, publish_time=tk, sequence=k)
         return n
 
     def finish(self) -> None:
@@ -168,8 +171,9 @@ class Log:
         Message log times [ns] (the same on both topics).
     t : ndarray
         ``log_time_ns * 1e-9`` [s].
-    plant, controller : dict of str -> ndarray
-        One float64 array per field.
+    topics : dict of str -> dict of str -> ndarray
+        ``{topic: {field: values}}``, one float64 array per field; ``log["plant"]``
+        is ``log.topics["/plant"]``.
     metadata : dict of str -> dict of str -> str
         Metadata records by name.
     attachments : dict of str -> bytes
@@ -178,10 +182,12 @@ class Log:
     path: Path
     log_time_ns: np.ndarray
     t: np.ndarray
-    plant: dict
-    controller: dict
+    topics: dict
     metadata: dict = field(default_factory=dict)
     attachments: dict = field(default_factory=dict)
+
+    def __getitem__(self, component: str) -> dict:
+        return self.topics[f"/{component}"]
 
     @property
     def experiment(self) -> dict:
@@ -217,33 +223,31 @@ def read_log(path: str | os.PathLike) -> Log:
         If a topic is missing or a message is not a flat float64 CDR message.
     """
     path = Path(path)
-    chunks: dict[str, list[bytes]] = {t: [] for t in TOPICS}
-    times: dict[str, list[int]] = {t: [] for t in TOPICS}
+    chunks: dict[str, list[bytes]] = {}
+    times: dict[str, list[int]] = {}
     fields: dict[str, list[str]] = {}
     with open(path, "rb") as fh:
         reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            topic = channel.topic
-            if topic not in chunks:
-                continue
-            if topic not in fields:
-                fields[topic] = _fields_of(schema.data)
-            chunks[topic].append(message.data)
-            times[topic].append(message.log_time)
         summary = reader.get_summary()
         if summary is not None:  # topics without messages still have their schema
-            for ch in summary.channels.values():
+            for ch in sorted(summary.channels.values(), key=lambda c: c.id):
                 sch = summary.schemas.get(ch.schema_id)
-                if ch.topic in chunks and ch.topic not in fields and sch is not None:
+                chunks.setdefault(ch.topic, [])
+                times.setdefault(ch.topic, [])
+                if sch is not None:
                     fields[ch.topic] = _fields_of(sch.data)
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            topic = channel.topic
+            if topic not in fields:
+                fields[topic] = _fields_of(schema.data)
+            chunks.setdefault(topic, []).append(message.data)
+            times.setdefault(topic, []).append(message.log_time)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         attachments = {a.name: a.data for a in reader.iter_attachments()}
     arrays = {}
-    for topic in TOPICS:
+    for topic in chunks:
         if topic not in fields:
-            if chunks[topic]:
-                raise ValueError(f"{path}: {topic} has messages but no schema")
-            fields[topic] = list(TOPICS[topic][1])  # a run that stopped before its first message
+            raise ValueError(f"{path}: {topic} has messages but no schema")
         nf = len(fields[topic])
         size = 4 + 8 * nf
         data = chunks[topic]
@@ -254,12 +258,11 @@ def read_log(path: str | os.PathLike) -> Log:
             raw = np.zeros((0, 8 * nf), dtype=np.uint8)
         vals = np.ascontiguousarray(raw).view("<f8").reshape(len(data), nf)
         arrays[topic] = {f: vals[:, i].astype(np.float64) for i, f in enumerate(fields[topic])}
-    tp = np.array(times[PLANT_TOPIC], dtype=np.int64)
-    tc = np.array(times[CONTROLLER_TOPIC], dtype=np.int64)
-    if not np.array_equal(tp, tc):
-        raise ValueError(f"{path}: /plant and /controller log times differ")
-    return Log(path=path, log_time_ns=tp, t=tp * 1e-9, plant=arrays[PLANT_TOPIC],
-               controller=arrays[CONTROLLER_TOPIC], metadata=metadata, attachments=attachments)
+    ts = [np.array(v, dtype=np.int64) for v in times.values()]
+    t0 = ts[0] if ts else np.zeros(0, dtype=np.int64)
+    if any(not np.array_equal(t0, x) for x in ts):
+        raise ValueError(f"{path}: the topics' log times differ")
+    return Log(path=path, log_time_ns=t0, t=t0 * 1e-9, topics=arrays, metadata=metadata, attachments=attachments)
 
 
 def inspect(path: str | os.PathLike) -> str:
@@ -296,16 +299,16 @@ def inspect(path: str | os.PathLike) -> str:
     return "\n".join(lines)
 
 
-def foxglove_layout() -> dict:
-    """A Foxglove layout with three stacked Plot panels: x1, x2 and u against time."""
+def foxglove_layout(topic: str = "/controller") -> dict:
+    """A Foxglove layout with three stacked Plot panels: x1, x2 and u of ``topic`` against time."""
     def plot(title, path):
         return {"title": title, "paths": [{"value": path, "enabled": True, "timestampMethod": "receiveTime"}],
                 "showXAxisLabels": True, "showYAxisLabels": True, "showLegend": True,
                 "legendDisplay": "floating", "showPlotValuesInLegend": False, "isSynced": True,
                 "xAxisVal": "timestamp", "sidebarDimension": 240}
-    ids = {"Plot!x1": plot("x1 = q - r [rad]", f"{CONTROLLER_TOPIC}.x1"),
-           "Plot!x2": plot("x2 = dq/dt [rad/s]", f"{CONTROLLER_TOPIC}.x2"),
-           "Plot!u": plot("u (twisting law)", f"{CONTROLLER_TOPIC}.u")}
+    ids = {"Plot!x1": plot("x1 = q - r [rad]", f"{topic}.x1"),
+           "Plot!x2": plot("x2 = dq/dt [rad/s]", f"{topic}.x2"),
+           "Plot!u": plot("u (twisting law)", f"{topic}.u")}
     return {"configById": ids, "globalVariables": {}, "userNodes": {}, "linkedGlobalVariables": [],
             "playbackConfig": {"speed": 1, "messageOrder": "receiveTime"},
             "layout": {"direction": "column", "first": "Plot!x1",
@@ -314,9 +317,9 @@ def foxglove_layout() -> dict:
                        "splitPercentage": 33.3}}
 
 
-def write_foxglove_layout(path: str | os.PathLike) -> Path:
-    """Write :func:`foxglove_layout` as JSON to ``path``."""
+def write_foxglove_layout(path: str | os.PathLike, topic: str = "/controller") -> Path:
+    """Write :func:`foxglove_layout` of ``topic`` as JSON to ``path``."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(foxglove_layout(), indent=2) + "\n")
+    p.write_text(json.dumps(foxglove_layout(topic), indent=2) + "\n")
     return p

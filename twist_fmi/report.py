@@ -4,7 +4,10 @@ Summary entry of one run (``summary.json`` holds a list of these)
 ------------------------------------------------------------------
 ``run``, ``mcap``
     Index of the initial state and the log file name.
-``q0``, ``qd0``, ``h``, ``T``, ``ordering``, ``fmi``, ``status``, ``reason``
+``state``
+    The run's overrides ``{"plant.q0": 0.0, ...}``; each also under its bare
+    variable name (``q0``) when that is unambiguous.
+``h``, ``T``, ``ordering``, ``fmi``, ``status``, ``reason``
     What was run and how it ended.
 ``band_x1`` [rad], ``band_x2`` [rad/s]
     Steady chattering band: max |x1| and max |x2| over the last quarter of the
@@ -29,8 +32,10 @@ Summary entry of one run (``summary.json`` holds a list of these)
 ``period_x1_median`` [s], ``amplitude_x1_median`` [rad], ``switching_rate_u`` [1/s]
     Chattering cycles of x1 and the switching rate of u over the same window.
 
-x1 = q - r and x2 = dq/dt are the plant's outputs at the communication points;
-u is the controller's output there.
+x1, x2 and u are the TwistingController component's outputs at the
+communication points (:mod:`twist_fmi.twisting`): the state it sampled and
+its law. A system without that component gets the run's identity and status
+only.
 """
 from __future__ import annotations
 
@@ -43,29 +48,44 @@ from typing import Sequence
 import numpy as np
 
 from analysis import chattering
+from twist_fmi import twisting
 
 WINDOW = 0.25
 K_BAND = 2.0
 V_TARGET = 0.05
 
 
+def _short_names(state: dict) -> dict:
+    """{"plant.q0": v} -> {"q0": v} where the bare variable name is unambiguous, else the full name."""
+    bare = [k.split(".", 1)[1] for k in state]
+    return {(b if bare.count(b) == 1 else k): v for k, b, v in zip(state, bare, state.values())}
+
+
 def summarize(res, V_target: float = V_TARGET) -> dict:
     """The summary entry of one :class:`twist_fmi.cosim.RunResult` (see the module docstring)."""
     exp = res.experiment
-    R, Ts = exp.tuning["R"], exp.tuning["Ts"]
-    row = {"run": res.index, "mcap": res.mcap.name if res.mcap else None,
-           "q0": res.state.q0, "qd0": res.state.qd0, "h": res.h, "T": res.T,
-           "ordering": res.ordering, "fmi": res.fmi, "status": res.status, "reason": res.reason,
-           "mu1": exp.mu1, "mu2": exp.mu2, "R": R, "Ts": Ts, "T2": res.calculated.get("T2")}
+    row = {"run": res.index, "mcap": res.mcap.name if res.mcap else None, "state": dict(res.state),
+           **_short_names(res.state), "h": res.h, "T": res.T,
+           "ordering": res.ordering, "fmi": res.fmi, "status": res.status, "reason": res.reason}
+    ctrl = twisting.controller_of(exp.system)
+    if ctrl is None:
+        return row
+    p = twisting.parameters(exp, res.index)
+    calc = res.calculated.get(ctrl, {})
+    th = twisting.theorem1(p) if "mu1_used" not in calc else None
+    mu1 = calc.get("mu1_used", th.mu1 if th else None)
+    mu2 = calc.get("mu2_used", th.mu2 if th else None)
+    R, Ts = p["R"], p["Ts"]
+    row.update({"controller": ctrl, "mu1": mu1, "mu2": mu2, "R": R, "Ts": Ts, "T2": calc.get("T2")})
     if len(res.t) < 2:
         row.update({"band_x1": None, "band_x2": None, "settling_time": None, "settled_before_Ts": False,
                     "max_V": None, "stayed_in_G_R": None})
         return row
-    t, x1, x2, u = res.t, res.x1, res.x2, res.u
-    c = chattering.analyze(t, x1, x2, u, mu2=exp.mu2, R=R, window=WINDOW, k=K_BAND)
-    V_band = (exp.mu2 * c.band.x1 + c.band.x2 ** 2 / 2) / R
+    t, x1, x2, u = res.t, res[f"{ctrl}.x1"], res[f"{ctrl}.x2"], res[f"{ctrl}.u"]
+    c = chattering.analyze(t, x1, x2, u, mu2=mu2, R=R, window=WINDOW, k=K_BAND)
+    V_band = (mu2 * c.band.x1 + c.band.x2 ** 2 / 2) / R
     ts = c.settling_time if V_band < 1.0 else math.inf  # a band as large as G_R settles nowhere
-    tv = chattering.level_settling_time(t, x1, x2, exp.mu2, V_target * R)
+    tv = chattering.level_settling_time(t, x1, x2, mu2, V_target * R)
     row.update({
         "band_x1": c.band.x1, "band_x2": c.band.x2, "band_window": [c.band.t_start, c.band.t_end],
         "V_band_over_R": float(V_band),
@@ -80,9 +100,24 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
     return row
 
 
-def format_table(rows: Sequence[dict]) -> str:
-    """The summary rows as a fixed-width text table."""
-    head = ["run", "q0 [rad]", "qd0 [rad/s]", "h [s]", "settle [s]", "band x1 [rad]", "band x2 [rad/s]",
+def _state_headers(rows: Sequence[dict], exp) -> list:
+    """(key in the row, header) of each overridden start value: ``q0 [rad]`` with the FMU's unit."""
+    out = []
+    for full in (rows[0]["state"] if rows else {}):
+        short = next(k for k in _short_names(rows[0]["state"]) if full.endswith(k))
+        comp, var = full.split(".", 1)
+        unit = None
+        if exp is not None:
+            v = exp.system.component(comp).fmu.variables.get(var)
+            unit = getattr(v, "unit", None) or getattr(v, "declaredType", None) and v.declaredType.unit
+        out.append((full, f"{short} [{unit}]" if unit else short))
+    return out
+
+
+def format_table(rows: Sequence[dict], exp=None) -> str:
+    """The summary rows as a fixed-width text table (``exp``: units of the overridden start values)."""
+    states = _state_headers(rows, exp)
+    head = ["run", *(h for _, h in states), "h [s]", "settle [s]", "band x1 [rad]", "band x2 [rad/s]",
             "max V", "in G_R", "< Ts", "status"]
     lines = []
 
@@ -91,10 +126,11 @@ def format_table(rows: Sequence[dict]) -> str:
 
     body = []
     for r in rows:
-        body.append([str(r["run"]), f(r["q0"], ".6g"), f(r["qd0"], ".6g"), f(r["h"], "g"),
-                     f(r["settling_time"], ".4f"), f(r["band_x1"], ".3e"), f(r["band_x2"], ".3e"),
-                     f(r["max_V"], ".4f"), "-" if r["stayed_in_G_R"] is None else ("yes" if r["stayed_in_G_R"] else "NO"),
-                     "yes" if r["settled_before_Ts"] else "NO", r["status"]])
+        body.append([str(r["run"]), *(f(r["state"].get(k), ".6g") for k, _ in states), f(r["h"], "g"),
+                     f(r.get("settling_time"), ".4f"), f(r.get("band_x1"), ".3e"), f(r.get("band_x2"), ".3e"),
+                     f(r.get("max_V"), ".4f"),
+                     "-" if r.get("stayed_in_G_R") is None else ("yes" if r["stayed_in_G_R"] else "NO"),
+                     "yes" if r.get("settled_before_Ts") else "NO", r["status"]])
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines.append("  ".join(h.rjust(w) for h, w in zip(head, widths)))
     lines.append("  ".join("-" * w for w in widths))
@@ -111,29 +147,44 @@ def _plt():
 
 
 def _label(res) -> str:
-    return f"x(0) = ({res.state.q0:.4g}, {res.state.qd0:.4g})"
+    return ", ".join(f"{k} = {v:.4g}" for k, v in _short_names(res.state).items()) or f"run {res.index}"
+
+
+def _xu(res):
+    c = twisting.controller_of(res.experiment.system)
+    return res[f"{c}.x1"], res[f"{c}.x2"], res[f"{c}.u"]
+
+
+def _params(results):
+    exp = results[0].experiment
+    p = twisting.parameters(exp, results[0].index)
+    calc = results[0].calculated.get(twisting.controller_of(exp.system), {})
+    th = None if "mu1_used" in calc else twisting.theorem1(p)
+    return exp, p, calc.get("mu1_used", th and th.mu1), calc.get("mu2_used", th and th.mu2)
 
 
 def fig2(results: Sequence, path: str | os.PathLike) -> Path:
     """Fig. 2: x1, x2 and u against time for every run, with Ts marked."""
     plt = _plt()
-    exp = results[0].experiment
-    Ts = exp.tuning["Ts"]
+    exp, p, mu1, mu2 = _params(results)
+    Ts = p["Ts"]
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 7.5), sharex=True)
     for res in results:
         lab = _label(res)
-        axes[0].plot(res.t, res.x1, lw=0.9, label=lab)
-        axes[1].plot(res.t, res.x2, lw=0.9, label=lab)
-        axes[2].step(res.t, res.u, where="post", lw=0.6, label=lab)
-    for ax, yl in zip(axes, ["$x_1 = q - r$ [rad]", "$x_2 = \\dot q$ [rad/s]", "$u$ [rad/s$^2$]"]):
+        x1, x2, u = _xu(res)
+        axes[0].plot(res.t, x1, lw=0.9, label=lab)
+        axes[1].plot(res.t, x2, lw=0.9, label=lab)
+        axes[2].step(res.t, u, where="post", lw=0.6, label=lab)
+    for ax, yl in zip(axes, ["$x_1$ [rad]", "$x_2$ [rad/s]", "$u$ [rad/s$^2$]"]):
         ax.axvline(Ts, color="k", ls="--", lw=0.8)
         ax.set_ylabel(yl)
         ax.grid(alpha=0.3)
     axes[0].text(Ts, axes[0].get_ylim()[1], " $T_s$", va="top")
     axes[0].legend(loc="upper right", fontsize=8)
     axes[2].set_xlabel("t [s]")
-    fig.suptitle(f"Twisting controller on the pendulum ({exp.ordering}, FMI {exp.fmi}, h = {exp.h:g} s): "
-                 f"$\\mu_1$ = {exp.mu1:g}, $\\mu_2$ = {exp.mu2:g}", fontsize=9)
+    plants = ", ".join(c.model for c in exp.system.components if c.model != twisting.MODEL)
+    fig.suptitle(f"Twisting controller on {plants or 'its plant'} ({exp.ordering}, FMI {exp.fmi}, h = {exp.h:g} s): "
+                 f"$\\mu_1$ = {mu1:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
     p = Path(path)
     fig.savefig(p, dpi=130)
@@ -144,8 +195,8 @@ def fig2(results: Sequence, path: str | os.PathLike) -> Path:
 def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     """Fig. 3: the phase portrait with the boundary of G_R (V = R), and a zoom near the origin."""
     plt = _plt()
-    exp = results[0].experiment
-    R, mu2 = exp.tuning["R"], exp.mu2
+    exp, p, _mu1, mu2 = _params(results)
+    R = p["R"]
     x2b = np.linspace(-math.sqrt(2 * R), math.sqrt(2 * R), 801)
     x1b = (R - 0.5 * x2b**2) / mu2
     fig, (ax, az) = plt.subplots(1, 2, figsize=(10.0, 4.5))
@@ -154,11 +205,12 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
         a.plot(-x1b, x2b, "k-", lw=1.0)
     z1 = z2 = 0.0
     for res in results:
-        ax.plot(res.x1, res.x2, lw=0.8, label=_label(res))
-        ax.plot(res.x1[0], res.x2[0], "o", ms=4, color=ax.lines[-1].get_color())
-        az.plot(res.x1, res.x2, lw=0.6, marker=".", ms=1.5)
+        x1, x2, _u = _xu(res)
+        ax.plot(x1, x2, lw=0.8, label=_label(res))
+        ax.plot(x1[0], x2[0], "o", ms=4, color=ax.lines[-1].get_color())
+        az.plot(x1, x2, lw=0.6, marker=".", ms=1.5)
         if len(res.t) > 1:
-            b = chattering.steady_band(res.t, res.x1, res.x2, WINDOW)
+            b = chattering.steady_band(res.t, x1, x2, WINDOW)
             z1, z2 = max(z1, 4 * b.x1), max(z2, 4 * b.x2)
     # the zoom: four times the largest steady band
     az.set_xlim(-(z1 or R / mu2), z1 or R / mu2)
@@ -184,9 +236,11 @@ def write(results: Sequence, out_dir: str | os.PathLike) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     rows = [summarize(r) for r in results]
     (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+    ctrl = twisting.controller_of(results[0].experiment.system) if results else None
     plotted = [r for r in results if len(r.t) > 1]
-    if plotted:
+    if plotted and ctrl:
         fig2(plotted, out / "fig2.png")
         fig3(plotted, out / "fig3.png")
-    mcap_log.write_foxglove_layout(out / "foxglove_layout.json")
+    if ctrl:
+        mcap_log.write_foxglove_layout(out / "foxglove_layout.json", f"/{ctrl}")
     return rows

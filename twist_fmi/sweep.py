@@ -49,7 +49,7 @@ from pathlib import Path
 from functools import lru_cache
 
 from analysis import chattering, describing_function, sampled
-from twist_fmi import cosim, experiment, report
+from twist_fmi import cosim, experiment, report, twisting
 from twist_fmi.errors import TwistFmiError
 
 if sys.version_info >= (3, 11):
@@ -77,14 +77,16 @@ def _fail(key: str, what: str, got) -> TwistFmiError:
     return TwistFmiError(f"{key}: expected {what}, got {got!r}")
 
 
-def parse(data: dict, base_dir: Path, source: str | None = None) -> SweepSpec:
+def parse(data: dict, base_dir: Path, source: str | None = None, fmu_dir="build/fmus") -> SweepSpec:
     """Check a sweep table strictly; every error names the key."""
     unknown = set(data) - {"experiment", "sweep"}
     if unknown:
         raise TwistFmiError(f"{sorted(unknown)[0]}: unknown key (expected experiment, sweep)")
     if not isinstance(data.get("experiment"), str):
         raise _fail("experiment", "the path of an experiment file (string)", data.get("experiment"))
-    exp = experiment.load(base_dir / data["experiment"])
+    exp = experiment.load(base_dir / data["experiment"], fmu_dir=fmu_dir)
+    if twisting.controller_of(exp.system) is None:
+        raise TwistFmiError(f"experiment: {data['experiment']} has no {twisting.MODEL} component to analyse")
     sw = data.get("sweep")
     if not isinstance(sw, dict):
         raise _fail("sweep", "a table", sw)
@@ -112,7 +114,7 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> SweepSpec:
     return SweepSpec(exp, tuple(float(h) for h in hs), tuple(orderings), int(fmi), tuple(idx), float(vt), source)
 
 
-def load(path: str | os.PathLike) -> SweepSpec:
+def load(path: str | os.PathLike, fmu_dir="build/fmus") -> SweepSpec:
     """Load a sweep file (see the module docstring)."""
     p = Path(path)
     try:
@@ -121,7 +123,7 @@ def load(path: str | os.PathLike) -> SweepSpec:
         raise TwistFmiError(f"{path}: cannot read ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise TwistFmiError(f"{path}: not valid TOML ({exc})") from None
-    return parse(data, p.parent, str(p))
+    return parse(data, p.parent, str(p), fmu_dir)
 
 
 H_REF = 1e-3
@@ -252,21 +254,24 @@ class SweepResult:
         return fig
 
 
-def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *, fmu_dir="build/fmus",
+def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *,
         mcap: bool = True, progress: bool | None = None) -> SweepResult:
     """Run every (ordering, h, initial state) of ``spec``; failures are recorded, never raised."""
     res = SweepResult(V_target=spec.V_target)
     exp0 = spec.experiment
+    mu1, mu2 = twisting.gains(exp0)
+    Ts = twisting.parameters(exp0)["Ts"]
     for ordering in spec.orderings:
         for h in spec.h:
-            pred = predictions(exp0.mu1, exp0.mu2, h, ordering)
+            pred = predictions(mu1, mu2, h, ordering)
             for i in spec.initial_states:
-                state = exp0.initial_states[i]
-                base = {"run": i, "q0": state.q0, "qd0": state.qd0, "h": h, "ordering": ordering, "fmi": spec.fmi}
+                state = exp0.state(i)
+                base = {"run": i, "state": state, **report._short_names(state), "h": h, "ordering": ordering,
+                        "fmi": spec.fmi}
                 try:
                     exp = exp0.with_overrides(h=h, ordering=ordering, fmi=spec.fmi)
                     mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{ordering}_h{h:g}_{i}.mcap"
-                    row = report.summarize(cosim.run(exp, i, fmu_dir=fmu_dir, mcap=mc, progress=progress),
+                    row = report.summarize(cosim.run(exp, i, mcap=mc, progress=progress),
                                            V_target=spec.V_target)
                 except TwistFmiError as exc:
                     row = {**base, "status": "error", "reason": str(exc)}
@@ -290,7 +295,7 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *, fmu_dir="b
         for r in (r for r in res.rows if r["ordering"] == ordering):
             tv = r.get("settling_time_V")
             good = (r["status"] == "completed" and bool(r.get("stayed_in_G_R"))
-                    and tv is not None and tv <= exp0.tuning["Ts"])
+                    and tv is not None and tv <= Ts)
             holds[r["h"]] = holds.get(r["h"], True) and good
         failing = [h for h, g in holds.items() if not g]
         first_fail = min(failing) if failing else None

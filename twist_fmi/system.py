@@ -81,6 +81,29 @@ def check_type(component: str, variable, value):
     raise TwistFmiError(f"{where}: variables of type {t} cannot be given start values here")
 
 
+#: model name -> checks of a component's start values beyond each variable's own rules
+MODEL_CHECKS: dict = {}
+#: Modules that register model checks (imported by :func:`check_model`).
+KINDS = ("twist_fmi.twisting",)
+
+
+def register_model_check(model: str):
+    """Register ``f(component, values)`` run on every start-value set of a ``model`` component."""
+    def register(f):
+        MODEL_CHECKS.setdefault(model, []).append(f)
+        return f
+    return register
+
+
+def check_model(component, values: Mapping) -> None:
+    """Run the registered checks of the component's model on its start values ``values``."""
+    import importlib
+    for k in KINDS:
+        importlib.import_module(k)
+    for f in MODEL_CHECKS.get(component.model, ()):
+        f(component, values)
+
+
 @dataclass(frozen=True)
 class Component:
     """One FMU in a system.
