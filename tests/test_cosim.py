@@ -34,26 +34,27 @@ TOL_FMI = 1e-12
 
 
 @pytest.fixture(scope="module")
-def exp():
-    return experiment.load(ROOT / "examples" / "paper.toml")
+def exp(fmu_dir):
+    return experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir)
 
 
 @pytest.fixture(scope="module")
 def gs_runs(exp, fmu_dir):
     """Both initial states, Gauss-Seidel, FMI 2 and FMI 3."""
-    return {fmi: [cosim.run(exp.with_overrides(fmi=fmi), i, fmu_dir=fmu_dir) for i in range(2)]
+    return {fmi: [cosim.run(exp.with_overrides(fmi=fmi), i) for i in range(2)]
             for fmi in (2, 3)}
 
 
-def reference_gauss_seidel(exp, state):
+def reference_gauss_seidel(exp, index):
     """The sampled closed loop (eqs. pend, tau, u2def), tau held over each step, in numpy/scipy."""
-    p, d = exp.plant, exp.disturbance
+    p = exp.parameters(index)["plant"]
     m, l, J, g, fv = p["m"], p["l"], p["J"], p["g"], p["fv"]
     b = 1.0 / (m * l * l + J)
-    A, w = d["A"], d["w"]
-    mu1, mu2, r = exp.mu1, exp.mu2, exp.controller["r"]
+    A, w = p["A"], p["w"]
+    c = exp.parameters(index)["controller"]
+    mu1, mu2, r = c["mu1"], c["mu2"], c["r"]
     n, h = exp.n_steps, exp.h
-    x = np.array([state.q0, state.qd0])
+    x = np.array([p["q0"], p["qd0"]])
     X = np.zeros((n + 1, 2))
     U = np.zeros(n + 1)
     for k in range(n + 1):
@@ -83,27 +84,28 @@ def test_fmus_are_loaded_once_per_process(fmus):
 def test_gauss_seidel_matches_numpy_reference(exp, gs_runs, index):
     res = gs_runs[2][index]
     assert res.ok, res.reason
-    X, U = reference_gauss_seidel(exp, exp.initial_states[index])
+    X, U = reference_gauss_seidel(exp, index)
     assert len(res.t) == exp.n_steps + 1
-    np.testing.assert_allclose(res.plant[:, 0], X[:, 0], rtol=0, atol=TOL_REF)
-    np.testing.assert_allclose(res.plant[:, 1], X[:, 1], rtol=0, atol=TOL_REF)
-    np.testing.assert_array_equal(res.u, U)
+    np.testing.assert_allclose(res["plant.q"], X[:, 0], rtol=0, atol=TOL_REF)
+    np.testing.assert_allclose(res["plant.qd"], X[:, 1], rtol=0, atol=TOL_REF)
+    np.testing.assert_array_equal(res["controller.u"], U)
     # Gauss-Seidel: the controller saw x(t_k) and the plant held that tau over [t_k, t_k + h].
-    np.testing.assert_array_equal(res.controller[:, 0], res.plant[:, 0] - exp.controller["r"])
-    np.testing.assert_array_equal(res.controller[:, 1], res.plant[:, 1])
-    np.testing.assert_array_equal(res.plant[:, 2], res.controller[:, 3])
+    r = exp.parameters(index)["controller"]["r"]
+    np.testing.assert_array_equal(res["controller.x1"], res["plant.q"] - r)
+    np.testing.assert_array_equal(res["controller.x2"], res["plant.qd"])
+    np.testing.assert_array_equal(res["plant.tau"], res["controller.tau"])
 
 
 def test_fmi2_and_fmi3_give_the_same_trajectory(gs_runs):
     for r2, r3 in zip(gs_runs[2], gs_runs[3]):
         assert r2.ok and r3.ok
-        np.testing.assert_allclose(r3.plant, r2.plant, rtol=0, atol=TOL_FMI)
-        np.testing.assert_allclose(r3.controller, r2.controller, rtol=0, atol=TOL_FMI)
+        assert r3.recording.columns == r2.recording.columns
+        np.testing.assert_allclose(r3.recording.rec, r2.recording.rec, rtol=0, atol=TOL_FMI)
 
 
 def test_paper_scenario_settles_before_Ts_from_both_initial_states(exp, gs_runs):
-    t = exp.tuning
-    bound = tuning.check(exp.mu1, exp.mu2, t["R"], t["beta"], t["rho"], t["delta"], t["N"], t["Ts"])
+    t = exp.parameters(0)["controller"]
+    bound = tuning.check(t["mu1"], t["mu2"], t["R"], t["beta"], t["rho"], t["delta"], t["N"], t["Ts"])
     for res in gs_runs[2]:
         row = report.summarize(res)
         assert row["settled_before_Ts"], row
@@ -111,8 +113,9 @@ def test_paper_scenario_settles_before_Ts_from_both_initial_states(exp, gs_runs)
         assert row["stayed_in_G_R"] and row["max_V"] <= paper.TUNING.R
         # the steady band is chattering, far smaller than the initial domain
         assert row["band_x1"] < 0.05 * paper.TUNING.R / paper.MU2 and row["band_x2"] < 0.2 * math.sqrt(2 * paper.TUNING.R)
-        assert res.calculated["mu1_used"] == exp.mu1 and res.calculated["mu2_used"] == exp.mu2
-        assert res.calculated["T2"] == pytest.approx(bound.T2, rel=1e-12)
+        calc = res.calculated["controller"]
+        assert calc["mu1_used"] == t["mu1"] == paper.MU1 and calc["mu2_used"] == t["mu2"] == paper.MU2
+        assert calc["T2"] == pytest.approx(bound.T2, rel=1e-12)
 
 
 def test_jacobi_matches_libcosim(exp, fmus):
@@ -124,19 +127,18 @@ def test_jacobi_matches_libcosim(exp, fmus):
 
     log_output_level(CosimLogLevel.ERROR)
     e = exp.with_overrides(ordering="jacobi")
-    state = e.initial_states[0]
     cp, pp = fmus[("TwistingController", 2)], fmus[("Pendulum", 2)]
     vrc = {v.name: v.valueReference for v in read_model_description(str(cp)).modelVariables}
     vrp = {v.name: v.valueReference for v in read_model_description(str(pp)).modelVariables}
     ex = CosimExecution.from_step_size(int(round(e.h * 1e9)))
     ic = ex.add_local_slave(CosimLocalSlave(str(cp), "controller"))
     ip = ex.add_local_slave(CosimLocalSlave(str(pp), "plant"))
-    for k, v in e.controller_parameters().items():
+    for k, v in e.parameters(0)["controller"].items():
         if isinstance(v, bool):
             assert ex.boolean_initial_value(ic, vrc[k], v)
         else:
             assert ex.real_initial_value(ic, vrc[k], float(v))
-    for k, v in e.plant_parameters(state).items():
+    for k, v in e.parameters(0)["plant"].items():
         assert ex.real_initial_value(ip, vrp[k], float(v))
     ex.connect_real_variables(ip, vrp["q"], ic, vrc["q"])
     ex.connect_real_variables(ip, vrp["qd"], ic, vrc["qd"])
@@ -152,37 +154,43 @@ def test_jacobi_matches_libcosim(exp, fmus):
         Q[k] = obs.last_real_values(ip, [vrp["q"], vrp["qd"]])
         U[k] = obs.last_real_values(ic, [vrc["u"]])[0]
 
-    ours = cosim.run(e, 0, controller_fmu=cp, plant_fmu=pp)
+    ours = cosim.run(e, 0)
     assert ours.ok, ours.reason
-    np.testing.assert_allclose(ours.plant[1:, :2], Q[1:], rtol=0, atol=TOL_LIBCOSIM)
-    np.testing.assert_array_equal(ours.u[1:], U[1:])
+    assert [c.fmu.path for c in e.system.components] == [pp.resolve(), cp.resolve()]
+    np.testing.assert_allclose(ours.recording.block(["plant.q", "plant.qd"])[1:], Q[1:], rtol=0, atol=TOL_LIBCOSIM)
+    np.testing.assert_array_equal(ours["controller.u"][1:], U[1:])
     # and Jacobi really is one step behind: the plant holds the law at x(t_{k-1})
-    np.testing.assert_array_equal(ours.controller[2:, 0], ours.plant[1:-1, 0])
+    np.testing.assert_array_equal(ours["controller.x1"][2:], ours["plant.q"][1:-1])
 
 
 def test_mcap_round_trip_of_a_run_is_exact(exp, fmu_dir, fmus, tmp_path):
     f = tmp_path / "run.mcap"
-    res = cosim.run(exp.with_overrides(fmi=3), 1, fmu_dir=fmu_dir, mcap=f)
+    res = cosim.run(exp.with_overrides(fmi=3), 1, mcap=f)
     assert res.ok
     log = mcap_log.read_log(f)
     assert len(log.t) == exp.n_steps + 1
     assert log.log_time_ns.tolist() == [round(k * exp.h * 1e9) for k in range(exp.n_steps + 1)]
-    for i, name in enumerate(mcap_log.PLANT_FIELDS):
-        np.testing.assert_array_equal(log.plant[name], res.plant[:, i])
-    for i, name in enumerate(mcap_log.CONTROLLER_FIELDS):
-        np.testing.assert_array_equal(log.controller[name], res.controller[:, i])
+    assert list(log.topics) == ["/plant", "/controller"]
+    for name in ("q", "qd", "tau", "omega"):
+        np.testing.assert_array_equal(log["plant"][name], res[f"plant.{name}"])
+    for name in ("x1", "x2", "u", "tau", "V"):
+        np.testing.assert_array_equal(log["controller"][name.lower()], res[f"controller.{name}"])
     meta = log.experiment
     assert meta["h"] == exp.h and meta["T"] == exp.T and meta["ordering"] == "gauss-seidel"
-    assert meta["initial_state"] == {"q0": exp.initial_states[1].q0, "qd0": exp.initial_states[1].qd0}
-    assert meta["gains"] == {"mu1": exp.mu1, "mu2": exp.mu2}
-    assert meta["tuning"]["delta"] == exp.tuning["delta"]
+    assert meta["initial_state"] == {"plant": {"q0": paper.initial_states(paper.TUNING.R, paper.MU2)[1][0],
+                                               "qd0": paper.initial_states(paper.TUNING.R, paper.MU2)[1][1]}}
+    assert meta["calculated"]["controller"]["mu1_used"] == paper.MU1
+    assert meta["calculated"]["controller"]["mu2_used"] == paper.MU2
+    assert meta["parameters"]["controller"]["delta"] == paper.TUNING.delta
+    assert meta["connections"] == ["plant.q -> controller.q", "plant.qd -> controller.qd",
+                                   "controller.tau -> plant.tau"]
     assert set(meta["versions"]) >= {"twist-fmi", "fmpy", "mcap"}
-    for name in ("TwistingController", "Pendulum"):
+    for comp, name in (("controller", "TwistingController"), ("plant", "Pendulum")):
         fm = cosim.load_fmu(fmus[(name, 3)])
-        assert meta["fmus"][name]["instantiationToken"] == fm.token
-        assert log.metadata["experiment"][f"{name}.instantiationToken"] == fm.token
+        assert meta["fmus"][comp]["instantiationToken"] == fm.token
+        assert log.metadata["experiment"][f"{comp}.instantiationToken"] == fm.token
         with zipfile.ZipFile(fmus[(name, 3)]) as z:
-            assert log.attachments[f"{name}/modelDescription.xml"] == z.read("modelDescription.xml")
+            assert log.attachments[f"{comp}/modelDescription.xml"] == z.read("modelDescription.xml")
     assert log.attachments["paper.toml"] == (ROOT / "examples" / "paper.toml").read_bytes()
     assert log.result["status"] == "completed"
     # mcap's reader with mcap-ros2-support decodes the same values
@@ -192,35 +200,35 @@ def test_mcap_round_trip_of_a_run_is_exact(exp, fmu_dir, fmus, tmp_path):
     assert len(got) == exp.n_steps + 1
     k = 1234
     assert got[k][1] == round(k * exp.h * 1e9)
-    assert [got[k][2].x1, got[k][2].u, got[k][2].v] == [res.controller[k, 0], res.controller[k, 2], res.controller[k, 4]]
+    assert [got[k][2].x1, got[k][2].u, got[k][2].v] == [res["controller.x1"][k], res["controller.u"][k],
+                                                        res["controller.V"][k]]
 
 
 def test_fmu_error_mid_run_leaves_a_readable_mcap(exp, fmu_dir, tmp_path):
     f = tmp_path / "error.mcap"
     d = np.zeros(exp.n_steps + 1)
     d[500] = np.nan   # the Pendulum rejects a non-finite input with Error
-    res = cosim.run(exp, 0, fmu_dir=fmu_dir, mcap=f, d_ext=d)
+    res = cosim.run(exp, 0, mcap=f, inputs={"plant.d_ext": d})
     assert res.status == "error"
     assert "Pendulum" in res.reason and "d_ext" in res.reason and "Error" in res.reason
     assert len(res.t) == 500
     log = mcap_log.read_log(f)
     assert len(log.t) == 500
-    np.testing.assert_array_equal(log.plant["q"], res.plant[:, 0])
+    np.testing.assert_array_equal(log["plant"]["q"], res["plant.q"])
     assert log.result["status"] == "error" and log.result["points"] == 500
     assert "experiment" in log.metadata
     # the cached FMUs are still usable afterwards
-    assert cosim.run(exp, 0, fmu_dir=fmu_dir).ok
+    assert cosim.run(exp, 0).ok
 
 
 def test_error_during_initialisation_is_reported(exp, fmu_dir, tmp_path):
     f = tmp_path / "init.mcap"
-    res = cosim.run(exp, 0, fmu_dir=fmu_dir, mcap=f,
-                    extra_parameters={"TwistingController": {"mu1": -1.0}})
+    res = cosim.run(exp, 0, mcap=f, extra_parameters={"controller": {"mu1": -1.0}})
     assert res.status == "error" and "mu1" in res.reason and len(res.t) == 0
     log = mcap_log.read_log(f)
     assert len(log.t) == 0 and log.result["status"] == "error"
-    assert set(log.attachments) == {"paper.toml", "TwistingController/modelDescription.xml",
-                                    "Pendulum/modelDescription.xml"}
+    assert set(log.attachments) == {"paper.toml", "controller/modelDescription.xml",
+                                    "plant/modelDescription.xml"}
 
 
 def test_ctrl_c_leaves_a_readable_mcap(exp, fmu_dir, tmp_path, monkeypatch):
@@ -237,12 +245,12 @@ def test_ctrl_c_leaves_a_readable_mcap(exp, fmu_dir, tmp_path, monkeypatch):
     monkeypatch.setattr(cosim, "_progress", lambda n, enabled: Bar())
     f = tmp_path / "ctrlc.mcap"
     with pytest.raises(KeyboardInterrupt):
-        cosim.run(exp, 0, fmu_dir=fmu_dir, mcap=f)
+        cosim.run(exp, 0, mcap=f)
     log = mcap_log.read_log(f)
     assert len(log.t) == Bar.n > 0
     assert log.result["status"] == "interrupted"
     monkeypatch.undo()
-    assert cosim.run(exp, 0, fmu_dir=fmu_dir).ok
+    assert cosim.run(exp, 0).ok
 
 
 def test_cli_cosim_writes_logs_figures_summary_and_table(fmu_dir, tmp_path, capsys):
@@ -270,9 +278,9 @@ def test_chattering_band_scales_with_h_as_homogeneity_predicts(exp, fmu_dir):
     hs = [1e-4, 2e-4, 5e-4, 1e-3, 2e-3]
     b1, b2 = [], []
     for h in hs:
-        res = cosim.run(exp.with_overrides(h=h), 0, fmu_dir=fmu_dir, progress=False)
+        res = cosim.run(exp.with_overrides(h=h), 0, progress=False)
         assert res.ok
-        band = chattering.steady_band(res.t, res.x1, res.x2)
+        band = chattering.steady_band(res.t, res["controller.x1"], res["controller.x2"])
         b1.append(band.x1)
         b2.append(band.x2)
     fit = chattering.homogeneity_fit(hs, b1, b2)

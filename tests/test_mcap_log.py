@@ -11,6 +11,11 @@ from mcap_ros2.decoder import DecoderFactory
 
 from twist_fmi import mcap_log
 
+#: the paper's log: /plant and /controller (the FMU's V is the field v)
+TOPICS = mcap_log.topics_for({"plant": ["q", "qd", "tau", "omega"], "controller": ["x1", "x2", "u", "tau", "V"]})
+PLANT_FIELDS = TOPICS["/plant"][1]
+CONTROLLER_FIELDS = TOPICS["/controller"][1]
+
 
 def _data(n, seed=0):
     rng = np.random.default_rng(seed)
@@ -24,11 +29,11 @@ def _data(n, seed=0):
 
 def _write(path, n=257, h=1e-3):
     plant, ctrl = _data(n)
-    with mcap_log.LogWriter(path) as w:
+    with mcap_log.LogWriter(path, TOPICS) as w:
         w.add_attachment("experiment.toml", b"[run]\nh = 1e-3\n", "application/toml")
         w.add_attachment("Pendulum/modelDescription.xml", b"<fmiModelDescription/>", "application/xml")
         w.add_metadata("experiment", {"h": h, "ordering": "gauss-seidel", "json": json.dumps({"h": h})})
-        w.write_messages(h, plant, ctrl)
+        w.write_messages(h, {"/plant": plant, "/controller": ctrl})
     return plant, ctrl
 
 
@@ -37,10 +42,11 @@ def test_round_trip_is_exact(tmp_path):
     h = 1e-3
     plant, ctrl = _write(f, h=h)
     log = mcap_log.read_log(f)
-    for i, name in enumerate(mcap_log.PLANT_FIELDS):
-        np.testing.assert_array_equal(log.plant[name].view(np.uint64), plant[:, i].view(np.uint64))
-    for i, name in enumerate(mcap_log.CONTROLLER_FIELDS):
-        np.testing.assert_array_equal(log.controller[name].view(np.uint64), ctrl[:, i].view(np.uint64))
+    assert PLANT_FIELDS == ("q", "qd", "tau", "omega") and CONTROLLER_FIELDS == ("x1", "x2", "u", "tau", "v")
+    for i, name in enumerate(PLANT_FIELDS):
+        np.testing.assert_array_equal(log["plant"][name].view(np.uint64), plant[:, i].view(np.uint64))
+    for i, name in enumerate(CONTROLLER_FIELDS):
+        np.testing.assert_array_equal(log["controller"][name].view(np.uint64), ctrl[:, i].view(np.uint64))
     assert log.log_time_ns.tolist() == [round(k * h * 1e9) for k in range(len(plant))]
     assert log.experiment == {"h": h}
     assert log.metadata["experiment"]["ordering"] == "gauss-seidel"
@@ -75,7 +81,7 @@ def test_decodes_with_mcap_ros2_and_payload_layout(tmp_path):
         rows = {"/plant": [], "/controller": []}
         raw = {"/plant": [], "/controller": []}
         for schema, channel, message, decoded in reader.iter_decoded_messages():
-            fields = mcap_log.TOPICS[channel.topic][1]
+            fields = TOPICS[channel.topic][1]
             rows[channel.topic].append([getattr(decoded, name) for name in fields])
             raw[channel.topic].append(message.data)
             assert message.log_time == message.publish_time
@@ -87,7 +93,7 @@ def test_decodes_with_mcap_ros2_and_payload_layout(tmp_path):
     assert atts["experiment.toml"].media_type == "application/toml"
     # The payload layout read_log relies on: CDR little-endian header, then the raw float64 values,
     # exactly what mcap_ros2's encoder produces.
-    for topic, (sname, fields) in mcap_log.TOPICS.items():
+    for topic, (sname, fields) in TOPICS.items():
         enc = serialize_dynamic(sname, mcap_log.msgdef(fields))[sname]
         data = plant if topic == "/plant" else ctrl
         for k in (0, 1, 17, 49):
@@ -100,9 +106,9 @@ def test_file_is_finished_when_the_writer_is_interrupted(tmp_path):
     f = tmp_path / "interrupted.mcap"
     plant, ctrl = _data(30)
     with pytest.raises(KeyboardInterrupt):
-        with mcap_log.LogWriter(f) as w:
+        with mcap_log.LogWriter(f, TOPICS) as w:
             w.add_metadata("experiment", {"json": "{}"})
-            w.write_messages(1e-3, plant[:12], ctrl[:12])
+            w.write_messages(1e-3, {"/plant": plant[:12], "/controller": ctrl[:12]})
             raise KeyboardInterrupt
     log = mcap_log.read_log(f)
     assert len(log.t) == 12
@@ -119,6 +125,11 @@ def test_inspect_lists_topics_counts_time_range_metadata(tmp_path):
     assert "0 s .. 1 s" in text
     assert "metadata 'experiment'" in text and "ordering = gauss-seidel" in text
     assert "experiment.toml" in text
+
+
+def test_field_and_schema_names_are_ros2_names():
+    assert [mcap_log.field_name(v) for v in ("V", "x1", "der(q)", "2x")] == ["v", "x1", "der_q_", "f_2x"]
+    assert mcap_log.schema_name("plant") == "twist_fmi/msg/Plant"
 
 
 def test_foxglove_layout_plots_x1_x2_u(tmp_path):

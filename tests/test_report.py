@@ -2,19 +2,19 @@
 import numpy as np
 
 from twist_fmi import cosim, experiment, report
-from twist_fmi.experiment import InitialState
+from twist_fmi.observers import Recording
 
 EXP = experiment.load("examples/paper.toml")
 
 
 def _result(t, x1, x2, status="completed"):
     n = len(t)
-    P = np.column_stack([x1, x2, np.zeros(n), np.zeros(n)])
-    C = np.column_stack([x1, x2, -np.sign(x1), np.zeros(n), np.zeros(n)])
-    return cosim.RunResult(index=0, state=InitialState(float(x1[0]), float(x2[0])), h=t[1] - t[0], T=t[-1],
-                           ordering="gauss-seidel", fmi=2, status=status, reason=None, n_steps=n - 1, t=t,
-                           plant=P, controller=C, calculated={"T2": 0.97}, warnings=[], mcap=None,
-                           wall_time=0.0, experiment=EXP)
+    rec = np.column_stack([x1, x2, -np.sign(x1), np.zeros(n)])
+    cols = {"controller.x1": 0, "controller.x2": 1, "controller.u": 2, "controller.V": 3}
+    return cosim.RunResult(index=0, state={"plant.q0": float(x1[0]), "plant.qd0": float(x2[0])}, h=t[1] - t[0],
+                           T=t[-1], ordering="gauss-seidel", fmi=2, status=status, reason=None, n_steps=n - 1, t=t,
+                           recording=Recording(rec, cols), calculated={"controller": {"T2": 0.97}}, warnings=[],
+                           mcap=None, wall_time=0.0, experiment=EXP)
 
 
 def test_a_decaying_run_settles_where_its_envelope_says():
@@ -26,7 +26,8 @@ def test_a_decaying_run_settles_where_its_envelope_says():
     assert 0.0 < row["settling_time"] < np.log(500) / 8 + 0.01
     assert row["settled_before_Ts"] and row["stayed_in_G_R"]
     # V <= 0.05 R = 0.1 once mu2 env + (20 env)^2 / 2 <= 0.1
-    V = EXP.mu2 * np.abs(x1) + x2**2 / 2
+    V = row["mu2"] * np.abs(x1) + x2**2 / 2
+    assert row["mu2"] == 33.24
     last_bad = np.nonzero(V > 0.1)[0][-1]
     assert row["settling_time_V"] == t[last_bad + 1]
 

@@ -21,7 +21,7 @@ def _spec(tmp_path, body):
 def result(fmu_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep")
     f = _spec(out, "[sweep]\nh = [5e-4, 1e-3, 3e-3, 2e-3]\norderings = ['gauss-seidel', 'jacobi']\n")
-    return sweep.run(sweep.load(f), out, fmu_dir=fmu_dir, mcap=False, progress=False), out
+    return sweep.run(sweep.load(f, fmu_dir=fmu_dir), out, mcap=False, progress=False), out
 
 
 def test_every_combination_is_run_and_a_failure_is_recorded(result):

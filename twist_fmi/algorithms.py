@@ -65,7 +65,7 @@ kind.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import partial
+from functools import lru_cache, partial
 from typing import Callable, Sequence
 
 import numpy as np
@@ -307,13 +307,18 @@ class PythonExecutor:
                        for j, op in enumerate(plan.final)]
         self._ns = ns
         self._steps = [self._single(self._bodies[j], ns, str(j)) for j in range(len(plan.ops))]
-        lines = ["def run(k0, k1):", "    for k in range(k0, k1):", "        t = k * h",
-                 "        r = base + k * stride", "        kw = k * width"]
+        body = [b for j in range(len(plan.ops)) for b in self._bodies[j]]
+        used = sorted(k for k in ns if k not in ("mv",) and any(k in b for b in body)) + ["mv"]
+        # every name the loop uses is a default argument: a local (LOAD_FAST), not a global lookup
+        lines = [f"def run(k0, k1, {', '.join(f'{k}={k}' for k in used)}):", "    for k in range(k0, k1):",
+                 "        t = k * h", "        r = base + k * stride"]
+        if any("kw" in b for b in body):
+            lines.append("        kw = k * width")
         for j in range(len(plan.ops)):
             lines += ["        " + b for b in self._bodies[j]]
-            lines += [f"        if st:", f"            return k, {j}, st"]
+            lines += ["        if st:", f"            return k, {j}, st"]
         lines += ["    return k1, 0, 0"]
-        exec(compile("\n".join(lines), f"<plan {plan.algorithm}>", "exec"), ns)
+        exec(_compiled("\n".join(lines)), ns)
         self._run = ns["run"]
 
     def _bind(self, j: int, op: Op, ns: dict, tag: str) -> list:
@@ -334,7 +339,8 @@ class PythonExecutor:
             self._keep.append(ptr)
             args = (c.instance, vrs, n, ptr, n) if c.fmi == 3 else (c.instance, vrs, n, ptr)
             ns[f"F{tag}"], ns[f"A{tag}"] = partial(fn, *args), cell
-            return [f"A{tag}.value = r + {8 * int(op.cols[0])}", f"st = F{tag}()"]
+            off = 8 * int(op.cols[0])
+            return [f"A{tag}.value = r + {off}" if off else f"A{tag}.value = r", f"st = F{tag}()"]
         scratch = fmi.double_array(n)      # a set from scattered columns: gather first
         self._keep.append(scratch)
         args = (c.instance, vrs, n, scratch, n) if c.fmi == 3 else (c.instance, vrs, n, scratch)
@@ -345,7 +351,7 @@ class PythonExecutor:
     def _single(body: list, ns: dict, tag: str) -> Callable[[int], int]:
         src = "\n".join(["def one(k):", "    t = k * h", "    r = base + k * stride", "    kw = k * width"]
                         + ["    " + b for b in body] + ["    return st"])
-        exec(compile(src, f"<op {tag}>", "exec"), ns)
+        exec(_compiled(src), ns)
         return ns.pop("one")
 
     def __call__(self, k0: int, k1: int, i0: int = 0) -> tuple[int, int, int]:
@@ -372,6 +378,12 @@ class PythonExecutor:
             if st:
                 return i, st
         return len(fs), 0
+
+
+@lru_cache(maxsize=256)
+def _compiled(src: str):
+    """The code object of generated source (the same plan shape compiles once per process)."""
+    return compile(src, "<twist_fmi plan>", "exec")
 
 
 #: Executors by name (``--engine``); the compiled one registers itself here.

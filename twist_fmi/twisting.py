@@ -61,5 +61,10 @@ def gains(exp, index: int = 0) -> tuple[float, float]:
 
 @register_model_check(MODEL)
 def _check(component, values: dict) -> None:
+    if values.get("tune"):
+        for k in ("mu1", "mu2"):
+            if k in values:
+                raise TwistFmiError(f"{component.name}.{k}: not allowed when {component.name}.tune = true "
+                                    f"(the gains come from Theorem 1)")
     p = {n: values[n] if n in values else component.start_value(n) for n in ("tune", "mu1", "mu2", *TUNING_KEYS)}
     theorem1(p, f"{component.name}.")
