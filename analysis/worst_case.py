@@ -173,6 +173,32 @@ def settle(x0, policy, mu1: float = paper.MU1, mu2: float = paper.MU2,
     return Settling(float(t + tail), float(tail), arcs)
 
 
+def quadrant(x1: float, x2: float) -> int:
+    """The index into :data:`QUADRANTS` of the state (x1, x2), as :func:`settle` assigns it.
+
+    An axis belongs to the quadrant that the (clockwise) twisting motion enters
+    there: x1 = 0 lies in Q1 or Q3 by the sign of x2 (``copysign``, so -0.0 is
+    in Q3); x2 = 0 with x1 != 0 lies in Q4 (x1 > 0) or Q2 (x1 < 0).
+    """
+    if x1 > 0:
+        return 0 if x2 > 0 else 3
+    if x1 < 0:
+        return 2 if x2 < 0 else 1
+    return 2 if math.copysign(1.0, x2) < 0 else 0
+
+
+def disturbance(policy, x1: float, x2: float) -> float:
+    """The disturbance w [rad/s^2] that ``policy`` (see :func:`settle`) applies at (x1, x2).
+
+    The same function of the state that :func:`settle` integrates exactly; the
+    DoubleIntegrator FMU (fmu_src/double_integrator) computes it in C.
+    """
+    q = quadrant(x1, x2)
+    lam, wf, ws = policy[q]
+    first = abs(x1) < lam * x2 * x2 if q in (0, 2) else abs(x1) > lam * x2 * x2
+    return wf if first else ws
+
+
 def simple_candidates(N: float) -> dict[str, tuple]:
     """The bang-bang feedback and constant disturbances, as policies."""
     def const(q1, q2, q3, q4):
@@ -270,10 +296,7 @@ def _trajectory(x0, policy, mu1, mu2, N, v_stop, dt=1e-4):
     x, out = np.array(x0, float), [np.array(x0, float)]
     stop = v_stop * (mu2 * abs(x[0]) + 0.5 * x[1] ** 2)
     while mu2 * abs(x[0]) + 0.5 * x[1] ** 2 > stop and len(out) < 200000:
-        q = (0 if x[1] > 0 else 3) if x[0] > 0 else (1 if x[1] > 0 else 2)
-        lam, wf, ws = policy[q]
-        first = (abs(x[0]) < lam * x[1] ** 2) == (q in (0, 2))
-        u = -mu2 * np.sign(x[0]) - mu1 * np.sign(x[1]) + (wf if first else ws)
+        u = -mu2 * np.sign(x[0]) - mu1 * np.sign(x[1]) + disturbance(policy, x[0], x[1])
         x = x + dt * np.array([x[1] + 0.5 * dt * u, u])
         out.append(x)
     return np.array(out)
