@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FMU_SRC = ROOT / "fmu_src"
 COMMON = FMU_SRC / "common"
 #: model directory -> FMU name
-MODELS = {"controller": "TwistingController", "pendulum": "Pendulum"}
+MODELS = {"controller": "TwistingController", "pendulum": "Pendulum", "double_integrator": "DoubleIntegrator"}
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow",
           "-Wconversion", "-Werror"]
 GENERATION_TOOL = f"twist-fmi {__version__}"
@@ -384,7 +384,7 @@ def fmu_path(name: str, fmi: int, out: str | Path = ROOT / "build" / "fmus") -> 
 
 
 def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) -> BuildResult:
-    """Build all four FMUs into ``out`` (incremental unless ``force``)."""
+    """Build every model of :data:`MODELS` for FMI 2 and 3 into ``out`` (incremental unless ``force``)."""
     out = Path(out)
     if not out.is_absolute():
         out = Path.cwd() / out
