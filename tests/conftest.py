@@ -8,7 +8,7 @@ from twist_fmi import build
 
 @pytest.fixture(scope="session")
 def fmus():
-    """Build (incrementally) and return {(name, fmi_version): path} for the four FMUs."""
+    """Build (incrementally) and return {(name, fmi_version): path} for every FMU built."""
     result = build.build_all()
     return {(p.stem, int(p.parent.name[-1])): p for p in result.fmus}
 
@@ -17,3 +17,88 @@ def fmus():
 def fmu_dir(fmus):
     """The directory holding fmi2/ and fmi3/."""
     return next(iter(fmus.values())).parent.parent
+
+
+class FmuInstance:
+    """A name-based driver of one FMU instance, CS or ME, FMI 2 or 3, over fmpy's low-level
+    classes: ``set``/``get`` by name, ``init``, ``step`` (CS); ``states``/``set_states``/
+    ``derivatives`` (ME, in Continuous-Time Mode after ``init``)."""
+
+    def __init__(self, path, fmi, unzipdir, me=False, name="inst"):
+        import fmpy
+        from fmpy.fmi2 import FMU2Model, FMU2Slave
+        from fmpy.fmi3 import FMU3Model, FMU3Slave
+        self.md = fmpy.read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.types = {v.name: v.type for v in self.md.modelVariables}
+        self.fmi, self.me, self.t = fmi, me, 0.0
+        kind = self.md.modelExchange if me else self.md.coSimulation
+        cls = {(2, False): FMU2Slave, (2, True): FMU2Model, (3, False): FMU3Slave, (3, True): FMU3Model}[fmi, me]
+        self.fmu = cls(guid=self.md.guid, unzipDirectory=fmpy.extract(str(path), unzipdir=str(unzipdir)),
+                       modelIdentifier=kind.modelIdentifier, instanceName=name)
+        self.fmu.instantiate()
+
+    def set(self, **values):
+        for k, v in values.items():
+            if self.types[k] == "Boolean":
+                self.fmu.setBoolean([self.vr[k]], [bool(v)])
+            else:
+                (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)([self.vr[k]], [float(v)])
+
+    def get(self, *names):
+        vrs = [self.vr[n] for n in names]
+        values = (self.fmu.getReal if self.fmi == 2 else self.fmu.getFloat64)(vrs)
+        return values[0] if len(names) == 1 else values
+
+    def init(self, start=0.0, **params):
+        self.set(**params)
+        self.t = start
+        if self.fmi == 2:
+            self.fmu.setupExperiment(startTime=start)
+            self.fmu.enterInitializationMode()
+        else:
+            self.fmu.enterInitializationMode(startTime=start)
+        self.fmu.exitInitializationMode()
+        if self.me:
+            if self.fmi == 2:
+                self.fmu.newDiscreteStates()
+            else:
+                self.fmu.updateDiscreteStates()
+            self.fmu.enterContinuousTimeMode()
+        return self
+
+    def step(self, h):
+        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        self.t += h
+
+    def set_states(self, *x):
+        from ctypes import c_double
+        self.fmu.setContinuousStates((c_double * len(x))(*x), len(x))
+
+    def derivatives(self, n):
+        from ctypes import c_double
+        dx = (c_double * n)()
+        (self.fmu.getDerivatives if self.fmi == 2 else self.fmu.getContinuousStateDerivatives)(dx, n)
+        return list(dx)
+
+    def close(self):
+        from fmpy.fmi1 import FMICallException
+        try:
+            self.fmu.terminate()
+        except FMICallException:  # never initialized, or already terminated
+            pass
+        self.fmu.freeInstance()
+
+
+@pytest.fixture
+def fmu_instance(fmus, tmp_path):
+    """``fmu_instance(name, fmi, me=False)``: a new :class:`FmuInstance`, freed after the test."""
+    made = []
+
+    def make(name, fmi, me=False):
+        inst = FmuInstance(fmus[name, fmi], fmi, tmp_path / f"{name}{fmi}{'me' if me else 'cs'}{len(made)}", me=me)
+        made.append(inst)
+        return inst
+    yield make
+    for inst in made:
+        inst.close()

@@ -14,7 +14,8 @@ from fmpy.validation import validate_fmu
 
 from twist_fmi import __version__, build
 
-ALL = [(name, fmi) for fmi in (2, 3) for name in ("TwistingController", "Pendulum")]
+NAMES = ("TwistingController", "Pendulum", "DoubleIntegrator")
+ALL = [(name, fmi) for fmi in (2, 3) for name in NAMES]
 
 
 @pytest.mark.parametrize("name, fmi", ALL)
@@ -60,7 +61,7 @@ def test_fmu_contents(fmus, name, fmi):
 
 
 def test_every_variable_is_declared_once_and_both_versions_agree(fmus):
-    for name in ("TwistingController", "Pendulum"):
+    for name in NAMES:
         v2 = [(v.name, v.valueReference, v.causality, v.variability, v.start)
               for v in fmpy.read_model_description(str(fmus[name, 2])).modelVariables]
         # FMI 3 has the independent variable `time` (value reference 0) too

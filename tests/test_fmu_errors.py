@@ -37,7 +37,7 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 ERROR = 3
-C, P = "TwistingController", "Pendulum"
+C, P, D = "TwistingController", "Pendulum", "DoubleIntegrator"
 NAN, INF = math.nan, math.inf
 
 # --- the cases -------------------------------------------------------------------
@@ -90,6 +90,31 @@ CASES = {
     "P-J<0": _param(P, {"J": -0.5}, ["J must be > 0", "got -0.5"]),
     "P-max_step=0": _param(P, {"max_step": 0.0}, ["max_step must be > 0", "got 0"]),
     "P-max_step<0": _param(P, {"max_step": -1e-4}, ["max_step must be > 0", "got -0.0001"]),
+    "D-N<0": _param(D, {"N": -0.2}, ["N must be >= 0", "got -0.2"]),
+    "D-max_step=0": _param(D, {"max_step": 0.0}, ["max_step must be > 0", "got 0"]),
+    **{f"D-disturbance={c}": _param(D, {"disturbance": c}, ["disturbance must be one of the codes 0, 1, ..., 9",
+                                                             f"got {g}"])
+       for c, g in ((-1.0, "-1"), (10.0, "10"), (2.5, "2.5"), (1e300, "1e+300"))},
+    # the disturbance bound |w| <= N (eq. disturbound): the chosen kind's parameters are checked
+    "D-w_const>N": _param(D, {"disturbance": 1, "N": 0.2, "w_const": 0.2000001},
+                          ["w_const must satisfy |w_const| <= N = 0.2", "got 0.2"]),
+    "D-w_const<-N": _param(D, {"disturbance": 1, "N": 0.2, "w_const": -0.3},
+                           ["w_const must satisfy |w_const| <= N = 0.2", "got -0.3"]),
+    "D-A>N": _param(D, {"disturbance": 2, "N": 0.1, "A": -0.5}, ["A must satisfy |A| <= N = 0.1", "got -0.5"]),
+    "D-N=0-sine": _param(D, {"disturbance": 2, "N": 0.0, "A": 1e-9}, ["A must satisfy |A| <= N = 0", "got 1e-09"]),
+    **{f"D-{k}>N": _param(D, {"disturbance": 9, "N": 0.2, k: 0.25}, [f"{k} must satisfy |{k}| <= N = 0.2", "got 0.25"])
+       for k in ("w_out_first", "w_out_second", "w_ret_first", "w_ret_second")},
+    **{f"D-{k}<0": _param(D, {"disturbance": 9, k: -0.1}, [f"{k} must be >= 0", "got -0.1"])
+       for k in ("lam_out", "lam_ret")},
+    "D-ME-A>N": dict(model=D, me=True, ops=[("set", {"disturbance": 2, "A": 1.0}), ("enter",), ("exit",)],
+                     expect=["A must satisfy |A| <= N = 0.2", "got 1"]),
+    "D-step-h=1e300": dict(model=D, ops=INIT + [("step", 0.0, 1e300)], expect=["max_step", "substeps"]),
+    "D-u=nan": dict(model=D, ops=INIT + [("set", {"u": NAN})], expect=["u must be finite", "nan"]),
+    "D-set-output-omega": dict(model=D, ops=INIT + [("set", {"omega": 0.0})],
+                               expect=["cannot set omega in StepMode", "it is an output"]),
+    "D-set-disturbance-in-step-mode": dict(model=D, ops=INIT + [("set", {"disturbance": 3})],
+                                           expect=["cannot set disturbance in StepMode", "fixed parameter"]),
+    "D-ME-get_x-nx=1": dict(model=D, me=True, ops=INIT + [("get_x", 1)], expect=["expected 2 continuous states, got 1"]),
     # non-finite parameter values are refused when set
     "C-set-mu1=nan": dict(model=C, ops=[("set", {"mu1": NAN})], expect=["mu1 must be finite", "nan"]),
     "P-set-m=inf": dict(model=P, ops=[("set", {"m": INF})], expect=["m must be finite", "inf"]),
@@ -354,7 +379,7 @@ def test_error_fmpy(unpacked, name, fmi):
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("model", [C, P])
+@pytest.mark.parametrize("model", [C, P, D])
 @pytest.mark.parametrize("instance_name, guid, expect", [
     ("", None, "instanceName must be a non-empty string"),
     ("inst", "{00000000-0000-0000-0000-000000000000}", "does not match this binary's"),

@@ -128,6 +128,14 @@ PENDULUM = dict(name="Pendulum", params={"qd0": 1.2, "q0": 0.1, "A": 0.02, "max_
                 outputs=["time", "q", "qd", "omega", "tau", "d_ext"],
                 inputs=lambda t: {"tau": 0.05 * math.sin(5.0 * t), "d_ext": 0.01 * math.cos(3.0 * t)})
 
+DOUBLE_INTEGRATOR = dict(name="DoubleIntegrator",
+                         params={"disturbance": 9, "lam_out": 0.2, "w_out_first": 0.2, "w_out_second": -0.2,
+                                 "lam_ret": 0.1, "w_ret_first": -0.1, "w_ret_second": 0.2, "x2_0": 1.0,
+                                 "max_step": 3e-4},
+                         other={"disturbance": 0, "x2_0": -1.0, "x1_0": 0.5},
+                         outputs=["time", "x1", "x2", "omega", "u", "d_ext"],
+                         inputs=lambda t: {"u": -2.0 * math.sin(5.0 * t), "d_ext": 0.01 * math.cos(3.0 * t)})
+
 
 def _cs_run(fmu, model, k0, k1):
     rows = []
@@ -140,7 +148,8 @@ def _cs_run(fmu, model, k0, k1):
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("model", [CONTROLLER, PENDULUM], ids=["TwistingController", "Pendulum"])
+@pytest.mark.parametrize("model", [CONTROLLER, PENDULUM, DOUBLE_INTEGRATOR],
+                         ids=["TwistingController", "Pendulum", "DoubleIntegrator"])
 def test_cs_state_round_trip(unpacked, model, fmi):
     a = Fmu(unpacked, model["name"], fmi, params=model["params"])
     _cs_run(a, model, 0, K1)
@@ -168,7 +177,7 @@ def test_cs_state_round_trip(unpacked, model, fmi):
         assert np.sum(np.diff(u) == 0.0) > len(u) // 2 and len(np.unique(u)) > 1
         assert np.sum(np.diff(recorded[:, 6]) == 0.0) < 5  # while its input q changes all the time
     else:
-        assert np.ptp(recorded[:, 1]) > 0.05  # the pendulum moves
+        assert np.ptp(recorded[:, 1]) > 0.05  # the plant moves
 
 
 def _me_run(fmu, k0, k1, h=1e-3):

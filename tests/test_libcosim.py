@@ -133,3 +133,40 @@ def test_open_loop_does_not_converge(fmus, vrs):
     t, _, q = res["Pendulum", "q"]
     assert np.all(res["Pendulum", "tau"][2] == 0.0)
     assert np.max(np.abs(q[t >= 0.8])) > 0.5 * np.max(np.abs(q[t <= 0.2]))
+
+
+def test_double_integrator_loop(fmus):
+    """The DoubleIntegrator under libcosim: TwistingController (compensate = false, so its tau
+    is u) drives it through u against the feedback disturbance w = N sign(x2) (code 3) that
+    twist-fmi worst-case considers. The connections carry the values (Jacobi), the applied
+    disturbance is +-N, and the loop started in G_R stays there and settles."""
+    log_output_level(CosimLogLevel.ERROR)
+    vr = {name: {v.name: v.valueReference for v in read_model_description(str(fmus[name, 2])).modelVariables}
+          for name in ("DoubleIntegrator", "TwistingController")}
+    D, C = vr["DoubleIntegrator"], vr["TwistingController"]
+    ex = CosimExecution.from_step_size(H_NS)
+    p = ex.add_local_slave(CosimLocalSlave(str(fmus["DoubleIntegrator", 2]), "plant"))
+    c = ex.add_local_slave(CosimLocalSlave(str(fmus["TwistingController", 2]), "controller"))
+    assert {v.name.decode(): v.reference for v in ex.slave_variables(p)} == D
+    assert ex.real_initial_value(p, D["disturbance"], 3.0)
+    assert ex.boolean_initial_value(c, C["compensate"], False)
+    assert ex.connect_real_variables(p, D["x1"], c, C["q"]) == 0
+    assert ex.connect_real_variables(p, D["x2"], c, C["qd"]) == 0
+    assert ex.connect_real_variables(c, C["u"], p, D["u"]) == 0
+    obs = CosimObserver.create_time_series()
+    assert ex.add_observer(obs)
+    watched = [(p, D, "x1"), (p, D, "x2"), (p, D, "u"), (p, D, "omega"), (c, C, "q"), (c, C, "u"), (c, C, "V")]
+    for index, table, v in watched:
+        assert obs.start_time_series(index, table[v], CosimVariableType.REAL)
+    assert ex.simulate_until(T_END_NS)
+    assert CosimErrorCode(ex.status().error_code) == CosimErrorCode.SUCCESS
+    (t, steps, x1), (_, _, x2), (_, _, u_in), (_, _, omega), (_, _, cq), (_, _, u), (_, _, V) = (
+        real_trajectory(obs, index, table[v]) for index, table, v in watched)
+    assert np.array_equal(steps, np.arange(N + 1))
+    assert x1[0] == 0.0 and x2[0] == 1.6  # the DoubleIntegrator's start values x1_0, x2_0
+    assert np.array_equal(cq[1:], x1[:-1]) and np.array_equal(u_in[1:], u[:-1])
+    assert set(np.unique(omega)) == {-0.2, 0.2} and np.array_equal(omega, 0.2 * np.where(x2 > 0, 1, -1))
+    assert V[0] == pytest.approx(0.5 * 1.6**2) and V.max() <= 2.0  # started inside G_R (R = 2), stayed there
+    # by Ts = 1 s it is in the chattering band of a Jacobi master at h = 1 ms (V ~ 0.08 R)
+    assert np.max(np.abs(x1[t >= 0.9])) < 0.01 and np.max(V[t >= 0.9]) < 0.1 * 2.0
+    del ex, obs
