@@ -40,7 +40,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FMU_SRC = ROOT / "fmu_src"
 COMMON = FMU_SRC / "common"
 #: model directory -> FMU name
-MODELS = {"controller": "TwistingController", "pendulum": "Pendulum", "double_integrator": "DoubleIntegrator"}
+MODELS = {"controller": "TwistingController", "pendulum": "Pendulum", "double_integrator": "DoubleIntegrator",
+          "actuator": "Actuator"}
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow",
           "-Wconversion", "-Werror"]
 GENERATION_TOOL = f"twist-fmi {__version__}"
