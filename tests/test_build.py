@@ -14,7 +14,7 @@ from fmpy.validation import validate_fmu
 
 from twist_fmi import __version__, build
 
-NAMES = ("TwistingController", "Pendulum", "DoubleIntegrator")
+NAMES = ("TwistingController", "Pendulum", "DoubleIntegrator", "Actuator")
 ALL = [(name, fmi) for fmi in (2, 3) for name in NAMES]
 
 
@@ -55,7 +55,8 @@ def test_fmu_contents(fmus, name, fmi):
     for v in md.modelVariables:
         assert v.description, v.name
         if v.type in ("Real", "Float64"):
-            assert v.unit, v.name
+            # the Actuator's signal (u_in, y, its state, limits, step) takes the unit of what it carries
+            assert v.unit or (name == "Actuator" and v.name not in ("time", "T_a")), v.name
         if v.causality in ("parameter", "input"):
             assert v.start is not None, v.name
 

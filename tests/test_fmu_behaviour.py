@@ -61,7 +61,7 @@ class Slave:
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("name", ["TwistingController", "Pendulum", "DoubleIntegrator"])
+@pytest.mark.parametrize("name", ["TwistingController", "Pendulum", "DoubleIntegrator", "Actuator"])
 def test_simulate_fmu_runs_each(fmus, fmi, name):
     res = fmpy.simulate_fmu(str(fmus[name, fmi]), stop_time=0.5, output_interval=1e-3, fmi_type="CoSimulation")
     assert len(res) == 501
@@ -81,10 +81,11 @@ def test_pendulum_cs_matches_me(fmus, fmi):
     np.testing.assert_array_equal(cs["omega"], me["omega"])
 
 
-@pytest.mark.parametrize("name", ["TwistingController", "Pendulum", "DoubleIntegrator"])
+@pytest.mark.parametrize("name", ["TwistingController", "Pendulum", "DoubleIntegrator", "Actuator"])
 def test_fmi2_and_fmi3_give_identical_numbers(fmus, name):
     start = {"TwistingController": {"q": 0.05, "qd": -0.3}, "Pendulum": {"tau": 0.02},
-             "DoubleIntegrator": {"u": -0.4, "disturbance": 4}}[name]
+             "DoubleIntegrator": {"u": -0.4, "disturbance": 4},
+             "Actuator": {"u_in": 1.7, "T_a": 0.1, "quantum": 0.25, "u_max": 1.6}}[name]
     r2 = fmpy.simulate_fmu(str(fmus[name, 2]), stop_time=1.0, output_interval=1e-3, start_values=start)
     r3 = fmpy.simulate_fmu(str(fmus[name, 3]), stop_time=1.0, output_interval=1e-3, start_values=start)
     for col in r2.dtype.names:

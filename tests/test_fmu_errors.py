@@ -37,7 +37,7 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 ERROR = 3
-C, P, D = "TwistingController", "Pendulum", "DoubleIntegrator"
+C, P, D, A = "TwistingController", "Pendulum", "DoubleIntegrator", "Actuator"
 NAN, INF = math.nan, math.inf
 
 # --- the cases -------------------------------------------------------------------
@@ -115,6 +115,18 @@ CASES = {
     "D-set-disturbance-in-step-mode": dict(model=D, ops=INIT + [("set", {"disturbance": 3})],
                                            expect=["cannot set disturbance in StepMode", "fixed parameter"]),
     "D-ME-get_x-nx=1": dict(model=D, me=True, ops=INIT + [("get_x", 1)], expect=["expected 2 continuous states, got 1"]),
+    "A-T_a<0": _param(A, {"T_a": -1e-3}, ["T_a must be >= 0", "got -0.001"]),
+    "A-u_max<0": _param(A, {"u_max": -2.0}, ["u_max must be >= 0", "got -2"]),
+    "A-quantum<0": _param(A, {"quantum": -0.1}, ["quantum must be >= 0", "got -0.1"]),
+    "A-y0>u_max": _param(A, {"T_a": 0.1, "u_max": 1.0, "y0": 1.5}, ["y0 must satisfy |y0| <= u_max = 1", "got 1.5"]),
+    "A-ME-T_a<0": dict(model=A, me=True, ops=[("set", {"T_a": -1.0}), ("enter",), ("exit",)],
+                       expect=["T_a must be >= 0", "got -1"]),
+    "A-u_in=inf": dict(model=A, ops=INIT + [("set", {"u_in": INF})], expect=["u_in must be finite", "inf"]),
+    "A-set-T_a-in-step-mode": dict(model=A, ops=INIT + [("set", {"T_a": 0.1})],
+                                   expect=["cannot set T_a in StepMode", "fixed parameter"]),
+    "A-set-local-x": dict(model=A, ops=INIT + [("set", {"x": 0.1})], expect=["cannot set x", "it is a local variable"]),
+    "A-ME-set_x-nx=2": dict(model=A, me=True, ops=INIT + [("ct",), ("set_x", [0.1, 0.2])],
+                            expect=["expected 1 continuous states, got 2"]),
     # non-finite parameter values are refused when set
     "C-set-mu1=nan": dict(model=C, ops=[("set", {"mu1": NAN})], expect=["mu1 must be finite", "nan"]),
     "P-set-m=inf": dict(model=P, ops=[("set", {"m": INF})], expect=["m must be finite", "inf"]),
@@ -379,7 +391,7 @@ def test_error_fmpy(unpacked, name, fmi):
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("model", [C, P, D])
+@pytest.mark.parametrize("model", [C, P, D, A])
 @pytest.mark.parametrize("instance_name, guid, expect", [
     ("", None, "instanceName must be a non-empty string"),
     ("inst", "{00000000-0000-0000-0000-000000000000}", "does not match this binary's"),

@@ -136,6 +136,10 @@ DOUBLE_INTEGRATOR = dict(name="DoubleIntegrator",
                          outputs=["time", "x1", "x2", "omega", "u", "d_ext"],
                          inputs=lambda t: {"u": -2.0 * math.sin(5.0 * t), "d_ext": 0.01 * math.cos(3.0 * t)})
 
+ACTUATOR = dict(name="Actuator", params={"T_a": 4e-3, "u_max": 0.8, "quantum": 0.05, "y0": -0.2},
+                other={"T_a": 0.0, "y0": 0.0}, outputs=["time", "y", "u_in"],
+                inputs=lambda t: {"u_in": math.sin(20.0 * t)})
+
 
 def _cs_run(fmu, model, k0, k1):
     rows = []
@@ -148,8 +152,8 @@ def _cs_run(fmu, model, k0, k1):
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("model", [CONTROLLER, PENDULUM, DOUBLE_INTEGRATOR],
-                         ids=["TwistingController", "Pendulum", "DoubleIntegrator"])
+@pytest.mark.parametrize("model", [CONTROLLER, PENDULUM, DOUBLE_INTEGRATOR, ACTUATOR],
+                         ids=["TwistingController", "Pendulum", "DoubleIntegrator", "Actuator"])
 def test_cs_state_round_trip(unpacked, model, fmi):
     a = Fmu(unpacked, model["name"], fmi, params=model["params"])
     _cs_run(a, model, 0, K1)
@@ -177,7 +181,7 @@ def test_cs_state_round_trip(unpacked, model, fmi):
         assert np.sum(np.diff(u) == 0.0) > len(u) // 2 and len(np.unique(u)) > 1
         assert np.sum(np.diff(recorded[:, 6]) == 0.0) < 5  # while its input q changes all the time
     else:
-        assert np.ptp(recorded[:, 1]) > 0.05  # the plant moves
+        assert np.ptp(recorded[:, 1]) > 0.05  # the plant (or the actuator's output) moves
 
 
 def _me_run(fmu, k0, k1, h=1e-3):

@@ -170,3 +170,43 @@ def test_double_integrator_loop(fmus):
     # by Ts = 1 s it is in the chattering band of a Jacobi master at h = 1 ms (V ~ 0.08 R)
     assert np.max(np.abs(x1[t >= 0.9])) < 0.01 and np.max(V[t >= 0.9]) < 0.1 * 2.0
     del ex, obs
+
+
+def test_actuator_between_controller_and_plant(fmus):
+    """TwistingController.u -> Actuator (T_a = 1 ms, quantum 0.5) -> DoubleIntegrator.u under
+    libcosim. The actuator's output is its exact lag step over each communication step,
+    from the input used for that step, and the loop stays in G_R."""
+    log_output_level(CosimLogLevel.ERROR)
+    vr = {name: {v.name: v.valueReference for v in read_model_description(str(fmus[name, 2])).modelVariables}
+          for name in ("DoubleIntegrator", "TwistingController", "Actuator")}
+    D, C, A = vr["DoubleIntegrator"], vr["TwistingController"], vr["Actuator"]
+    ex = CosimExecution.from_step_size(H_NS)
+    p = ex.add_local_slave(CosimLocalSlave(str(fmus["DoubleIntegrator", 2]), "plant"))
+    c = ex.add_local_slave(CosimLocalSlave(str(fmus["TwistingController", 2]), "controller"))
+    a = ex.add_local_slave(CosimLocalSlave(str(fmus["Actuator", 2]), "actuator"))
+    assert {v.name.decode(): v.reference for v in ex.slave_variables(a)} == A
+    T_a = 1e-3
+    assert ex.real_initial_value(a, A["T_a"], T_a) and ex.real_initial_value(a, A["quantum"], 0.5)
+    assert ex.boolean_initial_value(c, C["compensate"], False)
+    assert ex.connect_real_variables(p, D["x1"], c, C["q"]) == 0
+    assert ex.connect_real_variables(p, D["x2"], c, C["qd"]) == 0
+    assert ex.connect_real_variables(c, C["u"], a, A["u_in"]) == 0
+    assert ex.connect_real_variables(a, A["y"], p, D["u"]) == 0
+    obs = CosimObserver.create_time_series()
+    assert ex.add_observer(obs)
+    watched = [(a, A, "u_in"), (a, A, "y"), (p, D, "u"), (p, D, "x1"), (c, C, "u"), (c, C, "V")]
+    for index, table, v in watched:
+        assert obs.start_time_series(index, table[v], CosimVariableType.REAL)
+    assert ex.simulate_until(T_END_NS)
+    assert CosimErrorCode(ex.status().error_code) == CosimErrorCode.SUCCESS
+    (t, steps, u_in), (_, _, y), (_, _, pu), (_, _, x1), (_, _, u), (_, _, V) = (
+        real_trajectory(obs, index, table[v]) for index, table, v in watched)
+    assert np.array_equal(steps, np.arange(N + 1))
+    assert np.array_equal(u_in[1:], u[:-1]) and np.array_equal(pu[1:], y[:-1])
+    uc = 0.5 * np.sign(u_in) * np.floor(np.abs(u_in) / 0.5 + 0.5)  # u is one of +-mu1, +-mu2, +-(mu2 -+ mu1): no ties
+    np.testing.assert_allclose(y[1:], uc[1:] + (y[:-1] - uc[1:]) * np.exp(-1e-3 / T_a), rtol=1e-14, atol=1e-13)
+    assert set(np.unique(np.abs(uc[1:]))) <= {0.0, 6.5, 26.5, 33.0, 40.0}
+    # the lag and the extra step of Jacobi delay widen the band (V ~ 0.3 R late, ~0.08 R without
+    # the actuator), but the loop stays in G_R (R = 2) and out of the start's level
+    assert V.max() <= 2.0 and np.max(V[t >= 0.9]) < 0.5 * 2.0 < V[0]
+    del ex, obs
