@@ -92,6 +92,12 @@ def _policies(N):
         a, b, c, d = rng.choice([N, -N, 0.5 * N], 4)
         out.append((9, dict(lam_out=lo, w_out_first=a, w_out_second=b, lam_ret=lr, w_ret_first=c, w_ret_second=d),
                     wc.symmetric_policy(lo, a, b, lr, c, d)))
+    # an odd-symmetric policy runs as code 9 from its Q1 and Q4 entries, +-N sign(x1), +-N sign(x2)
+    # included (sign(x1 x2) is even, and has codes 7, 8 of its own)
+    for name in ("N sign(x2)", "-N sign(x2)", "N sign(x1)", "-N sign(x1)"):
+        (lo, a, b), (lr, c, d) = cands[name][0], cands[name][3]
+        out.append((9, dict(lam_out=lo, w_out_first=a, w_out_second=b, lam_ret=lr, w_ret_first=c, w_ret_second=d),
+                    cands[name]))
     # on the curves themselves: |x1| = lam x2^2 exactly at (+-1, +-2)
     out.append((9, dict(lam_out=0.25, w_out_first=N, w_out_second=-N, lam_ret=0.25, w_ret_first=-N, w_ret_second=N),
                 wc.symmetric_policy(0.25, N, -N, 0.25, -N, N)))
@@ -105,8 +111,10 @@ def test_feedback_disturbances_are_worst_case_policies(fmu_instance, fmi):
     N = 0.2
     grid = [-1.0, -0.3, -0.0, 0.0, 1e-300, 0.2, 1.0]
     states = [(x1, x2) for x1 in grid for x2 in grid + [2.0, -2.0]]
+    m = fmu_instance(DI, fmi, me=True)
     for code, params, policy in _policies(N):
-        m = fmu_instance(DI, fmi, me=True).init(disturbance=code, N=N, **params)
+        m.fmu.reset()
+        m.init(disturbance=code, N=N, **params)
         m.set(u=0.75)
         for x1, x2 in states:
             m.set_states(x1, x2)

@@ -37,20 +37,20 @@ typedef struct {
 /*  X(id, type, causality, variability, start, unit, deps, derivative_of, description) */
 #define MODEL_VARIABLES(X) \
     X(u,      Real, input,  continuous, 0.0, "rad/s2", "", "", "Control input u (connect TwistingController.u, eq. u2def)") \
-    X(d_ext,  Real, input,  continuous, 0.0, "rad/s2", "", "", "External disturbance, added to w as given (not bounded by N)") \
+    X(d_ext,  Real, input,  continuous, 0.0, "rad/s2", "", "", "External disturbance, added as given to the built-in disturbance w (not bounded by N)") \
     X(x1,     Real, output, continuous, PAPER_q0, "rad",   "x1", "", "Position error x1 (continuous state)") \
     X(x2,     Real, output, continuous, PAPER_qd0, "rad/s", "x2", "", "Velocity error x2 = dx1/dt (continuous state)") \
-    X(omega,  Real, output, continuous, 0.0, "rad/s2", "time x1 x2 d_ext", "", "Disturbance applied, omega = w + d_ext (eq. CLu)") \
+    X(omega,  Real, output, continuous, 0.0, "rad/s2", "time x1 x2 d_ext", "", "Disturbance applied, omega = w + d_ext: the built-in w plus the input d_ext (eq. CLu)") \
     X(der_x1, Real, local,  continuous, 0.0, "rad/s",  "x2", "x1", "Derivative of x1") \
     X(der_x2, Real, local,  continuous, 0.0, "rad/s2", "time x1 x2 u d_ext", "x2", "Derivative of x2, u + omega (eq. CLu)") \
     X(x1_0,   Real, parameter, fixed, PAPER_q0, "rad", "", "", "Initial position error x1(0)") \
     X(x2_0,   Real, parameter, fixed, PAPER_qd0, "rad/s", "", "", "Initial velocity error x2(0)") \
-    X(N,      Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Disturbance bound |w| <= N (eq. disturbound); a setting that lets |w| exceed N is an Error") \
+    X(N,      Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Bound N on the built-in disturbance, |w| <= N (eq. disturbound); a setting that could let |w| exceed N is an Error") \
     X(disturbance, Real, parameter, fixed, 0, "1", "", "", "Disturbance code: 0 none; 1 constant w_const; 2 A sin(w t + phase); 3 N sign(x2); 4 -N sign(x2); 5 N sign(x1); 6 -N sign(x1); 7 N sign(x1 x2); 8 -N sign(x1 x2); 9 switching curves (analysis.worst_case.symmetric_policy). Codes 3-9 take the signs of the quadrant, an axis belonging to the quadrant the twisting motion enters") \
-    X(w_const, Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Constant disturbance w (disturbance = 1), |w_const| <= N") \
-    X(A,      Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Amplitude A of w = A sin(w t + phase) (disturbance = 2), |A| <= N") \
-    X(w,      Real, parameter, fixed, PAPER_w, "rad/s", "", "", "Angular frequency w of w = A sin(w t + phase) (disturbance = 2)") \
-    X(phase,  Real, parameter, fixed, 0.0, "rad", "", "", "Phase of w = A sin(w t + phase) (disturbance = 2)") \
+    X(w_const, Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Constant disturbance w = w_const (disturbance = 1), |w_const| <= N") \
+    X(A,      Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Amplitude A of the disturbance A sin(w t + phase) (disturbance = 2), |A| <= N") \
+    X(w,      Real, parameter, fixed, PAPER_w, "rad/s", "", "", "Angular frequency w of the disturbance A sin(w t + phase) (disturbance = 2), as in eq. hit") \
+    X(phase,  Real, parameter, fixed, 0.0, "rad", "", "", "Phase of the disturbance A sin(w t + phase) (disturbance = 2)") \
     X(lam_out, Real, parameter, fixed, 0.0, "s2/rad", "", "", "Switching curve |x1| = lam_out x2^2 in Q1 and Q3 (disturbance = 9), >= 0") \
     X(w_out_first, Real, parameter, fixed, 0.0, "rad/s2", "", "", "w in Q1 before the curve lam_out (|x1| < lam_out x2^2); negated in Q3 (disturbance = 9)") \
     X(w_out_second, Real, parameter, fixed, 0.0, "rad/s2", "", "", "w in Q1 past the curve lam_out; negated in Q3 (disturbance = 9)") \
