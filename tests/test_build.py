@@ -14,7 +14,8 @@ from fmpy.validation import validate_fmu
 
 from twist_fmi import __version__, build
 
-ALL = [(name, fmi) for fmi in (2, 3) for name in ("TwistingController", "Pendulum")]
+NAMES = ("TwistingController", "Pendulum", "DoubleIntegrator", "Actuator")
+ALL = [(name, fmi) for fmi in (2, 3) for name in NAMES]
 
 
 @pytest.mark.parametrize("name, fmi", ALL)
@@ -54,13 +55,14 @@ def test_fmu_contents(fmus, name, fmi):
     for v in md.modelVariables:
         assert v.description, v.name
         if v.type in ("Real", "Float64"):
-            assert v.unit, v.name
+            # the Actuator's signal (u_in, y, its state, limits, step) takes the unit of what it carries
+            assert v.unit or (name == "Actuator" and v.name not in ("time", "T_a")), v.name
         if v.causality in ("parameter", "input"):
             assert v.start is not None, v.name
 
 
 def test_every_variable_is_declared_once_and_both_versions_agree(fmus):
-    for name in ("TwistingController", "Pendulum"):
+    for name in NAMES:
         v2 = [(v.name, v.valueReference, v.causality, v.variability, v.start)
               for v in fmpy.read_model_description(str(fmus[name, 2])).modelVariables]
         # FMI 3 has the independent variable `time` (value reference 0) too
