@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from twist_fmi import cli, cosim, experiment, stepper
+from twist_fmi import fmi as fmi_layer
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,9 +27,9 @@ def exp():
     return experiment.load(ROOT / "examples" / "paper.toml")
 
 
-def both(exp, fmu_dir, **kw):
-    a = cosim.run(exp, 0, fmu_dir=fmu_dir, engine="python", **kw)
-    b = cosim.run(exp, 0, fmu_dir=fmu_dir, engine="c", **kw)
+def both(exp, **kw):
+    a = cosim.run(exp, 0, engine="python", progress=False, **kw)
+    b = cosim.run(exp, 0, engine="c", progress=False, **kw)
     assert (a.engine, b.engine) == ("python", "c")
     return a, b
 
@@ -37,55 +38,57 @@ def assert_identical(a, b):
     assert (a.status, a.reason, a.warnings) == (b.status, b.reason, b.warnings)
     assert len(a.t) == len(b.t)
     np.testing.assert_array_equal(a.t, b.t)
-    # bit for bit, NaNs included
-    assert a.plant.tobytes() == b.plant.tobytes()
-    assert a.controller.tobytes() == b.controller.tobytes()
+    assert a.recording.columns == b.recording.columns
+    # the whole recording buffer, bit for bit, NaNs included
+    assert a.recording.rec.tobytes() == b.recording.rec.tobytes()
 
 
-def test_the_compiled_engine_is_the_default(fmus, exp, fmu_dir):
+def test_the_compiled_engine_is_the_default(fmus, exp):
     assert stepper.available()
-    assert cosim.run(exp, 0, fmu_dir=fmu_dir).engine == "c"
+    assert cosim.run(exp, 0, progress=False).engine == "c"
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("sample_period", [0.0, 0.005])
-def test_both_engines_give_bit_identical_trajectories(exp, fmu_dir, fmi, ordering, sample_period):
+def test_both_engines_give_bit_identical_trajectories(exp, fmus, fmi, ordering, sample_period):
     e = exp.with_overrides(fmi=fmi, ordering=ordering)
-    extra = {"TwistingController": {"sample_period": sample_period}}
-    a, b = both(e, fmu_dir, extra_parameters=extra)
+    extra = {"controller": {"sample_period": sample_period}}
+    a, b = both(e, extra_parameters=extra)
     assert a.ok and b.ok and len(b.t) == e.n_steps + 1
     assert_identical(a, b)
-    # and a d_ext input on the plant, set at every point (one more set per step)
+    # and an external d_ext input on the plant, set at every point (one more set per step)
     d = np.sin(np.arange(e.n_steps + 1) * 0.37)
-    a, b = both(e, fmu_dir, extra_parameters=extra, d_ext=d)
+    a, b = both(e, extra_parameters=extra, inputs={"plant.d_ext": d})
     assert a.ok and b.ok
     assert_identical(a, b)
-    assert not np.array_equal(a.plant, cosim.run(e, 0, fmu_dir=fmu_dir, extra_parameters=extra).plant)
+    assert not np.array_equal(a["plant.q"], cosim.run(e, 0, extra_parameters=extra, progress=False)["plant.q"])
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
-def test_an_fmu_error_mid_run_stops_both_engines_alike(exp, fmu_dir, fmi, ordering):
+def test_an_fmu_error_mid_run_stops_both_engines_alike(exp, fmi, ordering):
     e = exp.with_overrides(fmi=fmi, ordering=ordering)
     d = np.zeros(e.n_steps + 1)
     d[1500] = np.nan   # the Pendulum rejects a non-finite input with Error and logs why
-    a, b = both(e, fmu_dir, d_ext=d)
+    a, b = both(e, inputs={"plant.d_ext": d})
     assert b.status == "error" and len(b.t) == 1500
     # the FMU's own message, logged through the callback during the C block
     assert "d_ext must be finite" in b.reason and "t = 1.5 s" in b.reason
     assert_identical(a, b)
 
 
-def _wrap(monkeypatch, fmu_path, name, proto, behaviour):
-    """Replace function ``name`` of the loaded FMU by a ctypes callback around the original."""
-    fmu = cosim.load_fmu(fmu_path)
+def _wrap(monkeypatch, exp, component, name, proto, behaviour):
+    """Replace function ``name`` of a component's loaded FMU by a ctypes callback around the original.
+
+    ``behaviour(i, real, args, log)`` makes the i-th call; ``log(status, message)`` logs as the FMU would."""
+    fmu = exp.system.component(component).fmu
     real = fmu.slave._functions[name]
     calls = [0]
 
     def wrapper(*args):
         calls[0] += 1
-        return behaviour(calls[0], real, args, fmu)
+        return behaviour(calls[0], real, args, lambda st, msg: _log(component, st, msg))
 
     cb = proto(wrapper)
     monkeypatch.setitem(fmu.slave._functions, name, cb)
@@ -99,11 +102,32 @@ STEP3 = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_bool, POINTER(c_bool), 
                   POINTER(c_bool), POINTER(c_double))
 
 
+_INSTANCES: dict = {}
+
+
+def _log(component, status, message):
+    _INSTANCES[component].messages.append((status, "test", message))
+
+
+@pytest.fixture(autouse=True)
+def _instances(monkeypatch):
+    """Know each run's fmi.Instance by component name (so a wrapper can log through it)."""
+    real = fmi_layer.Instance.__init__
+
+    def init(self, fmu, name):
+        real(self, fmu, name)
+        _INSTANCES[name] = self
+
+    monkeypatch.setattr(fmi_layer.Instance, "__init__", init)
+    yield
+    _INSTANCES.clear()
+
+
 def _status_at(call, status, message):
-    def behaviour(i, real, args, fmu):
+    def behaviour(i, real, args, log):
         st = real(*args)
         if i == call:
-            fmu.messages.append((status, "test", message))
+            log(status, message)
             return status
         return st
     return behaviour
@@ -111,60 +135,62 @@ def _status_at(call, status, message):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
-def test_a_warning_mid_run_is_logged_and_the_run_goes_on(exp, fmu_dir, fmus, monkeypatch, fmi, ordering):
+def test_a_warning_mid_run_is_logged_and_the_run_goes_on(exp, monkeypatch, fmi, ordering):
     e = exp.with_overrides(fmi=fmi, ordering=ordering)
     name, proto = ("fmi2SetReal", SET2) if fmi == 2 else ("fmi3SetFloat64", SET3)
     runs = []
     for engine in ("python", "c"):
         with monkeypatch.context() as m:
-            calls, _ = _wrap(m, fmus["Pendulum", fmi], name, proto, _status_at(700, 1, "a test warning"))
-            runs.append(cosim.run(e, 0, fmu_dir=fmu_dir, engine=engine))
+            calls, _ = _wrap(m, e, "plant", name, proto, _status_at(700, 1, "a test warning"))
+            runs.append(cosim.run(e, 0, engine=engine, progress=False))
             pre = calls[0] - (e.n_steps + 1)   # the parameter sets before the loop, then one set of tau per point
             assert 0 < pre < 5
     a, b = runs
     assert b.ok and len(b.t) == e.n_steps + 1
     k = 700 - pre - 1
-    assert b.warnings == [f"Pendulum: {name}(tau) at t = {k * e.h:.9g} s: a test warning"]
+    assert b.warnings == [f"plant (Pendulum): {name}(tau) at t = {k * e.h:.9g} s: a test warning"]
     assert_identical(a, b)
     # the warning changed nothing: the trajectory is the unwrapped one
-    assert b.plant.tobytes() == cosim.run(e, 0, fmu_dir=fmu_dir).plant.tobytes()
+    assert b.recording.rec.tobytes() == cosim.run(e, 0, progress=False).recording.rec.tobytes()
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("status, outcome", [(3, "error"), (2, "discard"), (4, "fatal")])
-def test_a_dostep_error_stops_both_engines_alike(exp, fmu_dir, fmus, monkeypatch, fmi, status, outcome):
+def test_a_dostep_error_stops_both_engines_alike(exp, monkeypatch, fmi, status, outcome):
     name, proto = ("fmi2DoStep", STEP2) if fmi == 2 else ("fmi3DoStep", STEP3)
+    e = exp.with_overrides(fmi=fmi)
     runs = []
     for engine in ("python", "c"):
         with monkeypatch.context() as m:
-            # a stand-in doStep: a Fatal must not leave the real library in an undefined state
-            _wrap(m, fmus["TwistingController", fmi], name, proto, _status_at(321, status, "a test failure"))
-            runs.append(cosim.run(exp.with_overrides(fmi=fmi), 0, fmu_dir=fmu_dir, engine=engine))
+            _wrap(m, e, "controller", name, proto, _status_at(321, status, "a test failure"))
+            runs.append(cosim.run(e, 0, engine=engine, progress=False))
     a, b = runs
     assert b.status == outcome and len(b.t) == 321   # the point of the failed step was recorded
-    assert b.reason == f"TwistingController: {name} returned {cosim.STATUS_NAMES[status]} at t = 0.32 s: a test failure"
+    assert b.reason == (f"controller (TwistingController): {name} returned {fmi_layer.STATUS_NAMES[status]} "
+                        "at t = 0.32 s: a test failure")
     assert_identical(a, b)
 
 
-def test_an_fmi3_terminate_request_stops_both_engines_alike(exp, fmu_dir, fmus, monkeypatch):
-    def behaviour(i, real, args, fmu):
+def test_an_fmi3_terminate_request_stops_both_engines_alike(exp, monkeypatch):
+    def behaviour(i, real, args, log):
         st = real(*args)
         if i == 1000:
             args[5][0] = True   # terminateSimulation
-            fmu.messages.append((0, "test", "enough"))
+            log(0, "enough")
         return st
+    e = exp.with_overrides(fmi=3)
     runs = []
     for engine in ("python", "c"):
         with monkeypatch.context() as m:
-            _wrap(m, fmus["Pendulum", 3], "fmi3DoStep", STEP3, behaviour)
-            runs.append(cosim.run(exp.with_overrides(fmi=3), 0, fmu_dir=fmu_dir, engine=engine))
+            _wrap(m, e, "plant", "fmi3DoStep", STEP3, behaviour)
+            runs.append(cosim.run(e, 0, engine=engine, progress=False))
     a, b = runs
     assert b.status == "terminated" and len(b.t) == 1000 and "enough" in b.reason
     assert_identical(a, b)
 
 
 @pytest.mark.parametrize("engine", ["python", "c"])
-def test_ctrl_c_between_blocks_keeps_the_complete_rows(exp, fmu_dir, monkeypatch, engine):
+def test_ctrl_c_between_blocks_keeps_the_complete_rows(exp, monkeypatch, engine):
     class Bar:  # a progress bar whose second update is a Ctrl-C
         n = 0
         updates = 0
@@ -182,24 +208,26 @@ def test_ctrl_c_between_blocks_keeps_the_complete_rows(exp, fmu_dir, monkeypatch
     monkeypatch.setattr(stepper, "BLOCK_SECONDS", 0.002)
     long = exp.with_overrides(h=2e-5)
     with pytest.raises(KeyboardInterrupt) as info:
-        cosim.run(long, 0, fmu_dir=fmu_dir, engine=engine)
+        cosim.run(long, 0, engine=engine)
     assert info.value.recorded == Bar.n
     assert 0 < Bar.n < long.n_steps + 1
 
 
-def test_blocks_are_sized_to_a_fraction_of_a_second(exp, fmu_dir, monkeypatch):
+def test_blocks_are_sized_to_a_fraction_of_a_second(exp, monkeypatch):
     sizes = []
-    real = stepper.Compiled.run
+    real = stepper.CExecutor.__call__
 
-    def run(self, k0, op0, k1):
+    def call(self, k0, k1, i0=0):
         sizes.append(k1 - k0)
-        return real(self, k0, op0, k1)
+        return real(self, k0, k1, i0)
 
-    monkeypatch.setattr(stepper.Compiled, "run", run)
+    monkeypatch.setattr(stepper.CExecutor, "__call__", call)
     monkeypatch.setattr(stepper, "BLOCK_SECONDS", 0.01)
-    res = cosim.run(exp.with_overrides(h=2e-5), 0, fmu_dir=fmu_dir, engine="c")
-    assert res.ok and sum(sizes) == res.n_steps + 1
+    res = cosim.run(exp.with_overrides(h=2e-5), 0, engine="c", progress=False)
+    assert res.ok and sum(sizes) == res.n_steps
     assert sizes[0] == stepper.FIRST_BLOCK and len(sizes) >= 3
+    # not the Python executor's n // 200 chunks: a few blocks, each far more than 500 steps
+    assert len(sizes) < 200 and max(sizes) > 4 * stepper.FIRST_BLOCK
 
 
 def test_cli_engine_and_no_mcap(fmu_dir, tmp_path, capsys):

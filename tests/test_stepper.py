@@ -16,7 +16,7 @@ from ctypes import CFUNCTYPE, c_double, c_int, c_size_t, c_void_p, cast
 import numpy as np
 import pytest
 
-from twist_fmi import build, stepper
+from twist_fmi import algorithms, build, stepper
 from twist_fmi.errors import TwistFmiError
 
 ROOT = build.ROOT
@@ -69,24 +69,27 @@ _STEP = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)(lambda *a: _calls.
 _INSTANCE = 0x1000  # never dereferenced by the stepper, only passed to the functions above
 
 
-def _component(fmi=2):
-    return stepper.Component(fmi, _INSTANCE, cast(_GET, c_void_p).value, cast(_SET, c_void_p).value,
-                             cast(_STEP, c_void_p).value, "mock")
+def _component(fmi=2, instance=_INSTANCE, fn=None):
+    f = (cast(_GET, c_void_p).value, cast(_SET, c_void_p).value, cast(_STEP, c_void_p).value) if fn is None else fn
+    return algorithms.PlanComponent(fmi, instance, *f, "mock")
 
 
 def _plan(ops, width=3, comps=None):
-    return stepper.Plan(ops=tuple(ops), components=tuple(comps or [_component()]), width=width)
+    return stepper.OpList(ops=tuple(ops), components=tuple(comps or [_component()]), width=width)
+
+
+def _op(kind, comp=0, vrs=(), cols=(), names=()):
+    return algorithms.Op(kind, comp, np.asarray(vrs, dtype=np.uint32), np.asarray(cols, dtype=np.intp), names)
 
 
 def _get(cols, comp=0):
-    return stepper.Op("get", comp, np.arange(len(cols), dtype=np.uint32), np.asarray(cols), "get")
+    return _op("get", comp, range(len(cols)), cols)
 
 
 def test_a_good_plan_calls_in_order_and_skips_the_final_steps(fmus):
     _calls.clear()
     rec = np.zeros((4, 3))
-    plan = _plan([_get([0, 1]), stepper.Op("set", 0, np.array([5], np.uint32), np.array([2]), "set"),
-                  stepper.Op("step", 0, label="step")])
+    plan = _plan([_get([0, 1]), _op("set", 0, [5], [2]), _op("step")])
     assert stepper.execute(plan, rec, 0, 4, 0.1, k_final=3) == (4, 0, 0, False)
     assert _calls == ["get", "set", "step"] * 3 + ["get", "set"]
 
@@ -95,9 +98,9 @@ def test_a_good_plan_calls_in_order_and_skips_the_final_steps(fmus):
     ([_get([0, 3])], 3, None, "column outside [0, width)"),
     ([_get([-1])], 3, None, "column outside [0, width)"),
     ([_get([0], comp=1)], 3, None, "component index is out of range"),
-    ([_get([0])], 3, [stepper.Component(4, _INSTANCE, 1, 1, 1)], "FMI version other than 2 or 3"),
-    ([_get([0])], 3, [stepper.Component(2, 0, 1, 1, 1)], "NULL instance or function"),
-    ([stepper.Op("set", 0, np.zeros(0, np.uint32), np.zeros(0, np.intp))], 3, None, "zero values"),
+    ([_get([0])], 3, [_component(fmi=4, fn=(1, 1, 1))], "FMI version other than 2 or 3"),
+    ([_get([0])], 3, [_component(instance=0, fn=(1, 1, 1))], "NULL instance or function"),
+    ([_op("set", 0)], 3, None, "zero values"),
 ])
 def test_a_plan_with_a_wrong_size_is_an_error_not_a_crash(fmus, ops, width, comps, message):
     _calls.clear()
@@ -117,8 +120,8 @@ def test_steps_outside_the_buffer_are_an_error(fmus, k0, k1, k_final):
 
 
 def test_python_side_checks_name_the_operation(fmus):
-    bad = stepper.Op("get", 0, np.array([1, 2], np.uint32), np.array([0]), "get q, qd")
-    with pytest.raises(TwistFmiError, match=r"op 0 \(get q, qd\): 2 value references but 1 columns"):
+    bad = _op("get", 0, [1, 2], [0], ("q", "qd"))
+    with pytest.raises(TwistFmiError, match=r"op 0 \(get\(q, qd\)\): 2 value references but 1 columns"):
         stepper.execute(_plan([bad]), np.zeros((2, 3)), 0, 2, 1e-3)
     with pytest.raises(TwistFmiError, match="rec: 4 columns, but the plan has width 3"):
         stepper.execute(_plan([_get([0])]), np.zeros((2, 4)), 0, 2, 1e-3)

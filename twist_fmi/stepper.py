@@ -4,13 +4,14 @@ Python's floor for an FMI call made through ctypes is the argument conversion
 (about 0.7 µs per call, six calls per step); the FMUs' own compute is a few
 per cent of that. So the loop runs in ``twist_fmi/_stepper/stepper.c``
 (compiled by ``twist-fmi build`` into ``build/fmus/stepper/``), and Python
-keeps everything else: it builds the plan once, calls :meth:`Compiled.run` for
-a block of steps, and handles whatever status stopped the block exactly as the
-Python loop does (a Warning is logged and the block resumed at the next
-operation; anything else ends the run with the FMU's own message).
+keeps everything else. :class:`CExecutor` is ``twist_fmi.algorithms.ENGINES["c"]``:
+it binds a :class:`twist_fmi.algorithms.Plan` to the recording buffer once,
+then each call runs a block of steps in C and returns at the first status
+other than OK, which cosim handles exactly as with the Python executor (a
+Warning is logged and the block resumed at the next operation; anything else
+ends the run with the FMU's own message).
 
-A plan (see ``notes/PLAN_CONTRACT.md``) is a flat list of operations executed
-once per communication step k at ``t_k = k * h``:
+The operations (``notes/PLAN_CONTRACT.md``), once per step k at ``t_k = k * h``:
 
 ``get``
     ``fmi2GetReal`` / ``fmi3GetFloat64`` of ``vrs`` into row k, columns ``cols``
@@ -19,7 +20,7 @@ once per communication step k at ``t_k = k * h``:
     ``fmi2SetReal`` / ``fmi3SetFloat64`` of ``vrs`` from row k, columns ``cols``;
 ``step``
     ``fmi2DoStep(t_k, h, noSetFMUStatePriorToCurrentPoint=True)`` /
-    ``fmi3DoStep(...)``; skipped in the final row (only the exchange is done at t_n).
+    ``fmi3DoStep(...)``; skipped in row ``k_final`` (if any).
 
 The FMU's logger callback is the one the master registered; the FMU calls it
 during a block as it would from Python (ctypes takes the GIL for it).
@@ -30,9 +31,8 @@ import ctypes
 import os
 from ctypes import (POINTER, Structure, byref, c_double, c_int, c_int32, c_int64, c_uint32, c_uint64,
                     c_void_p)
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -80,47 +80,12 @@ class _Stop(Structure):
     _fields_ = [("k", c_int64), ("op", c_int64), ("status", c_int32), ("terminate", c_int32)]
 
 
-# --- the plan (the Python side of the contract) ----------------------------------
 @dataclass(frozen=True)
-class Component:
-    """One instantiated FMU as the stepper calls it.
-
-    Attributes
-    ----------
-    fmi : int
-        2 or 3.
-    instance : int
-        The ``fmi2Component`` / ``fmi3Instance`` pointer.
-    get, set, step
-        The raw ctypes functions ``fmi2GetReal``/``fmi3GetFloat64``,
-        ``fmi2SetReal``/``fmi3SetFloat64``, ``fmi2DoStep``/``fmi3DoStep``
-        (fmpy's ``slave._functions[...]``), or their addresses as ints.
-    name : str
-        For messages.
-    """
-
-    fmi: int
-    instance: int
-    get: object
-    set: object
-    step: object
-    name: str = ""
-
-
-@dataclass(frozen=True)
-class Op:
-    """One operation of a plan: ``kind`` in get, set, step on component ``comp``."""
-
-    kind: str
-    comp: int
-    vrs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint32))
-    cols: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
-    label: str = ""
-
-
-@dataclass(frozen=True)
-class Plan:
-    """Operations executed once per step, over ``components``, into ``width`` columns."""
+class OpList:
+    """What :class:`Compiled` runs: ``ops`` (:class:`twist_fmi.algorithms.Op`: kind, comp, vrs,
+    cols) over ``components`` (:class:`twist_fmi.algorithms.PlanComponent`: fmi, instance, get,
+    set, step) into ``width`` columns. :class:`CExecutor` makes one each of a Plan's ops, init
+    and final."""
 
     ops: tuple
     components: tuple
@@ -196,7 +161,7 @@ class Compiled:
 
     Parameters
     ----------
-    plan : Plan
+    plan : OpList
     rec : ndarray, float64, shape (n_rows, plan.width), C-contiguous
         Row k holds the values at t_k; written by the gets, read by the sets.
     h : float
@@ -290,80 +255,22 @@ class Compiled:
         raise TwistFmiError(f"stepper: bad plan{where}: {ERRORS.get(rc, f'error {rc}')}")
 
 
-def execute(plan: Plan, rec: np.ndarray, k0: int, k1: int, h: float, k_final: int = -1,
+def execute(plan, rec: np.ndarray, k0: int, k1: int, h: float, k_final: int = -1,
             op0: int = 0) -> tuple[int, int, int, bool]:
-    """Compile ``plan`` over ``rec`` and run steps k0..k1-1 once (see :meth:`Compiled.run`)."""
-    return Compiled(plan, rec, h, k_final).run(k0, op0, k1)
+    """Compile ``plan`` (its ``ops``) over ``rec`` and run steps k0..k1-1 once (see :meth:`Compiled.run`)."""
+    return Compiled(OpList(tuple(plan.ops), tuple(plan.components), plan.width), rec, h, k_final).run(k0, op0, k1)
 
 
-def rows_complete(plan: Plan, k: int, op: int) -> int:
-    """Rows fully recorded when a block stopped at (k, op): row k too if every exchange preceded op."""
-    return k + 1 if all(o.kind == "step" for o in plan.ops[op:]) else k
-
-
-#: Wall time of one block after the first: short enough for Ctrl-C, SIGTERM and
-#: the progress bar to react within it, long enough that the one ctypes call per
-#: block costs nothing (~1e-6 of it).
+#: Wall time of one block (chunk) after the first, :meth:`CExecutor.block_steps`:
+#: short enough for Ctrl-C, SIGTERM and the progress bar to react within it, long
+#: enough that the one ctypes call per block costs nothing.
 BLOCK_SECONDS = 0.05
 FIRST_BLOCK = 1024
-
-
-def drive(compiled: Compiled, on_stop, bar=None, block_seconds: float | None = None) -> int:
-    """Run every row of ``compiled.rec`` in blocks; return the number of rows recorded.
-
-    The first block has :data:`FIRST_BLOCK` steps; the later ones are sized from
-    its wall time to last about ``block_seconds`` (default :data:`BLOCK_SECONDS`) each. Between blocks Python
-    runs: signal handlers (Ctrl-C), the progress ``bar`` (``bar.update(rows)``).
-
-    ``on_stop(k, op, status, terminate)`` handles a call that did not return OK:
-    it returns to resume the run at the next operation (a Warning, logged), or
-    raises to end it. An exception (also KeyboardInterrupt) leaves the running
-    count of complete rows in its ``recorded`` attribute.
-    """
-    import time
-    if block_seconds is None:
-        block_seconds = BLOCK_SECONDS
-    n_rows = compiled.rec.shape[0]
-    n_ops = len(compiled.plan.ops)
-    k = op = done = 0
-    size = FIRST_BLOCK
-    try:
-        while k < n_rows:
-            k_start, k1 = k, min(n_rows, k + size)
-            t0 = time.perf_counter()
-            k, op_stop, status, term = compiled.run(k, op, k1)
-            dt = time.perf_counter() - t0
-            stopped = k < k1     # a status other than OK, or a terminate request
-            now = rows_complete(compiled.plan, k, op_stop) if stopped else k1
-            if now > done:
-                prev, done = done, now
-                if bar is not None:
-                    bar.update(done - prev)
-            if stopped:
-                on_stop(k, op_stop, status, term)   # returns only to resume after a Warning
-                op = op_stop + 1
-                if op >= n_ops:
-                    k, op = k + 1, 0
-            else:
-                op = 0
-                if dt > 0 and k1 - k_start == size:
-                    size = int(min(max(FIRST_BLOCK, size * block_seconds / dt), 1 << 24))
-    except BaseException as exc:
-        exc.recorded = done
-        raise
-    return done
 
 
 # --- the executor interface of twist_fmi.algorithms ----------------------------------
 #: algorithms' status for an fmi3DoStep that returned OK/Warning with terminateSimulation
 TERMINATE = 6
-
-
-@dataclass(frozen=True)
-class _OpList:
-    ops: tuple
-    components: tuple
-    width: int
 
 
 class CExecutor:
@@ -382,11 +289,11 @@ class CExecutor:
     def __init__(self, plan, rec: np.ndarray, h: float, lib: ctypes.CDLL | None = None):
         self.plan = plan
         width = plan.width
-        self._main = Compiled(_OpList(tuple(plan.ops), tuple(plan.components), width), rec, h, -1, lib)
+        self._main = Compiled(OpList(tuple(plan.ops), tuple(plan.components), width), rec, h, -1, lib)
         self._once = {}
         for which in ("init", "final"):
             ops = tuple(getattr(plan, which, ()) or ())
-            self._once[which] = Compiled(_OpList(ops, tuple(plan.components), width), rec, h, -1, lib) \
+            self._once[which] = Compiled(OpList(ops, tuple(plan.components), width), rec, h, -1, lib) \
                 if ops else None
         self._steps = 0
         self._seconds = 0.0
