@@ -36,6 +36,9 @@ from twist_fmi import build, cosim, experiment
 
 ROOT = Path(__file__).resolve().parent.parent
 CTRL_OUT = ("x1", "x2", "u", "tau", "V")
+PLANT, CTRL = "plant", "controller"   # the components of examples/paper.toml
+#: the C master's columns, which are the plan's recording buffer for paper.toml
+COLUMNS = [f"{PLANT}.{v}" for v in ("q", "qd", "omega")] + [f"{CTRL}.{v}" for v in CTRL_OUT]
 
 
 # --- the C master -------------------------------------------------------------------
@@ -78,16 +81,16 @@ def unpack(path: Path, tmp: Path) -> Unpacked:
 
 def start_values(exp, extra: dict) -> tuple[dict, dict]:
     """What cosim.run sets on (controller, plant) before initialisation."""
-    c = dict(exp.controller_parameters())
-    p = dict(exp.plant_parameters(exp.initial_states[0]))
-    c.update(extra.get(cosim.CONTROLLER, {}))
-    p.update(extra.get(cosim.PLANT, {}))
+    params = exp.parameters(0)
+    c, p = dict(params[CTRL]), dict(params[PLANT])
+    c.update(extra.get(CTRL, {}))
+    p.update(extra.get(PLANT, {}))
     return c, p
 
 
 def c_master(exe: Path, mode: str, exp, fmi: int, units: dict, extra: dict, out: Path | None) -> list[float]:
     """Mode gs: [loop seconds]; mode split: [full loop seconds, doSteps-alone seconds]."""
-    c, p = units[cosim.CONTROLLER, fmi], units[cosim.PLANT, fmi]
+    c, p = units[CTRL, fmi], units[PLANT, fmi]
     cv, pv = start_values(exp, extra)
     vrs = [p.vr(v) for v in ("q", "qd", "omega", "tau")] + [c.vr("q"), c.vr("qd")] + [c.vr(v) for v in CTRL_OUT]
     args = [str(exe), mode, str(fmi), repr(exp.h), str(exp.n_steps), str(out) if out else "-",
@@ -98,15 +101,16 @@ def c_master(exe: Path, mode: str, exp, fmi: int, units: dict, extra: dict, out:
 
 
 # --- libcosim -----------------------------------------------------------------------
-def libcosim(exp, fmus: dict, extra: dict) -> float:
+def libcosim(exp, extra: dict) -> float:
+    """libcosim's fixed-step algorithm on the same FMI 2 FMUs, no observer; seconds in simulate_until."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimSlave import CosimLocalSlave
     log_output_level(CosimLogLevel.ERROR)
     h_ns = round(exp.h * 1e9)
     ex = CosimExecution.from_step_size(h_ns)
-    p = ex.add_local_slave(CosimLocalSlave(str(fmus[cosim.PLANT]), "plant"))
-    c = ex.add_local_slave(CosimLocalSlave(str(fmus[cosim.CONTROLLER]), "controller"))
+    p = ex.add_local_slave(CosimLocalSlave(str(exp.system.component(PLANT).fmu.path), PLANT))
+    c = ex.add_local_slave(CosimLocalSlave(str(exp.system.component(CTRL).fmu.path), CTRL))
     refs = {i: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for i in (p, c)}
     cv, pv = start_values(exp, extra)
     for i, values in ((c, cv), (p, pv)):
@@ -123,9 +127,9 @@ def libcosim(exp, fmus: dict, extra: dict) -> float:
 
 
 # --- our engines ----------------------------------------------------------------------
-def ours(exp, engine: str, extra: dict, fmu_dir: Path, mcap: Path | None = None):
+def ours(exp, engine: str, extra: dict, mcap: Path | None = None):
     t0 = time.perf_counter()
-    res = cosim.run(exp, 0, fmu_dir=fmu_dir, engine=engine, extra_parameters=extra, progress=False, mcap=mcap)
+    res = cosim.run(exp, 0, engine=engine, extra_parameters=extra, progress=False, mcap=mcap)
     total = time.perf_counter() - t0
     assert res.ok, res.reason
     assert res.engine == engine
@@ -134,8 +138,7 @@ def ours(exp, engine: str, extra: dict, fmu_dir: Path, mcap: Path | None = None)
 
 def trajectory(res) -> np.ndarray:
     """q, qd, omega, x1, x2, u, tau, V: the C master's layout."""
-    P, C = res.plant, res.controller
-    return np.column_stack([P[:, 0], P[:, 1], P[:, 3], C])
+    return res.recording.block(COLUMNS)
 
 
 def main() -> None:
@@ -148,10 +151,10 @@ def main() -> None:
         ap.error("--repeats must be >= 1")
     built = build.build_all()
     fmu_dir = built.fmus[0].parent.parent
-    base = experiment.load(a.experiment)
-    exp = {fmi: dataclasses.replace(base, T=a.T).with_overrides(fmi=fmi, ordering="gauss-seidel") for fmi in (2, 3)}
+    base = experiment.load(a.experiment, fmu_dir=fmu_dir)
+    exp = {fmi: base.with_overrides(fmi=fmi, ordering="gauss-seidel", T=a.T) for fmi in (2, 3)}
     h, n = exp[2].h, exp[2].n_steps
-    scenarios = {"max_step = 1e-4": {cosim.PLANT: {"max_step": 1e-4}}, "max_step = h": {cosim.PLANT: {"max_step": h}}}
+    scenarios = {"max_step = 1e-4": {PLANT: {"max_step": 1e-4}}, "max_step = h": {PLANT: {"max_step": h}}}
     rows = ["stepper", "python", "libcosim", "c_master", "stepper3", "c_master3", "python3", "steps_only",
             "steps_only3", "split_full", "split_full3"]
     times = {(s, r): [] for s in scenarios for r in rows}
@@ -159,17 +162,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="twist-fmi-bench-") as tmp:
         tmp = Path(tmp)
         exe = build_c_master(tmp)
-        units = {(name, fmi): unpack(cosim.fmu_paths(fmu_dir, fmi)[i], tmp)
-                 for fmi in (2, 3) for i, name in enumerate((cosim.CONTROLLER, cosim.PLANT))}
-        fmus2 = dict(zip((cosim.CONTROLLER, cosim.PLANT), cosim.fmu_paths(fmu_dir, 2)))
+        units = {(name, fmi): unpack(exp[fmi].system.component(name).fmu.path, tmp)
+                 for fmi in (2, 3) for name in (CTRL, PLANT)}
         out = tmp / "traj.bin"
-        for _ in range(a.repeats):   # interleaved
+        for rep_i in range(a.repeats + 1):   # interleaved; the first pass warms up and is dropped
             for s, extra in scenarios.items():
                 for fmi, sfx in ((2, ""), (3, "3")):
-                    r, _t = ours(exp[fmi], "c", extra, fmu_dir)
+                    r, _t = ours(exp[fmi], "c", extra)
                     times[s, "stepper" + sfx].append(r.wall_time)
                     ref = trajectory(r)
-                    r2, _t = ours(exp[fmi], "python", extra, fmu_dir)
+                    r2, _t = ours(exp[fmi], "python", extra)
                     times[s, "python" + sfx].append(r2.wall_time)
                     assert trajectory(r2).tobytes() == ref.tobytes(), "the engines disagree"
                     times[s, "c_master" + sfx] += c_master(exe, "gs", exp[fmi], fmi, units, extra, out)
@@ -178,14 +180,17 @@ def main() -> None:
                     full, alone = c_master(exe, "split", exp[fmi], fmi, units, extra, None)
                     times[s, "split_full" + sfx].append(full)
                     times[s, "steps_only" + sfx].append(alone)
-                times[s, "libcosim"].append(libcosim(exp[2], fmus2, extra))
+                times[s, "libcosim"].append(libcosim(exp[2], extra))
             # logging: the same compiled run with and without its MCAP log (whole run() calls)
             extra = scenarios["max_step = 1e-4"]
-            _r, t_plain = ours(exp[2], "c", extra, fmu_dir)
-            _r, t_log = ours(exp[2], "c", extra, fmu_dir, mcap=tmp / "log.mcap")
+            _r, t_plain = ours(exp[2], "c", extra)
+            _r, t_log = ours(exp[2], "c", extra, mcap=tmp / "log.mcap")
             plain_total.append(t_plain)
             log_total.append(t_log)
 
+    for k in times:
+        times[k] = times[k][len(times[k]) // (a.repeats + 1):]   # drop the warm-up pass
+    log_total, plain_total = log_total[1:], plain_total[1:]
     med = {k: statistics.median(v) for k, v in times.items()}
     us = {k: v / n * 1e6 for k, v in med.items()}
     names = {"stepper": "compiled stepper (--engine c)", "python": "Python loop (--engine python)",

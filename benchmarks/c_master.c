@@ -1,7 +1,7 @@
 /* The physical limit of the stepper's design: a pure C master making the same FMI calls on
  * the same FMU binaries (dlopen'ed from the extracted FMUs), Gauss-Seidel as twist-fmi does:
  * per step k, at t_k = k h: get plant q, qd, omega; set controller q, qd; get controller
- * x1, x2, u, tau, V; set plant tau; doStep controller, doStep plant (skipped at t_n).
+ * x1, x2, u, tau, V; set plant tau; doStep plant, doStep controller (skipped at t_n).
  * Built and driven by benchmarks/bench_step_loop.py.
  *
  *   c_master MODE FMI H N OUT CTRL_LIB CTRL_TOKEN CTRL_RES CTRL_PARAMS
@@ -163,8 +163,8 @@ static void loop(const Comp *ctrl, const Comp *plant, double *rec, long k0, long
         if (get(ctrl, c_out, 5, r + 3)) die("get controller");
         if (set(plant, p_tau, 1, r + 6)) die("set plant");
         if (k == n) break;
-        if (step(ctrl, t, h)) die("doStep controller");
         if (step(plant, t, h)) die("doStep plant");
+        if (step(ctrl, t, h)) die("doStep controller");
     }
 }
 
@@ -173,7 +173,7 @@ static void steps(const Comp *ctrl, const Comp *plant, long k0, long k1, double 
     long k;
     for (k = k0; k < k1; ++k) {
         const double t = (double)k * h;
-        if (step(ctrl, t, h) || step(plant, t, h)) die("doStep");
+        if (step(plant, t, h) || step(ctrl, t, h)) die("doStep");
     }
 }
 
