@@ -143,7 +143,7 @@ def main() -> None:
                                               "libcosim")}
     for _ in range(a.repeats):  # interleaved, so all see the same machine load
         for o, key in (("gauss-seidel", "gs"), ("jacobi", "jacobi")):
-            res = cosim.run(exp.with_overrides(ordering=o), 0, progress=False)
+            res = cosim.run(exp.with_overrides(ordering=o), 0, progress=False, engine="python")
             ref = old_cosim.run(old_exp.with_overrides(fmi=a.fmi, ordering=o), 0, fmu_dir=fmu_dir, progress=False)
             assert res.ok and ref.ok, (res.reason, ref.reason)
             assert np.array_equal(res.recording.block(["plant.q", "plant.qd"]), ref.plant[:, :2]), "plan != before"
