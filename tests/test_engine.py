@@ -243,3 +243,62 @@ def test_cli_engine_and_no_mcap(fmu_dir, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["cosim", str(ROOT / "examples" / "paper.toml"), "--engine", "fortran"])
     assert exc.value.code == 2
+
+
+THREE = """
+name = "three"
+[run]
+h = 1e-3
+T = 1.0
+ordering = "{ordering}"
+fmi = {fmi}
+[[components]]
+name = "plant"
+fmu = "DoubleIntegrator"
+[components.parameters]
+disturbance = 2
+[[components]]
+name = "controller"
+fmu = "TwistingController"
+[components.parameters]
+compensate = false
+[[components]]
+name = "actuator"
+fmu = "{actuator}"
+[components.parameters]
+T_a = 0.01
+quantum = 0.5
+[[connections]]
+from = "plant.x1"
+to = "controller.{q}"
+[[connections]]
+from = "plant.x2"
+to = "controller.{qd}"
+[[connections]]
+from = "controller.u"
+to = "actuator.u_in"
+[[connections]]
+from = "actuator.y"
+to = "plant.u"
+"""
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("variant", ["as named", "mixed FMI versions, crossed inputs"])
+def test_any_system_gives_bit_identical_trajectories(fmus, tmp_path, fmi, ordering, variant):
+    """Not only the paper's loop: three components (DoubleIntegrator, TwistingController, Actuator),
+    with the Actuator of the other FMI version and the controller's inputs crossed (a set gathered
+    from non-adjacent columns through the stepper's scratch array)."""
+    if variant == "as named":
+        actuator, q, qd = "Actuator", "q", "qd"
+    else:
+        actuator, q, qd = str(fmus["Actuator", 5 - fmi]), "qd", "q"
+    f = tmp_path / "three.toml"
+    f.write_text(THREE.format(ordering=ordering, fmi=fmi, actuator=actuator, q=q, qd=qd))
+    e = experiment.load(f)
+    assert len({c.fmu.fmi for c in e.system.components}) == (1 if variant == "as named" else 2)
+    a, b = both(e)
+    assert a.ok and b.ok and len(b.t) == e.n_steps + 1
+    assert_identical(a, b)
+    assert np.ptp(b["plant.x1"]) > 0.01 and np.all(np.isfinite(b.recording.rec))   # it moved
