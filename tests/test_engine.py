@@ -302,3 +302,45 @@ def test_any_system_gives_bit_identical_trajectories(fmus, tmp_path, fmi, orderi
     assert a.ok and b.ok and len(b.t) == e.n_steps + 1
     assert_identical(a, b)
     assert np.ptp(b["plant.x1"]) > 0.01 and np.all(np.isfinite(b.recording.rec))   # it moved
+
+
+CHILD = r"""
+import signal, sys
+from twist_fmi import cosim, experiment
+signal.signal(signal.SIGTERM, signal.default_int_handler)   # as the durable-logs issue's handler would
+class Bar:
+    n = 0
+    def update(self, k):
+        if Bar.n == 0:
+            print("started", flush=True)
+        Bar.n += k
+    def close(self):
+        pass
+cosim._progress = lambda n, enabled: Bar()
+e = experiment.load(sys.argv[1]).with_overrides(h=1e-6, T=10.0)   # 1e7 steps: seconds of work
+try:
+    cosim.run(e, 0, engine="c")
+    print("completed", flush=True)
+except KeyboardInterrupt as exc:
+    print("interrupted", exc.recorded, Bar.n, e.n_steps, flush=True)
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_signal_stops_a_compiled_run_between_blocks(fmus, sig):
+    """The stepper returns to Python every block, so Python's signal handlers run mid-run."""
+    import signal
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-c", CHILD, str(ROOT / "examples" / "paper.toml")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "started"
+        p.send_signal(getattr(signal, sig))
+        out, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    words = out.split()
+    assert words[0] == "interrupted", out + err
+    recorded, shown, n = map(int, words[1:])
+    assert 0 < recorded == shown < n + 1
