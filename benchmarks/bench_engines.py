@@ -9,9 +9,9 @@ loop only (after instantiation and initialisation). Read the ratios, not the
 absolute numbers: the machine is shared.
 
 - ``benchmarks/c_master.c`` (built here) makes the same FMI calls in C on the same
-  binaries: the physical limit of the stepper's design. Its ``step`` mode runs only
-  the doSteps, which splits a step into the FMUs' compute, the exchange calls
-  (get/set), and what the stepper adds on top of the C master.
+  binaries: the physical limit of the stepper's design. Its ``split`` mode reads the
+  clock around each step's doSteps, which splits a step into the FMUs' compute, the
+  exchange calls (get/set), and what the stepper adds on top of the C master.
 - The compiled stepper, the Python loop and the C master must give bit-identical
   trajectories (checked on every run).
 - Logging: the same compiled run with its MCAP log, against the stepping alone.
@@ -89,7 +89,7 @@ def start_values(exp, extra: dict) -> tuple[dict, dict]:
 
 
 def c_master(exe: Path, mode: str, exp, fmi: int, units: dict, extra: dict, out: Path | None) -> list[float]:
-    """Mode gs: [loop seconds]; mode split: [full loop seconds, doSteps-alone seconds]."""
+    """Mode gs: [loop seconds]; mode split: [median exchange seconds, median doSteps seconds] per step."""
     c, p = units[CTRL, fmi], units[PLANT, fmi]
     cv, pv = start_values(exp, extra)
     vrs = [p.vr(v) for v in ("q", "qd", "omega", "tau")] + [c.vr("q"), c.vr("qd")] + [c.vr(v) for v in CTRL_OUT]
@@ -156,7 +156,7 @@ def main() -> None:
     h, n = exp[2].h, exp[2].n_steps
     scenarios = {"max_step = 1e-4": {PLANT: {"max_step": 1e-4}}, "max_step = h": {PLANT: {"max_step": h}}}
     rows = ["stepper", "python", "libcosim", "c_master", "stepper3", "c_master3", "python3", "steps_only",
-            "steps_only3", "split_full", "split_full3"]
+            "steps_only3", "exchange", "exchange3"]
     times = {(s, r): [] for s in scenarios for r in rows}
     log_total, plain_total = [], []
     with tempfile.TemporaryDirectory(prefix="twist-fmi-bench-") as tmp:
@@ -177,8 +177,8 @@ def main() -> None:
                     times[s, "c_master" + sfx] += c_master(exe, "gs", exp[fmi], fmi, units, extra, out)
                     got = np.fromfile(out).reshape(n + 1, 8)
                     assert got.tobytes() == ref.tobytes(), "the C master and the stepper disagree"
-                    full, alone = c_master(exe, "split", exp[fmi], fmi, units, extra, None)
-                    times[s, "split_full" + sfx].append(full)
+                    exchange, alone = c_master(exe, "split", exp[fmi], fmi, units, extra, None)
+                    times[s, "exchange" + sfx].append(exchange)
                     times[s, "steps_only" + sfx].append(alone)
                 times[s, "libcosim"].append(libcosim(exp[2], extra))
             # logging: the same compiled run with and without its MCAP log (whole run() calls)
@@ -192,7 +192,7 @@ def main() -> None:
         times[k] = times[k][len(times[k]) // (a.repeats + 1):]   # drop the warm-up pass
     log_total, plain_total = log_total[1:], plain_total[1:]
     med = {k: statistics.median(v) for k, v in times.items()}
-    us = {k: v / n * 1e6 for k, v in med.items()}
+    us = {k: v / n * 1e6 for k, v in med.items()}   # (exchange, steps_only: already per step)
     names = {"stepper": "compiled stepper (--engine c)", "python": "Python loop (--engine python)",
              "libcosim": "libcosim fixed-step (libcosimpy)", "c_master": "C master (benchmarks/c_master.c)",
              "stepper3": "compiled stepper, FMI 3", "c_master3": "C master, FMI 3",
@@ -219,18 +219,17 @@ def main() -> None:
     ratio_line("stepper time / C master time", "stepper", "c_master", {s: "(target <= 1.5)" for s in S})
     ratio_line("FMI 3 / FMI 2, stepper time", "stepper3", "stepper", {s: "(target <= 1.2)" for s in S})
     ratio_line("FMI 3 / FMI 2, C master time", "c_master3", "c_master")
-    print("per-step split [us] of the stepper's step: FMU compute (doSteps) | exchange calls (get/set) | what the "
-          "stepper adds (stepper - C master). The C master's step is split by the share of the doSteps alone "
-          "(split mode: one C process, alternating blocks)")
+    print("per-step split [us]: FMU compute (the two doSteps) | exchange calls (the 4 gets/sets) | what the stepper "
+          "adds | what the Python loop adds")
+    print("  (compute and exchange: medians over the steps, timed in the C master's split mode, which a preempted")
+    print("   step does not skew; the engines' additions: (paired time ratio to the C master - 1) x that step)")
     for sfx, v in (("", "FMI 2"), ("3", "FMI 3")):
         for s in S:
-            share = statistics.median(a / b for a, b in zip(times[s, "steps_only" + sfx], times[s, "split_full" + sfx]))
-            comp = us[s, "c_master" + sfx] * min(share, 1.0)
-            calls = us[s, "c_master" + sfx] - comp
-            over = us[s, "stepper" + sfx] - us[s, "c_master" + sfx]
-            extra = f"; the Python loop adds {us[s, 'python' + sfx] - us[s, 'c_master' + sfx]:.3f}"
-            print(f"  {v}, {s:16s} {comp:7.3f} | {calls:7.3f} | {over:7.3f}   (stepper {us[s, 'stepper' + sfx]:.3f}"
-                  f"{extra})")
+            comp, calls = med[s, "steps_only" + sfx] * 1e6, med[s, "exchange" + sfx] * 1e6
+            rs = statistics.median(a / b for a, b in zip(times[s, "stepper" + sfx], times[s, "c_master" + sfx]))
+            rp = statistics.median(a / b for a, b in zip(times[s, "python" + sfx], times[s, "c_master" + sfx]))
+            print(f"  {v}, {s:16s} {comp:7.3f} | {calls:7.3f} | {(rs - 1) * (comp + calls):7.3f} | "
+                  f"{(rp - 1) * (comp + calls):7.3f}")
     lt, pt = statistics.median(log_total), statistics.median(plain_total)
     step_t = med[S[0], "stepper"]
     print(f"logging ({S[0]}, FMI 2): the MCAP log adds {(lt - pt) / n * 1e6:.3f} us/step to a whole run, "

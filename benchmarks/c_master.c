@@ -8,9 +8,10 @@
  *            PLANT_LIB PLANT_TOKEN PLANT_RES PLANT_PARAMS VRS
  *
  * MODE   gs: the full loop;
- *        split: the full loop on one pair of instances and the doSteps alone on a second pair,
- *        alternating blocks of 500 steps so that both see the same machine load; prints
- *        "seconds <full loop> steps <doSteps alone>" (the FMUs' compute, for the time split)
+ *        split: the full loop with the clock read before a step's exchange, between it and
+ *        the doSteps, and after them; prints "exchange <s> steps <s>": the medians over the
+ *        steps of each part (medians: a preempted step does not count), the clock's own cost
+ *        (the median of empty intervals) taken off. For the per-step time split.
  * OUT    file for the (N+1) x 8 trajectory (q, qd, omega, x1, x2, u, tau, V as float64), or -
  * PARAMS start values "r<vr>=<value>,b<vr>=<0|1>,...", or -
  * VRS    pq,pqd,pomega,ptau,cq,cqd,cx1,cx2,cu,ctau,cV
@@ -168,17 +169,49 @@ static void loop(const Comp *ctrl, const Comp *plant, double *rec, long k0, long
     }
 }
 
-/* The doSteps alone over steps k0..k1-1 (k1 <= n). */
-static void steps(const Comp *ctrl, const Comp *plant, long k0, long k1, double h) {
+static int by_value(const void *a, const void *b) {
+    const double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static double median(double *v, long n) {
+    qsort(v, (size_t)n, sizeof *v, by_value);
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+/* The full loop, timing each step's exchange and doSteps: their medians [s], clock cost off. */
+static void timed_loop(const Comp *ctrl, const Comp *plant, double *rec, long n, double h, double *exchange,
+                       double *steps) {
     long k;
-    for (k = k0; k < k1; ++k) {
-        const double t = (double)k * h;
-        if (step(plant, t, h) || step(ctrl, t, h)) die("doStep");
+    double *a = malloc((size_t)n * sizeof(double)), *b = malloc((size_t)n * sizeof(double)), empty;
+    if (!a || !b) die("malloc");
+    for (k = 0; k < n; ++k) {   /* the cost of reading the clock around nothing */
+        const double t = now();
+        a[k] = now() - t;
     }
+    empty = median(a, n);
+    for (k = 0; k < n; ++k) {
+        double *r = rec + (size_t)k * 8;
+        const double tk = (double)k * h, t0 = now();
+        double t1;
+        if (get(plant, p_out, 3, r)) die("get plant");
+        if (set(ctrl, c_in, 2, r)) die("set controller");
+        if (get(ctrl, c_out, 5, r + 3)) die("get controller");
+        if (set(plant, p_tau, 1, r + 6)) die("set plant");
+        t1 = now();
+        if (step(plant, tk, h)) die("doStep plant");
+        if (step(ctrl, tk, h)) die("doStep controller");
+        a[k] = t1 - t0;
+        b[k] = now() - t1;
+    }
+    *exchange = median(a, n) - empty;
+    *steps = median(b, n) - empty;
+    free(a);
+    free(b);
 }
 
 int main(int argc, char **argv) {
-    Comp ctrl, plant, ctrl2, plant2;
+    Comp ctrl, plant;
     unsigned int vr[11];
     double h, *rec, secs;
     long n;
@@ -202,25 +235,10 @@ int main(int argc, char **argv) {
     open_comp(&plant, fmi, argv[10], "plant", argv[11], argv[12], argv[13], (double)n * h);
     rec = calloc((size_t)(n + 1) * 8, sizeof(double));
     if (!rec) die("calloc");
-    if (split) {   /* a second pair, exchanged once, then only stepped */
-        double r[8];
-        long k0, k1;
-        double full = 0.0, alone = 0.0, t;
-        open_comp(&ctrl2, fmi, argv[6], "controller2", argv[7], argv[8], argv[9], (double)n * h);
-        open_comp(&plant2, fmi, argv[10], "plant2", argv[11], argv[12], argv[13], (double)n * h);
-        if (get(&plant2, p_out, 3, r) || set(&ctrl2, c_in, 2, r) || get(&ctrl2, c_out, 5, r + 3) ||
-            set(&plant2, p_tau, 1, r + 6))
-            die("exchange");
-        for (k0 = 0; k0 <= n; k0 = k1) {
-            k1 = k0 + 500 < n + 1 ? k0 + 500 : n + 1;
-            t = now();
-            loop(&ctrl, &plant, rec, k0, k1, n, h);
-            full += now() - t;
-            t = now();
-            steps(&ctrl2, &plant2, k0, k1 < n ? k1 : n, h);
-            alone += now() - t;
-        }
-        printf("seconds %.9e steps %.9e\n", full, alone);
+    if (split) {
+        double exchange, alone;
+        timed_loop(&ctrl, &plant, rec, n, h, &exchange, &alone);
+        printf("exchange %.9e steps %.9e\n", exchange, alone);
         free(rec);
         return 0;
     }
