@@ -4,7 +4,8 @@ One process, the same FMU binaries, the paper's loop (examples/paper.toml, first
 initial state, Gauss-Seidel; libcosim runs its fixed-step algorithm), logging off,
 at h = 1e-3 s with the Pendulum's max_step = 1e-4 s (10 RK4 substeps per step) and
 with max_step = h (one substep). Every engine runs once per repeat, interleaved, so
-all see the same machine load; the table shows medians. Timings are of the step
+all see the same machine load; the table shows medians (the stepper's and the C
+master's time in a repeat: the best of 3 back-to-back runs). Timings are of the step
 loop only (after instantiation and initialisation). Read the ratios, not the
 absolute numbers: the machine is shared.
 
@@ -37,6 +38,9 @@ from twist_fmi import build, cosim, experiment
 ROOT = Path(__file__).resolve().parent.parent
 CTRL_OUT = ("x1", "x2", "u", "tau", "V")
 PLANT, CTRL = "plant", "controller"   # the components of examples/paper.toml
+#: the stepper and the C master take ~10 ms a run: each repeat times them as the best of INNER runs
+#: back to back, which filters a preemption (the Python loop and libcosim take ~20x longer)
+INNER = 3
 #: the C master's columns, which are the plan's recording buffer for paper.toml
 COLUMNS = [f"{PLANT}.{v}" for v in ("q", "qd", "omega")] + [f"{CTRL}.{v}" for v in CTRL_OUT]
 
@@ -168,13 +172,14 @@ def main() -> None:
         for rep_i in range(a.repeats + 1):   # interleaved; the first pass warms up and is dropped
             for s, extra in scenarios.items():
                 for fmi, sfx in ((2, ""), (3, "3")):
-                    r, _t = ours(exp[fmi], "c", extra)
-                    times[s, "stepper" + sfx].append(r.wall_time)
-                    ref = trajectory(r)
+                    runs = [ours(exp[fmi], "c", extra)[0] for _ in range(INNER)]
+                    times[s, "stepper" + sfx].append(min(r.wall_time for r in runs))
+                    ref = trajectory(runs[0])
                     r2, _t = ours(exp[fmi], "python", extra)
                     times[s, "python" + sfx].append(r2.wall_time)
                     assert trajectory(r2).tobytes() == ref.tobytes(), "the engines disagree"
-                    times[s, "c_master" + sfx] += c_master(exe, "gs", exp[fmi], fmi, units, extra, out)
+                    times[s, "c_master" + sfx].append(min(c_master(exe, "gs", exp[fmi], fmi, units, extra, out)[0]
+                                                          for _ in range(INNER)))
                     got = np.fromfile(out).reshape(n + 1, 8)
                     assert got.tobytes() == ref.tobytes(), "the C master and the stepper disagree"
                     exchange, alone = c_master(exe, "split", exp[fmi], fmi, units, extra, None)
