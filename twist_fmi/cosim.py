@@ -67,6 +67,9 @@ class RunResult:
         Seconds spent in the step loop.
     engine : str
         The plan executor that ran it (``"c"``: the compiled stepper; ``"python"``).
+    cpu_time : float
+        CPU seconds of this process in the step loop (what other processes on a
+        shared machine do not change; for benchmarks).
     """
 
     index: int
@@ -86,6 +89,7 @@ class RunResult:
     wall_time: float
     experiment: Experiment | None = None
     engine: str = "python"
+    cpu_time: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -262,7 +266,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     obs = list(observers or [])
     if mcap is not None:
         obs.insert(0, McapObserver(mcap, exp.log))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     interrupted = None
     try:
         try:
@@ -285,7 +289,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 exp.ordering, wiring,
                 [algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name)
                  for i in ctx.instances])
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             recorded = _execute(plan, rec, n, h, ctx.instances, warnings, progress, engine)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
@@ -297,12 +301,12 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         except Exception as exc:  # e.g. a missing variable: log it as an error, then re-raise
             status, reason = "error", f"{type(exc).__name__}: {exc}"
             interrupted = exc
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         result = RunResult(index=index, state=exp.state(index), h=h, T=exp.T, ordering=exp.ordering, fmi=exp.fmi,
                            status=status, reason=reason, n_steps=n, t=np.arange(recorded) * h,
                            recording=Recording(rec[:recorded], columns), calculated=calculated,
                            warnings=warnings, mcap=Path(mcap) if mcap is not None else None,
-                           wall_time=wall, experiment=exp, engine=engine)
+                           wall_time=wall, experiment=exp, engine=engine, cpu_time=cpu)
     finally:
         for inst in ctx.instances:
             inst.close(terminate=True)
