@@ -93,7 +93,8 @@ def start_values(exp, extra: dict) -> tuple[dict, dict]:
 
 
 def c_master(exe: Path, mode: str, exp, fmi: int, units: dict, extra: dict, out: Path | None) -> list[float]:
-    """Mode gs: [loop seconds]; mode split: [median exchange seconds, median doSteps seconds] per step."""
+    """Mode gs: [loop wall seconds, loop CPU seconds]; mode split: [median exchange seconds, median doSteps
+    seconds] per step."""
     c, p = units[CTRL, fmi], units[PLANT, fmi]
     cv, pv = start_values(exp, extra)
     vrs = [p.vr(v) for v in ("q", "qd", "omega", "tau")] + [c.vr("q"), c.vr("qd")] + [c.vr(v) for v in CTRL_OUT]
@@ -125,9 +126,9 @@ def libcosim(exp, extra: dict) -> float:
     assert ex.connect_real_variables(p, refs[p]["q"], c, refs[c]["q"]) == 0   # libcosimc: 0 = success
     assert ex.connect_real_variables(p, refs[p]["qd"], c, refs[c]["qd"]) == 0   # libcosimc: 0 = success
     assert ex.connect_real_variables(c, refs[c]["tau"], p, refs[p]["tau"]) == 0   # libcosimc: 0 = success
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     assert ex.simulate_until(exp.n_steps * h_ns)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 # --- our engines ----------------------------------------------------------------------
@@ -161,7 +162,8 @@ def main() -> None:
     scenarios = {"max_step = 1e-4": {PLANT: {"max_step": 1e-4}}, "max_step = h": {PLANT: {"max_step": h}}}
     rows = ["stepper", "python", "libcosim", "c_master", "stepper3", "c_master3", "python3", "steps_only",
             "steps_only3", "exchange", "exchange3"]
-    times = {(s, r): [] for s in scenarios for r in rows}
+    times = {(s, r): [] for s in scenarios for r in rows}   # CPU seconds (split: per-step medians)
+    walls = {(s, r): [] for s in scenarios for r in rows}   # wall seconds
     log_total, plain_total = [], []
     with tempfile.TemporaryDirectory(prefix="twist-fmi-bench-") as tmp:
         tmp = Path(tmp)
@@ -173,19 +175,24 @@ def main() -> None:
             for s, extra in scenarios.items():
                 for fmi, sfx in ((2, ""), (3, "3")):
                     runs = [ours(exp[fmi], "c", extra)[0] for _ in range(INNER)]
-                    times[s, "stepper" + sfx].append(min(r.wall_time for r in runs))
+                    times[s, "stepper" + sfx].append(min(r.cpu_time for r in runs))
+                    walls[s, "stepper" + sfx].append(min(r.wall_time for r in runs))
                     ref = trajectory(runs[0])
                     r2, _t = ours(exp[fmi], "python", extra)
-                    times[s, "python" + sfx].append(r2.wall_time)
+                    times[s, "python" + sfx].append(r2.cpu_time)
+                    walls[s, "python" + sfx].append(r2.wall_time)
                     assert trajectory(r2).tobytes() == ref.tobytes(), "the engines disagree"
-                    times[s, "c_master" + sfx].append(min(c_master(exe, "gs", exp[fmi], fmi, units, extra, out)[0]
-                                                          for _ in range(INNER)))
+                    cm = [c_master(exe, "gs", exp[fmi], fmi, units, extra, out) for _ in range(INNER)]
+                    times[s, "c_master" + sfx].append(min(c[1] for c in cm))
+                    walls[s, "c_master" + sfx].append(min(c[0] for c in cm))
                     got = np.fromfile(out).reshape(n + 1, 8)
                     assert got.tobytes() == ref.tobytes(), "the C master and the stepper disagree"
                     exchange, alone = c_master(exe, "split", exp[fmi], fmi, units, extra, None)
                     times[s, "exchange" + sfx].append(exchange)
                     times[s, "steps_only" + sfx].append(alone)
-                times[s, "libcosim"].append(libcosim(exp[2], extra))
+                w, c = libcosim(exp[2], extra)
+                times[s, "libcosim"].append(c)
+                walls[s, "libcosim"].append(w)
             # logging: the same compiled run with and without its MCAP log (whole run() calls)
             extra = scenarios["max_step = 1e-4"]
             _r, t_plain = ours(exp[2], "c", extra)
@@ -193,8 +200,9 @@ def main() -> None:
             plain_total.append(t_plain)
             log_total.append(t_log)
 
-    for k in times:
-        times[k] = times[k][len(times[k]) // (a.repeats + 1):]   # drop the warm-up pass
+    for d in (times, walls):
+        for k in d:
+            d[k] = d[k][len(d[k]) // (a.repeats + 1):]   # drop the warm-up pass
     log_total, plain_total = log_total[1:], plain_total[1:]
     med = {k: statistics.median(v) for k, v in times.items()}
     us = {k: v / n * 1e6 for k, v in med.items()}   # (exchange, steps_only: already per step)
@@ -205,16 +213,18 @@ def main() -> None:
     S = list(scenarios)
     print(f"{Path(a.experiment).name}: Gauss-Seidel, h = {h:g} s, T = {a.T:g} s ({n} steps), logging off, "
           f"FMI 2 unless noted; median of {a.repeats} interleaved repeats")
+    print("CPU time of the process in the step loop (what the other processes on a shared machine do not change; "
+          "wall-time ratios below)")
     print(f"{'':36s}" + "".join(f"{s:>26s}" for s in S))
     print(f"{'':36s}" + "".join(f"{'steps/s':>14s}{'us/step':>12s}" for _ in S))
     for r, label in names.items():
         print(f"  {label:34s}" + "".join(f"{n / med[s, r]:14,.0f}{us[s, r]:12.3f}" for s in S))
 
-    def ratio_line(label, num, den, target=None):
+    def ratio_line(label, num, den, target=None, d=times):
         """Median over the repeats of the paired ratio time(num) / time(den) (same repeat, same load)."""
         cells = []
         for s in S:
-            x = statistics.median(a / b for a, b in zip(times[s, num], times[s, den]))
+            x = statistics.median(a / b for a, b in zip(d[s, num], d[s, den]))
             cells.append(f"{x:10.2f}x" + (f" {target[s]:>13s}" if target else " " * 14))
         print(f"  {label:34s}" + "".join(f"{c:>26s}" for c in cells))
 
@@ -224,6 +234,10 @@ def main() -> None:
     ratio_line("stepper time / C master time", "stepper", "c_master", {s: "(target <= 1.5)" for s in S})
     ratio_line("FMI 3 / FMI 2, stepper time", "stepper3", "stepper", {s: "(target <= 1.2)" for s in S})
     ratio_line("FMI 3 / FMI 2, C master time", "c_master3", "c_master")
+    print("the same ratios in wall time")
+    ratio_line("stepper vs libcosim", "libcosim", "stepper", d=walls)
+    ratio_line("stepper time / C master time", "stepper", "c_master", d=walls)
+    ratio_line("FMI 3 / FMI 2, stepper time", "stepper3", "stepper", d=walls)
     print("per-step split [us]: FMU compute (the two doSteps) | exchange calls (the 4 gets/sets) | what the stepper "
           "adds | what the Python loop adds")
     print("  (compute and exchange: medians over the steps, timed in the C master's split mode, which a preempted")
@@ -236,8 +250,8 @@ def main() -> None:
             print(f"  {v}, {s:16s} {comp:7.3f} | {calls:7.3f} | {(rs - 1) * (comp + calls):7.3f} | "
                   f"{(rp - 1) * (comp + calls):7.3f}")
     lt, pt = statistics.median(log_total), statistics.median(plain_total)
-    step_t = med[S[0], "stepper"]
-    print(f"logging ({S[0]}, FMI 2): the MCAP log adds {(lt - pt) / n * 1e6:.3f} us/step to a whole run, "
+    step_t = statistics.median(walls[S[0], "stepper"])
+    print(f"logging ({S[0]}, FMI 2, wall time): the MCAP log adds {(lt - pt) / n * 1e6:.3f} us/step to a whole run, "
           f"{(lt - pt) / step_t * 100:.0f} % of the stepping ({step_t / n * 1e6:.3f} us/step); "
           f"the durable-logs issue's target is <= 25 %")
     print("trajectories: stepper == Python loop == C master, bit for bit, on every run")

@@ -15,7 +15,8 @@
  * OUT    file for the (N+1) x 8 trajectory (q, qd, omega, x1, x2, u, tau, V as float64), or -
  * PARAMS start values "r<vr>=<value>,b<vr>=<0|1>,...", or -
  * VRS    pq,pqd,pomega,ptau,cq,cqd,cx1,cx2,cu,ctau,cV
- * Prints "seconds <wall time of the loop>" and exits 0, or names the failed call and exits 1. */
+ * Prints "seconds <wall time of the loop> cpu <CPU time of the process in it>" and exits 0, or
+ * names the failed call and exits 1. */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -216,7 +217,7 @@ int main(int argc, char **argv) {
     double h, *rec, secs;
     long n;
     int fmi, split, i;
-    struct timespec t0, t1;
+    struct timespec t0, t1, c0, c1;
     char *s;
     if (argc != 15) die("usage: c_master MODE FMI H N OUT CTRL_LIB CTRL_TOKEN CTRL_RES CTRL_PARAMS "
                         "PLANT_LIB PLANT_TOKEN PLANT_RES PLANT_PARAMS VRS");
@@ -242,16 +243,19 @@ int main(int argc, char **argv) {
         free(rec);
         return 0;
     }
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c0);
     clock_gettime(CLOCK_MONOTONIC, &t0);
     loop(&ctrl, &plant, rec, 0, n + 1, n, h);
     clock_gettime(CLOCK_MONOTONIC, &t1);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c1);
     secs = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     if (strcmp(argv[5], "-") != 0) {
         FILE *f = fopen(argv[5], "wb");
         if (!f || fwrite(rec, sizeof(double), (size_t)(n + 1) * 8, f) != (size_t)(n + 1) * 8) die("writing OUT");
         fclose(f);
     }
-    printf("seconds %.9e\n", secs);
+    printf("seconds %.9e cpu %.9e\n", secs,
+           (double)(c1.tv_sec - c0.tv_sec) + 1e-9 * (double)(c1.tv_nsec - c0.tv_nsec));
     free(rec);
     return 0;
 }
