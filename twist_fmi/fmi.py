@@ -181,25 +181,35 @@ def _fmi2_callbacks():
     global, so a struct per FMU would send every FMU's messages to the last
     one. Instead all FMI 2 instances share this struct and the logger routes
     each message by its instance name.
+
+    Anything else in the process that instantiates an FMI 2 FMU through fmpy
+    (``FMU2Slave.instantiate``, ``simulate_fmu``) moves that global to its own
+    logger, after which our FMUs' messages would be lost; so every call re-arms
+    the proxy with our logger (once per instantiation, not per step).
     """
-    if not _FMI2_CALLBACKS:
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
-
-        def logger(env, instance_name, status, category, message):
-            sink = _SINKS.get(instance_name or b"")
-            if sink is not None:
-                sink.append((int(status), (category or b"").decode("utf-8", "replace"),
-                             (message or b"").decode("utf-8", "replace")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    from fmpy.logging import addLoggerProxy
+    if _FMI2_CALLBACKS:
+        cb, _, c_logger = _FMI2_CALLBACKS
+        cb.logger = c_logger          # our Python logger back in the struct, then the proxy over it
         addLoggerProxy(byref(cb))
-        _FMI2_CALLBACKS[:] = [cb, logger]
+        return cb
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    def logger(env, instance_name, status, category, message):
+        sink = _SINKS.get(instance_name or b"")
+        if sink is not None:
+            sink.append((int(status), (category or b"").decode("utf-8", "replace"),
+                         (message or b"").decode("utf-8", "replace")))
+
+    cb = fmi2CallbackFunctions()
+    c_logger = fmi2CallbackLoggerTYPE(logger)
+    cb.logger = c_logger
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(cb))
+    _FMI2_CALLBACKS[:] = [cb, logger, c_logger]
     return _FMI2_CALLBACKS[0]
 
 
