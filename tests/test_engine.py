@@ -344,3 +344,25 @@ def test_a_signal_stops_a_compiled_run_between_blocks(fmus, sig):
     assert words[0] == "interrupted", out + err
     recorded, shown, n = map(int, words[1:])
     assert 0 < recorded == shown < n + 1
+
+
+@pytest.mark.parametrize("engine", ["python", "c"])
+def test_fmu_messages_arrive_after_fmpy_armed_another_logger(exp, engine):
+    """fmpy's FMI 2 logger proxy keeps one process-wide logger, which fmpy.simulate_fmu (and any
+    caller of fmpy.logging.addLoggerProxy) moves to its own; the master re-arms it at each
+    instantiation, so the FMU's message still reaches the run's reason."""
+    from ctypes import byref
+    import fmpy
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+    from fmpy.logging import addLoggerProxy
+    assert cosim.run(exp, 0, engine=engine, progress=False).ok   # our logger armed first
+    other = fmi2CallbackFunctions()   # what fmpy.simulate_fmu does with its logger
+    other.logger = fmi2CallbackLoggerTYPE(lambda *a: None)
+    other.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+    other.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+    addLoggerProxy(byref(other))
+    d = np.zeros(exp.n_steps + 1)
+    d[10] = np.nan
+    res = cosim.run(exp, 0, engine=engine, inputs={"plant.d_ext": d}, progress=False)
+    assert res.status == "error" and "d_ext must be finite" in res.reason, res.reason
