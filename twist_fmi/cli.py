@@ -136,6 +136,26 @@ def _inspect_run(a):
     return 0
 
 
+# --- ssp ------------------------------------------------------------------------
+def _ssp_args(p):
+    sub = p.add_subparsers(dest="ssp_command", required=True, parser_class=_Parser)
+    e = sub.add_parser("export", help="write an experiment file's system as an SSP 1.0 archive")
+    e.add_argument("experiment", help="experiment file, e.g. examples/paper.toml")
+    e.add_argument("--out", required=True, help="the .ssp file to write")
+    e.add_argument("--run", type=int, default=0, help="whose start values the parameter bindings hold (default 0)")
+    e.add_argument("--fmi", type=int, choices=(2, 3), default=None, help="FMI version of the FMUs named by model")
+    e.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+
+
+def _ssp_run(a):
+    from twist_fmi import experiment, ssp
+    exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(fmi=a.fmi)
+    out = ssp.export(exp, a.out, run=a.run)
+    print(f"{out}: {len(exp.system.components)} components, {len(exp.system.connections)} connections, "
+          f"the start values of run {a.run}")
+    return 0
+
+
 # --- sweep ----------------------------------------------------------------------
 def _sweep_args(p):
     p.add_argument("sweep", help="sweep file, e.g. examples/sweep.toml")
@@ -250,6 +270,7 @@ COMMANDS = [
     ("sweep", "sampling-rate robustness: co-simulate over h and orderings against the predictions",
      _sweep_args, _sweep_run),
     ("cosim", "co-simulate an experiment file (MCAP logs, figures, summary)", _cosim_args, _cosim_run),
+    ("ssp", "SSP 1.0 archives: `ssp export FILE.toml --out X.ssp` (`cosim X.ssp` runs one)", _ssp_args, _ssp_run),
     ("inspect", "print the topics, counts, time range and metadata of an MCAP log", _inspect_args, _inspect_run),
     ("analyze", "chattering under sampling: describing function and exact sampled-loop orbits",
      _analyze_args, _analyze_run),

@@ -92,7 +92,8 @@ class Experiment:
     source : str or None
         The file it was read from.
     text : str
-        The file's text (attached to every MCAP log).
+        The file's text (attached to every MCAP log, as ``text_name`` or the
+        file's name, with ``media_type``).
     """
 
     name: str
@@ -106,6 +107,7 @@ class Experiment:
     source: str | None = None
     text: str = ""
     media_type: str = "application/toml"
+    text_name: str = ""
     data: dict = field(default_factory=dict, repr=False)
     base_dir: str = "."
     fmu_dir: str = DEFAULT_FMU_DIR
@@ -139,8 +141,9 @@ class Experiment:
             if fmi != self.fmi and self.data:
                 data = dict(self.data)
                 data["run"] = {**data.get("run", {}), "fmi": fmi}
-                new = parse(data, name=self.name, source=self.source, text=self.text,
-                            base_dir=self.base_dir, fmu_dir=self.fmu_dir)
+                new = replace(parse(data, name=self.name, source=self.source, text=self.text,
+                                    base_dir=self.base_dir, fmu_dir=self.fmu_dir),
+                              media_type=self.media_type, text_name=self.text_name)
             else:
                 new = replace(new, fmi=fmi)
         if h is not None or T is not None:

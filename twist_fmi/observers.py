@@ -76,7 +76,7 @@ class McapObserver(Observer):
 
     def start(self, run) -> None:
         exp = run.experiment
-        self.writer.add_attachment(Path(exp.source).name if exp.source else f"{exp.name}.toml",
+        self.writer.add_attachment(exp.text_name or (Path(exp.source).name if exp.source else f"{exp.name}.toml"),
                                    exp.text.encode(), exp.media_type)
         for c in run.components:
             self.writer.add_attachment(f"{c.name}/modelDescription.xml", c.fmu.xml, "application/xml")
