@@ -112,11 +112,11 @@ def _progress(n: int, enabled: bool | None):
 
 
 def record_set(exp: Experiment) -> dict:
-    """``{component: outputs}`` read every step: what the log and the analysis need."""
-    from twist_fmi import twisting
+    """``{component: outputs}`` read every step: what the log and the components' kinds need."""
+    from twist_fmi.system import model_outputs
     want = {c: set(v) for c, v in exp.log.items()}
-    for c, names in twisting.required_outputs(exp.system).items():
-        want.setdefault(c, set()).update(names)
+    for c in exp.system.components:
+        want.setdefault(c.name, set()).update(model_outputs(c))
     return want
 
 

@@ -81,9 +81,12 @@ def check_type(component: str, variable, value):
     raise TwistFmiError(f"{where}: variables of type {t} cannot be given start values here")
 
 
+# --- component kinds: what a model adds to the generic rules -------------------------
 #: model name -> checks of a component's start values beyond each variable's own rules
 MODEL_CHECKS: dict = {}
-#: Modules that register model checks (imported by :func:`check_model`).
+#: model name -> outputs its analysis reads every step (recorded even when not logged)
+MODEL_OUTPUTS: dict = {}
+#: Modules that register component kinds (imported on first use); a new kind is a module listed here.
 KINDS = ("twist_fmi.twisting",)
 
 
@@ -95,13 +98,28 @@ def register_model_check(model: str):
     return register
 
 
-def check_model(component, values: Mapping) -> None:
-    """Run the registered checks of the component's model on its start values ``values``."""
+def register_model_outputs(model: str, names) -> None:
+    """Record ``names`` of every ``model`` component each step."""
+    MODEL_OUTPUTS.setdefault(model, set()).update(names)
+
+
+def _kinds() -> None:
     import importlib
     for k in KINDS:
         importlib.import_module(k)
+
+
+def check_model(component, values: Mapping) -> None:
+    """Run the registered checks of the component's model on its start values ``values``."""
+    _kinds()
     for f in MODEL_CHECKS.get(component.model, ()):
         f(component, values)
+
+
+def model_outputs(component) -> set:
+    """The outputs the component's kind needs recorded."""
+    _kinds()
+    return set(MODEL_OUTPUTS.get(component.model, ()))
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from analysis import tuning
 from twist_fmi.errors import TwistFmiError
-from twist_fmi.system import register_model_check
+from twist_fmi.system import register_model_check, register_model_outputs
 
 MODEL = "TwistingController"
 #: Outputs the analysis reads every step.
@@ -25,9 +25,7 @@ def controller_of(system) -> str | None:
     return next((c.name for c in system.components if c.model == MODEL), None)
 
 
-def required_outputs(system) -> dict:
-    c = controller_of(system)
-    return {c: set(OUTPUTS)} if c else {}
+register_model_outputs(MODEL, OUTPUTS)
 
 
 def parameters(exp, index: int = 0) -> dict:
