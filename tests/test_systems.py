@@ -198,10 +198,10 @@ def test_a_warning_is_recorded_and_the_run_goes_on(fmu_dir, monkeypatch):
             k, i, st = real(self, k0, 700, i0)
             if st:
                 return k, i, st
-            st = self._steps[0](700)
+            st = self.singles("ops")[0](700)
             assert st == 0
             fired.append(700)
-            self._steps[1](700)   # the op itself ran; report it as a Warning
+            self.singles("ops")[1](700)   # the op itself ran; report it as a Warning
             return 700, 1, 1
         return real(self, k0, k1, i0)
     monkeypatch.setattr(algorithms.PythonExecutor, "__call__", once)

@@ -296,30 +296,39 @@ class PythonExecutor:
         flags, term = fmi.fmi3_step_flags()
         ns.update(ev=flags[0], tp=flags[1], ea=flags[2], la=flags[3], term=term)
         self._keep = [flags, rec]
-        self._ops: dict[int, Callable] = {}
         self._bodies: dict[int, list] = {}
         for j, op in enumerate(plan.ops):
             self._bodies[j] = self._bind(j, op, ns, f"{j}")
-        init_ns = dict(ns)
-        self._init = [self._single(self._bind(j, op, init_ns, f"i{j}"), init_ns, f"i{j}")
-                      for j, op in enumerate(plan.init)]
-        self._final = [self._single(self._bind(j, op, init_ns, f"f{j}"), init_ns, f"f{j}")
-                       for j, op in enumerate(plan.final)]
         self._ns = ns
-        self._steps = [self._single(self._bodies[j], ns, str(j)) for j in range(len(plan.ops))]
+        self._singles: dict = {}   # built on first use: resuming mid-step, init, final
         body = [b for j in range(len(plan.ops)) for b in self._bodies[j]]
         used = sorted(k for k in ns if k not in ("mv",) and any(k in b for b in body)) + ["mv"]
-        # every name the loop uses is a default argument: a local (LOAD_FAST), not a global lookup
-        lines = [f"def run(k0, k1, {', '.join(f'{k}={k}' for k in used)}):", "    for k in range(k0, k1):",
-                 "        t = k * h", "        r = base + k * stride"]
+        # Every name the loop uses is a default argument: a local (LOAD_FAST), not a global lookup.
+        # A Ctrl-C inside the loop carries the step it interrupted (row k is incomplete).
+        lines = [f"def run(k0, k1, {', '.join(f'{k}={k}' for k in used)}):", "    k = k0", "    try:",
+                 "        for k in range(k0, k1):", "            t = k * h", "            r = base + k * stride"]
         if any("kw" in b for b in body):
-            lines.append("        kw = k * width")
+            lines.append("            kw = k * width")
         for j in range(len(plan.ops)):
-            lines += ["        " + b for b in self._bodies[j]]
-            lines += ["        if st:", f"            return k, {j}, st"]
-        lines += ["    return k1, 0, 0"]
+            lines += ["            " + b for b in self._bodies[j]]
+            lines += ["            if st:", f"                return k, {j}, st"]
+        lines += ["    except KeyboardInterrupt as exc:", "        exc.step = k", "        raise",
+                  "    return k1, 0, 0"]
         exec(_compiled("\n".join(lines)), ns)
         self._run = ns["run"]
+
+    def singles(self, which: str) -> list:
+        """One function per op of ``plan.ops`` (``"ops"``), ``plan.init`` or ``plan.final``: ``f(k) -> status``."""
+        fs = self._singles.get(which)
+        if fs is None:
+            if which == "ops":
+                fs = [self._single(self._bodies[j], self._ns) for j in range(len(self.plan.ops))]
+            else:
+                ns = dict(self._ns)
+                ops = self.plan.init if which == "init" else self.plan.final
+                fs = [self._single(self._bind(j, op, ns, f"{which[0]}{j}"), ns) for j, op in enumerate(ops)]
+            self._singles[which] = fs
+        return fs
 
     def _bind(self, j: int, op: Op, ns: dict, tag: str) -> list:
         """Put op j's bound call into ``ns`` and return the lines that make it (setting ``st``)."""
@@ -348,7 +357,7 @@ class PythonExecutor:
         return [f"B{tag}[{i}] = mv[kw + {int(col)}]" for i, col in enumerate(op.cols)] + [f"st = F{tag}()"]
 
     @staticmethod
-    def _single(body: list, ns: dict, tag: str) -> Callable[[int], int]:
+    def _single(body: list, ns: dict) -> Callable[[int], int]:
         src = "\n".join(["def one(k):", "    t = k * h", "    r = base + k * stride", "    kw = k * width"]
                         + ["    " + b for b in body] + ["    return st"])
         exec(_compiled(src), ns)
@@ -359,8 +368,9 @@ class PythonExecutor:
         if k0 >= k1:
             return k1, 0, 0
         if i0:
-            for i in range(i0, len(self._steps)):
-                st = self._steps[i](k0)
+            fs = self.singles("ops")
+            for i in range(i0, len(fs)):
+                st = fs[i](k0)
                 if st:
                     return k0, i, st
             k0 += 1
@@ -372,7 +382,7 @@ class PythonExecutor:
         return self.run_from(which, k, 0)
 
     def run_from(self, which: str, k: int, i0: int) -> tuple[int, int]:
-        fs = self._init if which == "init" else self._final
+        fs = self.singles(which)
         for i in range(i0, len(fs)):
             st = fs[i](k)
             if st:

@@ -120,34 +120,33 @@ def record_set(exp: Experiment) -> dict:
     return want
 
 
-def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
+def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
     """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``)."""
-    ex = algorithms.executor(plan, rec, h, engine)
-
     def fail(ops, i, st, k):
         op = ops[i]
         insts[op.comp].fail(st, op.describe(insts[op.comp].fmi), k * h, warnings)
 
     i = 0
-    while True:   # init, at row 0
-        i, st = ex.run_from("init", 0, i)
-        if not st:
-            break
-        try:
-            fail(plan.init, i, st, 0)
-        except fmi.Stop as exc:
-            exc.recorded = 0
-            raise
-        i += 1
-    bar = _progress(n + 1, progress)
-    chunk = max(1, n // 200)
     done = 0
+    bar = _progress(n + 1, progress)
+    # one call for the whole run, or ~200 chunks when a progress bar shows them
+    chunk = n if bar is None else max(1, n // 200)
     try:
+        while True:   # init, at row 0
+            i, st = ex.run_from("init", 0, i)
+            if not st:
+                break
+            fail(plan.init, i, st, 0)
+            i += 1
         for k0 in range(0, n, chunk):
             k1 = min(k0 + chunk, n)
             k, i = k0, 0
             while True:
-                k, i, st = ex(k, k1, i)
+                try:
+                    k, i, st = ex(k, k1, i)
+                except KeyboardInterrupt as exc:
+                    done = getattr(exc, "step", k)
+                    raise
                 if not st:
                     break
                 done = k + 1 if i >= plan.first_step else k
@@ -261,8 +260,10 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 exp.ordering, wiring,
                 [algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name)
                  for i in ctx.instances])
+            ex = algorithms.executor(plan, rec, h, engine)
+            ex.singles("init"), ex.singles("final")   # bound before the clock starts, like the loop
             t0 = time.perf_counter()
-            recorded = _execute(plan, rec, n, h, ctx.instances, warnings, progress, engine)
+            recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
