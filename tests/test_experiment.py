@@ -103,6 +103,7 @@ BAD = [
     # (TOML text merged into MINIMAL, substring of the one-line message)
     ("[P]\nmass = 1.0\n", "plant.mass: no such variable in Pendulum.fmu"),
     ("colour = 'red'\n", "colour: unknown key"),
+    ("[plant]\nm = 1.0\n", "plant: unknown key (the [controller], [tuning], [plant] and [disturbance] tables are now"),
     ("[run]\nh = 'fast'\n", "run.h: expected a number, got str 'fast'"),
     ("[run]\nh = -1e-3\n", "run.h: expected a number > 0, got -0.001"),
     ("[run]\nh = true\n", "run.h: expected a number, got bool True"),

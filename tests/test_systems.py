@@ -162,6 +162,18 @@ def test_one_fmu_serves_two_components(fmu_dir):
     assert not np.array_equal(res["plant.x1"], res["plant2.x1"])
 
 
+def test_components_of_different_fmi_versions_in_one_system(fmu_dir):
+    """The FMI 3 Pendulum (by path) with the FMI 2 controller (by name): each has its own calls."""
+    doc = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir).data
+    comps = [{**doc["components"][0], "fmu": str(Path(fmu_dir) / "fmi3" / "Pendulum.fmu")}, doc["components"][1]]
+    mixed = experiment.parse({**doc, "components": comps}, fmu_dir=fmu_dir)
+    assert [c.fmu.fmi for c in mixed.system.components] == [3, 2]
+    ref = cosim.run(experiment.parse(doc, fmu_dir=fmu_dir), 0)
+    res = cosim.run(mixed, 0)
+    assert res.ok, res.reason
+    np.testing.assert_allclose(res.recording.rec, ref.recording.rec, rtol=0, atol=1e-12)   # as FMI 2 vs 3
+
+
 def test_plans_of_the_paper_loop(fmu_dir):
     """The op lists of notes/PLAN_CONTRACT.md for the paper's wiring."""
     exp = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir)

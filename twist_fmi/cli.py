@@ -104,7 +104,8 @@ def _cosim_run(a):
     if a.json:
         print(json.dumps(rows, indent=2))
     else:
-        head = f"{exp.name}: FMI {exp.fmi}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s"
+        fmis = "/".join(str(v) for v in sorted({c.fmu.fmi for c in exp.system.components}))
+        head = f"{exp.name}: FMI {fmis}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s"
         if twisting.controller_of(exp.system):
             mu1, mu2 = twisting.gains(exp)
             head += f", mu1 = {mu1:g}, mu2 = {mu2:g}, Ts = {twisting.parameters(exp)['Ts']:g} s"

@@ -244,6 +244,10 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
     """
     from twist_fmi import fmi as fmi_layer
     from twist_fmi.system import Component, Connection, System, check_model, check_parameters
+    for old in ("controller", "plant", "tuning", "disturbance"):
+        if old in data:
+            raise TwistFmiError(f"{old}: unknown key (the [controller], [tuning], [plant] and [disturbance] tables "
+                                f"are now [[components]] with parameters; see examples/paper.toml)")
     _unknown("", data, _TOP_KEYS)
     if "name" in data:
         name = data["name"]

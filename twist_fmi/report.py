@@ -130,7 +130,8 @@ def format_table(rows: Sequence[dict], exp=None) -> str:
                      f(r.get("settling_time"), ".4f"), f(r.get("band_x1"), ".3e"), f(r.get("band_x2"), ".3e"),
                      f(r.get("max_V"), ".4f"),
                      "-" if r.get("stayed_in_G_R") is None else ("yes" if r["stayed_in_G_R"] else "NO"),
-                     "yes" if r.get("settled_before_Ts") else "NO", r["status"]])
+                     "-" if "settled_before_Ts" not in r else ("yes" if r["settled_before_Ts"] else "NO"),
+                     r["status"]])
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines.append("  ".join(h.rjust(w) for h, w in zip(head, widths)))
     lines.append("  ".join("-" * w for w in widths))
