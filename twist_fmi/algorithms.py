@@ -291,8 +291,8 @@ class PythonExecutor:
         if rec.dtype != np.float64 or not rec.flags.c_contiguous or rec.ndim != 2 or rec.shape[1] != plan.width:
             raise ValueError(f"rec: expected a C-contiguous float64 array of {plan.width} columns")
         self.plan, self.rec, self.h = plan, rec, float(h)
-        ns: dict = {"h": self.h, "base": rec.ctypes.data, "stride": rec.strides[0], "width": plan.width,
-                    "mv": memoryview(rec.reshape(-1))}
+        ns: dict = {"h": self.h, "base": rec.__array_interface__["data"][0], "stride": rec.strides[0],
+                    "width": plan.width, "mv": memoryview(rec.reshape(-1))}
         flags, term = fmi.fmi3_step_flags()
         ns.update(ev=flags[0], tp=flags[1], ea=flags[2], la=flags[3], term=term)
         self._keep = [flags, rec]
@@ -402,7 +402,7 @@ ENGINES: dict[str, Callable] = {"python": PythonExecutor}
 
 def executor(plan: Plan, rec: np.ndarray, h: float, engine: str = "python"):
     """The executor ``engine`` bound to ``plan`` and ``rec`` (cached on the plan)."""
-    key = (engine, rec.ctypes.data, rec.shape, float(h))
+    key = (engine, rec.__array_interface__["data"][0], rec.shape, float(h))
     ex = plan._executors.get(key)
     if ex is None:
         try:
