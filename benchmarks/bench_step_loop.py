@@ -14,11 +14,14 @@ The plan's and the old loop's trajectories must be bit-identical, and the
 naive loop's too. Prints steps per second and the ratios. Timings are for this
 machine and this moment: read the ratios, not the absolute numbers.
 
-    .venv/bin/python benchmarks/bench_step_loop.py [--repeats 7] [--fmi 2|3]
+    .venv/bin/python benchmarks/bench_step_loop.py [--repeats 7] [--fmi 2|3] [--T 10]
+
+A longer run (``--T 10``: 10,000 steps) averages out more of a shared machine's load.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import subprocess
 import sys
@@ -132,12 +135,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--fmi", type=int, choices=(2, 3), default=2)
+    ap.add_argument("--T", type=float, default=None, help="stop time [s] (default: the file's, 2 s)")
     a = ap.parse_args()
     fmu_dir = build.build_all().fmus[0].parent.parent
     import tempfile
     tmp = Path(tempfile.mkdtemp())
     old_exp, old_cosim = old_master(tmp)
-    exp = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir).with_overrides(fmi=a.fmi)
+    exp = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir).with_overrides(fmi=a.fmi, T=a.T)
+    old_exp = dataclasses.replace(old_exp, T=exp.T)
     n = exp.n_steps
     times: dict[str, list] = {k: [] for k in ("plan gs", "before gs", "plan jacobi", "before jacobi", "naive",
                                               "libcosim")}
@@ -157,6 +162,7 @@ def main() -> None:
             times["libcosim"].append(libcosim_run(exp))
     best = {k: min(v) for k, v in times.items() if v}
     print(f"experiment paper.toml, FMI {a.fmi}, {n} steps of h = {exp.h:g} s, best of {a.repeats}")
+    assert old_exp.T == exp.T
     labels = {"plan gs": "plan executor, Gauss-Seidel", "before gs": "master before issue 7, Gauss-Seidel",
               "plan jacobi": "plan executor, Jacobi", "before jacobi": "master before issue 7, Jacobi",
               "naive": "naive loop on fmpy's wrappers (GS)", "libcosim": "libcosim fixed-step (Jacobi)"}
@@ -169,7 +175,10 @@ def main() -> None:
         print(f"    vs libcosim: plan {best['libcosim'] / best['plan jacobi']:.2f}x   "
               f"before {best['libcosim'] / best['before jacobi']:.2f}x   (Jacobi)")
     print(f"    plan / before: Gauss-Seidel {best['before gs'] / best['plan gs']:.3f}x, "
-          f"Jacobi {best['before jacobi'] / best['plan jacobi']:.3f}x")
+          f"Jacobi {best['before jacobi'] / best['plan jacobi']:.3f}x (best of each); median of the "
+          f"{a.repeats} back-to-back pairs: Gauss-Seidel "
+          f"{np.median(np.divide(times['before gs'], times['plan gs'])):.3f}x, "
+          f"Jacobi {np.median(np.divide(times['before jacobi'], times['plan jacobi'])):.3f}x")
 
 
 if __name__ == "__main__":
