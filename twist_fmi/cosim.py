@@ -119,11 +119,11 @@ def _progress(n: int, enabled: bool | None):
 
 
 def record_set(exp: Experiment) -> dict:
-    """``{component: outputs}`` read every step: what the log and the analysis need."""
-    from twist_fmi import twisting
+    """``{component: outputs}`` read every step: what the log and the components' kinds need."""
+    from twist_fmi.system import model_outputs
     want = {c: set(v) for c, v in exp.log.items()}
-    for c, names in twisting.required_outputs(exp.system).items():
-        want.setdefault(c, set()).update(names)
+    for c in exp.system.components:
+        want.setdefault(c.name, set()).update(model_outputs(c))
     return want
 
 
@@ -140,31 +140,28 @@ def resolve_engine(engine: str | None) -> str:
     return engine
 
 
-def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
+def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
     """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``)."""
-    ex = algorithms.executor(plan, rec, h, engine)
-
     def fail(ops, i, st, k):
         op = ops[i]
         insts[op.comp].fail(st, op.describe(insts[op.comp].fmi), k * h, warnings)
 
     i = 0
-    while True:   # init, at row 0
-        i, st = ex.run_from("init", 0, i)
-        if not st:
-            break
-        try:
-            fail(plan.init, i, st, 0)
-        except fmi.Stop as exc:
-            exc.recorded = 0
-            raise
-        i += 1
+    done = 0
     bar = _progress(n + 1, progress)
-    chunk = max(1, n // 200)
-    # the compiled executor sizes its chunks to ~50 ms of its measured speed
+    # one call for the whole run, or ~200 chunks when a progress bar shows them; an executor that
+    # runs outside Python (the compiled one: block_steps) gets blocks of ~50 ms of its measured
+    # speed, since signal handlers and the bar only run between its calls
+    chunk = n if bar is None else max(1, n // 200)
     block_steps = getattr(ex, "block_steps", None)
-    done = k1 = 0
     try:
+        while True:   # init, at row 0
+            i, st = ex.run_from("init", 0, i)
+            if not st:
+                break
+            fail(plan.init, i, st, 0)
+            i += 1
+        k1 = 0
         while k1 < n:
             k0 = k1
             if block_steps is not None:
@@ -172,7 +169,11 @@ def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
             k1 = min(k0 + chunk, n)
             k, i = k0, 0
             while True:
-                k, i, st = ex(k, k1, i)
+                try:
+                    k, i, st = ex(k, k1, i)
+                except KeyboardInterrupt as exc:
+                    done = getattr(exc, "step", k)
+                    raise
                 if not st:
                     break
                 done = k + 1 if i >= plan.first_step else k
@@ -289,8 +290,10 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 exp.ordering, wiring,
                 [algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name)
                  for i in ctx.instances])
+            ex = algorithms.executor(plan, rec, h, engine)
+            ex.singles("init"), ex.singles("final")   # bound before the clock starts, like the loop
             t0, c0 = time.perf_counter(), time.process_time()
-            recorded = _execute(plan, rec, n, h, ctx.instances, warnings, progress, engine)
+            recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
