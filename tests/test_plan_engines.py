@@ -149,3 +149,29 @@ def test_the_c_executor_suggests_blocks_from_its_measured_speed(fmus):
     finally:
         for inst in insts:
             inst.close(terminate=True)
+
+
+def test_the_c_executor_runs_single_ops_like_the_python_one(fmus):
+    """``singles(which)``: one function per op, ``f(k) -> status``, for ops, init and final."""
+    out = {}
+    for engine in ("python", "c"):
+        wiring, (pf, cf) = _wiring(fmus, 3, False)
+        insts = [fmi.Instance(pf, "Pendulum"), fmi.Instance(cf, "TwistingController")]
+        try:
+            for inst in insts:
+                inst.initialize(N * H, [])
+            plan = algorithms.compile_plan("jacobi", wiring, [
+                algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name) for i in insts])
+            rec = np.zeros((N + 1, wiring.width))
+            ex = algorithms.ENGINES[engine](plan, rec, H)
+            assert [len(ex.singles(w)) for w in ("init", "ops", "final")] == \
+                [len(plan.init), len(plan.ops), len(plan.final)]
+            sts = [f(0) for f in ex.singles("init")]
+            for k in range(3):
+                sts += [f(k) for f in ex.singles("ops")]
+            sts += [f(3) for f in ex.singles("final")]
+            out[engine] = (sts, rec[:4].tobytes())
+        finally:
+            for inst in insts:
+                inst.close(terminate=True)
+    assert out["python"] == out["c"] and set(out["c"][0]) == {0}

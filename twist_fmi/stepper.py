@@ -297,6 +297,7 @@ class CExecutor:
                 if ops else None
         self._steps = 0
         self._seconds = 0.0
+        self._singles: dict = {}
 
     def __call__(self, k0: int, k1: int, i0: int = 0) -> tuple[int, int, int]:
         import time
@@ -321,6 +322,24 @@ class CExecutor:
 
     def run_once(self, which: str, k: int) -> tuple[int, int]:
         return self.run_from(which, k, 0)
+
+    def singles(self, which: str) -> list:
+        """One function per op of ``plan.ops`` (``"ops"``), ``plan.init`` or ``plan.final``: ``f(k) -> status``
+        (the Python executor's interface; here each runs one op in C)."""
+        fs = self._singles.get(which)
+        if fs is None:
+            ops = tuple(self.plan.ops if which == "ops" else getattr(self.plan, which, ()) or ())
+            fs = []
+            for op in ops:
+                c = Compiled(OpList((op,), tuple(self.plan.components), self.plan.width), self._main.rec,
+                             self._main.c_plan.h, -1, self._main.lib)
+
+                def one(k, c=c):
+                    kk, _, st, term = c.run(k, 0, k + 1)
+                    return 0 if kk > k else (TERMINATE if term and st < 2 else st)
+                fs.append(one)
+            self._singles[which] = fs
+        return fs
 
     def run_from(self, which: str, k: int, i0: int) -> tuple[int, int]:
         c = self._once[which]
