@@ -201,7 +201,7 @@ def test_plans_of_the_paper_loop(fmu_dir):
 def test_a_warning_is_recorded_and_the_run_goes_on(fmu_dir, monkeypatch):
     """The executor stops at a non-OK status; the run records a Warning and resumes at the next op."""
     exp = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir)
-    ref = cosim.run(exp, 0)
+    ref = cosim.run(exp, 0, engine="python")
     real = algorithms.PythonExecutor.__call__
     fired = []
 
@@ -217,7 +217,7 @@ def test_a_warning_is_recorded_and_the_run_goes_on(fmu_dir, monkeypatch):
             return 700, 1, 1
         return real(self, k0, k1, i0)
     monkeypatch.setattr(algorithms.PythonExecutor, "__call__", once)
-    res = cosim.run(exp, 0)
+    res = cosim.run(exp, 0, engine="python")   # the executor patched here (the compiled one: test_engine.py)
     assert res.ok and fired == [700]
     assert len(res.warnings) == 1 and res.warnings[0].startswith("controller (TwistingController): "
                                                                  "fmi2SetReal(q, qd) at t = 0.7 s")
