@@ -127,3 +127,45 @@ def test_python_side_checks_name_the_operation(fmus):
         stepper.execute(_plan([_get([0])]), np.zeros((2, 4)), 0, 2, 1e-3)
     with pytest.raises(TwistFmiError, match="rec: expected a writeable C-contiguous float64"):
         stepper.execute(_plan([_get([0])]), np.zeros((3, 2)).T, 0, 2, 1e-3)
+
+
+_CHILD = r"""
+import numpy as np
+from twist_fmi import cosim, experiment, stepper
+assert str(stepper.default_path()) == {lib!r}
+e = experiment.load({toml!r})
+for fmi in (2, 3):
+    for o in ("gauss-seidel", "jacobi"):
+        x = e.with_overrides(fmi=fmi, ordering=o)
+        a = cosim.run(x, 0, engine="c", progress=False)
+        b = cosim.run(x, 0, engine="python", progress=False)
+        assert a.ok and a.recording.rec.tobytes() == b.recording.rec.tobytes()
+        d = np.zeros(x.n_steps + 1)
+        d[100] = np.nan
+        r = cosim.run(x, 0, engine="c", progress=False, inputs={{"plant.d_ext": d}})
+        assert r.status == "error" and len(r.t) == 100 and "d_ext must be finite" in r.reason
+print("ok")
+"""
+
+
+def test_the_real_fmus_run_clean_through_a_sanitized_stepper(fmus, tmp_path):
+    """The stepper built with ASan + UBSan, loaded by Python (the runtimes preloaded), runs the
+    paper's loop in both orderings and FMI versions, and an Error mid-run, on the real FMUs."""
+    import os
+    import sys
+    cc = build.compiler()
+    if not _sanitizer_works(cc, tmp_path):
+        pytest.skip(f"{cc} cannot link -fsanitize=address,undefined on this machine")
+    lib = tmp_path / "libtwist_stepper_asan.so"
+    build.compile_stepper(lib, ("-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+                                "-fno-omit-frame-pointer"))
+    runtimes = [subprocess.run([cc, f"-print-file-name={n}"], capture_output=True, text=True).stdout.strip()
+                for n in ("libasan.so", "libubsan.so")]
+    if not all(os.path.isabs(r) and os.path.exists(r) for r in runtimes):
+        pytest.skip(f"{cc} has no shared ASan/UBSan runtimes to preload")
+    env = dict(os.environ, LD_PRELOAD=":".join(runtimes), ASAN_OPTIONS="detect_leaks=0",
+               UBSAN_OPTIONS="print_stacktrace=1", TWIST_FMI_STEPPER=str(lib))
+    src = _CHILD.format(lib=str(lib), toml=str(ROOT / "examples" / "paper.toml"))
+    run = subprocess.run([sys.executable, "-c", src], capture_output=True, text=True, timeout=120, env=env)
+    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stdout + run.stderr
+    assert "runtime error" not in run.stderr and "AddressSanitizer" not in run.stderr
