@@ -228,6 +228,8 @@ def test_blocks_are_sized_to_a_fraction_of_a_second(exp, monkeypatch):
     assert sizes[0] == stepper.FIRST_BLOCK and len(sizes) >= 3
     # not the Python executor's n // 200 chunks: a few blocks, each far more than 500 steps
     assert len(sizes) < 200 and max(sizes) > 4 * stepper.FIRST_BLOCK
+    # a geometric ramp: no block longer than GROWTH times the steps before it
+    assert all(sizes[i] <= stepper.GROWTH * sum(sizes[:i]) for i in range(1, len(sizes)))
 
 
 def test_cli_engine_and_no_mcap(fmu_dir, tmp_path, capsys):

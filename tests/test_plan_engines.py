@@ -143,9 +143,11 @@ def test_the_c_executor_suggests_blocks_from_its_measured_speed(fmus):
             algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name) for i in insts])
         ex = stepper.CExecutor(plan, np.zeros((N + 1, wiring.width)), H)
         assert ex.block_steps() == stepper.FIRST_BLOCK        # nothing measured yet
-        assert ex(0, N) == (N, 0, 0)
-        assert ex.block_steps(0.05) >= stepper.FIRST_BLOCK
-        assert ex.block_steps(1e-9) == stepper.FIRST_BLOCK     # never below the first block
+        assert ex(0, 10) == (10, 0, 0)
+        assert 1 <= ex.block_steps(0.05) <= stepper.GROWTH * 10   # a geometric ramp from what was measured
+        assert ex(10, N) == (N, 0, 0)
+        assert ex.block_steps(1e-12) == 1                     # a slow FMU: one step a block
+        assert ex.block_steps(1e6) == stepper.GROWTH * N
     finally:
         for inst in insts:
             inst.close(terminate=True)

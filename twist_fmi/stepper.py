@@ -265,7 +265,9 @@ def execute(plan, rec: np.ndarray, k0: int, k1: int, h: float, k_final: int = -1
 #: short enough for Ctrl-C, SIGTERM and the progress bar to react within it, long
 #: enough that the one ctypes call per block costs nothing.
 BLOCK_SECONDS = 0.05
-FIRST_BLOCK = 1024
+FIRST_BLOCK = 64
+#: a block is at most this many times the steps measured before it (a geometric ramp to BLOCK_SECONDS)
+GROWTH = 8
 
 
 # --- the executor interface of twist_fmi.algorithms ----------------------------------
@@ -313,12 +315,16 @@ class CExecutor:
             st = TERMINATE
         return k, i, st
 
-    def block_steps(self, seconds: float | None = None, minimum: int = FIRST_BLOCK) -> int:
-        """Steps per block of about ``seconds`` (default :data:`BLOCK_SECONDS`), from the blocks so far."""
+    def block_steps(self, seconds: float | None = None) -> int:
+        """Steps per block of about ``seconds`` (default :data:`BLOCK_SECONDS`), from the blocks so far.
+
+        :data:`FIRST_BLOCK` steps before any measurement, then at most :data:`GROWTH` times the
+        steps measured so far: an FMU of 10 ms a step holds Ctrl-C for 0.64 s at first, not 10 s."""
         seconds = BLOCK_SECONDS if seconds is None else seconds
-        if self._steps < minimum or self._seconds <= 0:
-            return minimum
-        return int(min(max(minimum, self._steps * seconds / self._seconds), 1 << 24))
+        if self._steps == 0 or self._seconds <= 0:
+            return FIRST_BLOCK
+        want = self._steps * seconds / self._seconds
+        return int(max(1, min(want, GROWTH * self._steps, 1 << 24)))
 
     def run_once(self, which: str, k: int) -> tuple[int, int]:
         return self.run_from(which, k, 0)
