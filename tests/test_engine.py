@@ -313,9 +313,9 @@ signal.signal(signal.SIGTERM, signal.default_int_handler)   # as the durable-log
 class Bar:
     n = 0
     def update(self, k):
-        if Bar.n == 0:
+        Bar.n += k                      # first: the signal may interrupt the print below
+        if Bar.n == k:
             print("started", flush=True)
-        Bar.n += k
     def close(self):
         pass
 cosim._progress = lambda n, enabled: Bar()
