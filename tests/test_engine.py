@@ -368,3 +368,14 @@ def test_fmu_messages_arrive_after_fmpy_armed_another_logger(exp, engine):
     d[10] = np.nan
     res = cosim.run(exp, 0, engine=engine, inputs={"plant.d_ext": d}, progress=False)
     assert res.status == "error" and "d_ext must be finite" in res.reason, res.reason
+
+
+def test_without_the_stepper_the_python_engine_runs_and_engine_c_is_one_line(exp, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("TWIST_FMI_STEPPER", str(tmp_path / "not-built.so"))
+    assert not stepper.available()
+    assert cosim.run(exp, 0, progress=False).engine == "python"
+    rc = cli.main(["cosim", str(ROOT / "examples" / "paper.toml"), "--engine", "c", "--no-mcap",
+                   "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1
+    assert err.startswith("twist-fmi: error: engine c: the compiled stepper") and "not-built.so" in err
