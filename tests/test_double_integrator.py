@@ -1,6 +1,8 @@
 """The DoubleIntegrator FMU (eq. CLu, x1' = x2, x2' = u + omega): closed forms, CS against ME,
 its feedback disturbances against analysis.worst_case, and the bound |w| <= N."""
 import math
+import re
+import zipfile
 
 import fmpy
 import numpy as np
@@ -171,3 +173,24 @@ def test_bound_is_inclusive_and_only_the_chosen_kind_is_checked(fmu_instance, fm
     """|w_const| = N is allowed; A > N does not matter when the sine is not chosen."""
     p = fmu_instance(DI, fmi).init(disturbance=1, N=0.25, w_const=-0.25, A=10.0)
     assert p.get("omega") == -0.25
+
+
+@pytest.mark.parametrize("fmi", FMIS)
+def test_model_structure_has_no_feedthrough_from_u_to_the_states(fmus, fmi):
+    """x1, x2 are states: a loop through the controller's direct feedthrough is not algebraic.
+    omega depends on time (the sine), the states (the feedback) and d_ext; FMI 2 cannot
+    list time, so there it declares all knowns."""
+    md = fmpy.read_model_description(str(fmus[DI, fmi]))
+    deps = {u.variable.name: sorted(d.name for d in u.dependencies or []) for u in md.outputs}
+    assert deps["x1"] == ["x1"] and deps["x2"] == ["x2"]
+    ders = {u.variable.name: sorted(d.name for d in u.dependencies or []) for u in md.derivatives}
+    assert ders["der(x1)"] == ["x2"]
+    if fmi == 3:
+        assert deps["omega"] == sorted(["time", "x1", "x2", "d_ext"])
+        assert ders["der(x2)"] == sorted(["time", "x1", "x2", "u", "d_ext"])
+    else:  # no dependencies attribute at all (fmpy reads that as an empty list too)
+        with zipfile.ZipFile(fmus[DI, fmi]) as z:
+            xml = z.read("modelDescription.xml").decode()
+        index = {v.name: k for k, v in enumerate(md.modelVariables, start=1)}
+        for name in ("omega", "der(x2)"):
+            assert re.search(rf'<Unknown index="{index[name]}"/>', xml.split("<InitialUnknowns>")[0]), name
