@@ -285,7 +285,10 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
         if not isinstance(cname, str):
             raise TwistFmiError(f"{key}.name: expected a string, got {type(cname).__name__} {cname!r}")
         path = resolve_fmu(f"{key}.fmu", c["fmu"], fmi, base, fdir)
-        fmu = fmi_layer.load_fmu(path)
+        try:
+            fmu = fmi_layer.load_fmu(path)
+        except TwistFmiError as exc:
+            raise TwistFmiError(f"{key}.fmu: {exc}") from None
         comp = Component(name=cname, fmu=fmu, source=c["fmu"])
         params = check_parameters(comp, _table(f"{key}.parameters", c.get("parameters", {})))
         comps.append(replace(comp, parameters=params))
