@@ -246,3 +246,11 @@ def test_cli_bad_file_is_one_line_exit_2_and_nothing_written(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("twist-fmi: error: ") and "plant.mass: no such variable" in lines[0]
     assert not out.exists()
+
+
+def test_an_unreadable_fmu_names_its_key(tmp_path, fmu_dir):
+    (tmp_path / "junk.fmu").write_text("not a zip")
+    doc = tomllib.loads(MINIMAL)
+    doc["components"][0]["fmu"] = "junk.fmu"
+    with pytest.raises(TwistFmiError, match=r"^components\[0\].fmu: .*junk.fmu: not a readable FMU"):
+        experiment.parse(doc, fmu_dir=fmu_dir, base_dir=tmp_path)
