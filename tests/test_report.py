@@ -9,7 +9,7 @@ EXP = experiment.load("examples/paper.toml")
 
 def _result(t, x1, x2, status="completed"):
     n = len(t)
-    rec = np.column_stack([x1, x2, -np.sign(x1), np.zeros(n)])
+    rec = np.column_stack([x1, x2, -np.sign(x1), 33.24 * np.abs(x1) + x2**2 / 2])   # V of eq. LyapTwisting
     cols = {"controller.x1": 0, "controller.x2": 1, "controller.u": 2, "controller.V": 3}
     return cosim.RunResult(index=0, state={"plant.q0": float(x1[0]), "plant.qd0": float(x2[0])}, h=t[1] - t[0],
                            T=t[-1], ordering="gauss-seidel", fmi=2, status=status, reason=None, n_steps=n - 1, t=t,

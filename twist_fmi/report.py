@@ -26,7 +26,7 @@ Summary entry of one run (``summary.json`` holds a list of these)
     (:func:`analysis.chattering.level_settling_time`), V_target = 0.05 unless
     given; a target that does not grow with the band. ``null`` if never.
 ``max_V``, ``stayed_in_G_R``
-    max over the run of V = mu2 |x1| + x2^2/2 and whether V <= R throughout.
+    max over the run of the controller's V = mu2 |x1| + x2^2/2 and whether V <= R throughout.
 ``V0``, ``T2``, ``Ts``, ``R``, ``mu1``, ``mu2``
     V(x(0)), the theorem's estimate T2 (eq. T2simplified), and the inputs.
 ``period_x1_median`` [s], ``amplitude_x1_median`` [rad], ``switching_rate_u`` [1/s]
@@ -81,7 +81,7 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
         row.update({"band_x1": None, "band_x2": None, "settling_time": None, "settled_before_Ts": False,
                     "max_V": None, "stayed_in_G_R": None})
         return row
-    t, x1, x2, u = res.t, res[f"{ctrl}.x1"], res[f"{ctrl}.x2"], res[f"{ctrl}.u"]
+    t, x1, x2, u, V = (res.t, res[f"{ctrl}.x1"], res[f"{ctrl}.x2"], res[f"{ctrl}.u"], res[f"{ctrl}.V"])
     c = chattering.analyze(t, x1, x2, u, mu2=mu2, R=R, window=WINDOW, k=K_BAND)
     V_band = (mu2 * c.band.x1 + c.band.x2 ** 2 / 2) / R
     ts = c.settling_time if V_band < 1.0 else math.inf  # a band as large as G_R settles nowhere
@@ -92,7 +92,8 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
         "settling_time": None if math.isinf(ts) else ts,
         "settled_before_Ts": bool(res.ok and ts <= Ts),
         "V_target": V_target, "settling_time_V": None if math.isinf(tv) else tv,
-        "max_V": c.level_set.max_V, "V0": c.level_set.V0, "stayed_in_G_R": c.level_set.stayed_in_G_R,
+        # the level set from the controller's own V (eq. LyapTwisting, as the FMU computes it)
+        "max_V": float(V.max()), "V0": float(V[0]), "stayed_in_G_R": bool(np.all(V <= R)),
         "period_x1_median": None if math.isnan(c.cycles_x1.period_median) else c.cycles_x1.period_median,
         "amplitude_x1_median": None if math.isnan(c.cycles_x1.amplitude_median) else c.cycles_x1.amplitude_median,
         "switching_rate_u": c.switching_rate,
