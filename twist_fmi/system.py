@@ -86,8 +86,10 @@ def check_type(component: str, variable, value):
 MODEL_CHECKS: dict = {}
 #: model name -> outputs its analysis reads every step (recorded even when not logged)
 MODEL_OUTPUTS: dict = {}
-#: Modules that register component kinds (imported on first use); a new kind is a module listed here.
+#: Built-in modules that register component kinds (imported on first use). A kind shipped elsewhere
+#: registers through the entry-point group ``twist_fmi.kinds`` (value: its module), with no edit here.
 KINDS = ("twist_fmi.twisting",)
+_LOADED: list = []
 
 
 def register_model_check(model: str):
@@ -104,9 +106,15 @@ def register_model_outputs(model: str, names) -> None:
 
 
 def _kinds() -> None:
+    if _LOADED:
+        return
     import importlib
+    from importlib.metadata import entry_points
     for k in KINDS:
         importlib.import_module(k)
+    for ep in entry_points(group="twist_fmi.kinds"):
+        importlib.import_module(ep.value)
+    _LOADED.append(True)
 
 
 def check_model(component, values: Mapping) -> None:
