@@ -222,3 +222,26 @@ def test_a_warning_is_recorded_and_the_run_goes_on(fmu_dir, monkeypatch):
     assert len(res.warnings) == 1 and res.warnings[0].startswith("controller (TwistingController): "
                                                                  "fmi2SetReal(q, qd) at t = 0.7 s")
     np.testing.assert_array_equal(res.recording.rec, ref.recording.rec)
+
+
+def test_an_external_input_signal_is_set_from_its_own_column(fmu_dir):
+    """Under Jacobi the plant's inputs tau (the controller's column) and d_ext (an external column) are
+    set in one call from scattered columns; omega = b (d(t) + d_ext) shows each got its own value."""
+    exp = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir).with_overrides(ordering="jacobi")
+    n = exp.n_steps
+    ref = cosim.run(exp, 0)
+    zero = cosim.run(exp, 0, inputs={"plant.d_ext": np.zeros(n + 1)})
+    np.testing.assert_array_equal(zero.recording.block(["plant.q", "plant.qd", "controller.u"]),
+                                  ref.recording.block(["plant.q", "plant.qd", "controller.u"]))
+    plan_ops = algorithms.ALGORITHMS["jacobi"](exp.system.wiring(cosim.record_set(exp), [("plant", "d_ext")])[0]).ops
+    assert [o.names for o in plan_ops if o.kind == "set" and o.comp == 0] == [("tau", "d_ext")]
+    c = 1e-4
+    res = cosim.run(exp, 0, inputs={"plant.d_ext": np.full(n + 1, c)})
+    p = exp.parameters(0)["plant"]
+    b = 1.0 / (p["m"] * p["l"] ** 2 + p["J"])
+    # omega at row k reflects the d_ext set at step k - 1 (Jacobi reads before it sets)
+    np.testing.assert_allclose(res["plant.omega"][1:] - ref["plant.omega"][1:], b * c, rtol=1e-9)
+    np.testing.assert_array_equal(res["plant.d_ext"], c)
+    assert not np.array_equal(res["plant.q"], ref["plant.q"])
+    with pytest.raises(Exception, match=r"inputs: plant.tau is not an unconnected input"):
+        cosim.run(exp, 0, inputs={"plant.tau": np.zeros(n + 1)})
