@@ -254,3 +254,9 @@ def test_an_unreadable_fmu_names_its_key(tmp_path, fmu_dir):
     doc["components"][0]["fmu"] = "junk.fmu"
     with pytest.raises(TwistFmiError, match=r"^components\[0\].fmu: .*junk.fmu: not a readable FMU"):
         experiment.parse(doc, fmu_dir=fmu_dir, base_dir=tmp_path)
+
+
+def test_the_readme_example_is_examples_double_integrator_toml():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## Systems: any plant, any wiring", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    assert tomllib.loads(block) == tomllib.loads((ROOT / "examples" / "double_integrator.toml").read_text())
