@@ -133,9 +133,9 @@ def libcosim(exp, extra: dict) -> float:
 
 # --- our engines ----------------------------------------------------------------------
 def ours(exp, engine: str, extra: dict, mcap: Path | None = None):
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     res = cosim.run(exp, 0, engine=engine, extra_parameters=extra, progress=False, mcap=mcap)
-    total = time.perf_counter() - t0
+    total = time.process_time() - c0   # CPU seconds of the whole run() call
     assert res.ok, res.reason
     assert res.engine == engine
     return res, total
@@ -250,10 +250,10 @@ def main() -> None:
             print(f"  {v}, {s:16s} {comp:7.3f} | {calls:7.3f} | {(rs - 1) * (comp + calls):7.3f} | "
                   f"{(rp - 1) * (comp + calls):7.3f}")
     lt, pt = statistics.median(log_total), statistics.median(plain_total)
-    step_t = statistics.median(walls[S[0], "stepper"])
-    print(f"logging ({S[0]}, FMI 2, wall time): the MCAP log adds {(lt - pt) / n * 1e6:.3f} us/step to a whole run, "
-          f"{(lt - pt) / step_t * 100:.0f} % of the stepping ({step_t / n * 1e6:.3f} us/step); "
-          f"the durable-logs issue's target is <= 25 %")
+    step_t = med[S[0], "stepper"]
+    print(f"logging ({S[0]}, FMI 2; CPU time of whole runs with and without the log): the MCAP log adds "
+          f"{(lt - pt) / n * 1e6:.3f} us/step, {(lt - pt) / step_t * 100:.0f} % of the stepping "
+          f"({step_t / n * 1e6:.3f} us/step); the durable-logs issue's target is <= 25 %")
     print("trajectories: stepper == Python loop == C master, bit for bit, on every run")
 
 
