@@ -71,20 +71,33 @@ void model_calculate(Instance *inst) {
     if (V(sample_period) == 0.0 || inst->s.data.open || inst->mode == InitializationMode) sample(inst);
 }
 
+/* The largest sample index k: t0 + k sample_period is computed exactly (to within
+ * rounding of the product) only while k is far below 2^53. */
+#define MAX_SAMPLE_INDEX 1e15
+
 Status model_do_step(Instance *inst, double h) {
     const double Tsmp = V(sample_period), t0 = inst->s.data.t0, t_end = inst->s.time + h;
+    const double k_last = inst->s.data.k_last;
     /* the tolerance fmu_do_step allows on communication points, but under half a period */
     const double tol = fmin(1e-9 * fmax(1.0, fabs(t_end)), 0.25 * Tsmp);
     double k_end;
     int at_instant;
     if (Tsmp == 0.0) return OK; /* samples at every communication point */
-    /* sample instants are t0 + k Tsmp; k_last counts the last one at or before s.time */
-    k_end = fmax(inst->s.data.k_last, floor((t_end - t0) / Tsmp));
-    while (t0 + (k_end + 1.0) * Tsmp <= t_end + tol) k_end += 1.0;  /* at most a step or two */
-    while (k_end > inst->s.data.k_last && t0 + k_end * Tsmp > t_end + tol) k_end -= 1.0;
-    at_instant = k_end > inst->s.data.k_last && fabs(t0 + k_end * Tsmp - t_end) <= tol;
+    /* Sample instants are t0 + k Tsmp; k_end is the last one at or before t_end (within tol).
+     * The quotient is within a fraction of one of it: one correction up or down, no loop. */
+    k_end = floor((t_end - t0) / Tsmp);
+    if (!(k_end <= MAX_SAMPLE_INDEX)) { /* also NaN: a product t0 + k Tsmp that no longer moves */
+        fmu_error(inst, "sample_period = %g s is too small for a step to t = %g s from the start t0 = %g s: "
+                  "it needs sample index %g, more than the %g allowed (raise sample_period, or set it to 0 to "
+                  "sample at every communication point)", Tsmp, t_end, t0, k_end, MAX_SAMPLE_INDEX);
+        return Error;
+    }
+    if (t0 + (k_end + 1.0) * Tsmp <= t_end + tol) k_end += 1.0;
+    else if (t0 + k_end * Tsmp > t_end + tol) k_end -= 1.0;
+    k_end = fmax(k_end, k_last);
+    at_instant = k_end > k_last && fabs(t0 + k_end * Tsmp - t_end) <= tol;
     /* An instant strictly inside the step saw the inputs held over the step. */
-    if (k_end - (at_instant ? 1.0 : 0.0) > inst->s.data.k_last) sample(inst);
+    if (k_end - (at_instant ? 1.0 : 0.0) > k_last) sample(inst);
     inst->s.data.k_last = k_end;
     inst->s.data.open = at_instant;
     return OK;
