@@ -126,6 +126,13 @@ Status fmu_set_states(Instance *inst, const char *fn, const double x[], size_t n
 Status fmu_get_derivatives(Instance *inst, const char *fn, double dx[], size_t nx);
 Status fmu_get_nominals(Instance *inst, const char *fn, double nominals[], size_t nx);
 
+/* --- helpers for model.c, which has an `Instance *inst` in scope ------------- */
+/* The value of variable `name` (a MODEL_VARIABLES id), read or written. */
+#define V(name) (inst->s.v[vr_##name])
+/* Unless `cond` holds: log an Error with the printf-style message and return Error. */
+#define REQUIRE(cond, ...) \
+    do { if (!(cond)) { fmu_error(inst, __VA_ARGS__); return Error; } } while (0)
+
 /* --- model.c: the physics ------------------------------------------------- */
 /* Check the parameters and compute the calculated parameters and initial state
  * (on leaving initialization mode). Return Error with a message naming the

@@ -5,12 +5,7 @@
 #include "fmu.h"
 #include "tuning.h"
 
-#define V(name) (inst->s.v[vr_##name])
-
 static double sgn(double x) { return (x > 0.0) - (x < 0.0); } /* sign(0) = 0 */
-
-#define REQUIRE(cond, ...) \
-    do { if (!(cond)) { fmu_error(inst, __VA_ARGS__); return Error; } } while (0)
 
 Status model_initialize(Instance *inst) {
     double mu1, mu2, bound;

@@ -4,11 +4,6 @@
 
 #include "fmu.h"
 
-#define V(name) (inst->s.v[vr_##name])
-
-#define REQUIRE(cond, ...) \
-    do { if (!(cond)) { fmu_error(inst, __VA_ARGS__); return Error; } } while (0)
-
 Status model_initialize(Instance *inst) {
     REQUIRE(V(m) > 0.0, "m must be > 0, got %g", V(m));
     REQUIRE(V(l) > 0.0, "l must be > 0, got %g", V(l));
