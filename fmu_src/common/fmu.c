@@ -42,17 +42,45 @@ const char *fmu_mode_name(Mode mode) {
 }
 
 /* --- logging --------------------------------------------------------------- */
+static const char *const LOG_NAMES[N_LOG_CATEGORIES] = {
+#define TWIST_LOG_NAME(name, desc) #name,
+    LOG_CATEGORIES(TWIST_LOG_NAME)
+#undef TWIST_LOG_NAME
+};
+
 void fmu_log(Instance *inst, Status status, const char *fmt, ...) {
     char message[1024];
     va_list args;
-    if (!inst || !inst->log) return;
-    /* errors are always reported; other messages only with debug logging on */
-    if (status < Error && !inst->loggingOn) return;
+    const int category = status >= Error ? LOG_logStatusError : (status == Warning ? LOG_logStatusWarning : LOG_logAll);
+    if (!inst || !inst->log || !inst->logOn[category]) return;
     va_start(args, fmt);
     vsnprintf(message, sizeof message, fmt, args);
     va_end(args);
-    inst->log(inst, status, status >= Error ? "logStatusError" : (status == Warning ? "logStatusWarning" : "logAll"),
-              message);
+    inst->log(inst, status, LOG_NAMES[category], message);
+}
+
+Status fmu_set_debug_logging(Instance *inst, const char *fn, bool on, size_t n, const char *const categories[]) {
+    size_t i;
+    int k;
+    if (n > 0 && !categories) {
+        fmu_error(inst, "%s: categories is NULL for nCategories = %zu", fn, n);
+        return Error;
+    }
+    for (i = 0; i < n; i++) { /* check every name first, so that a rejected call changes nothing */
+        for (k = 0; k < N_LOG_CATEGORIES; k++)
+            if (categories[i] && strcmp(categories[i], LOG_NAMES[k]) == 0) break;
+        if (k == N_LOG_CATEGORIES) {
+            fmu_error(inst, "%s: categories[%zu] = \"%s\" is not a log category of this FMU (expected one of "
+                      "logStatusError, logStatusWarning, logAll)", fn, i, categories[i] ? categories[i] : "(null)");
+            return Error;
+        }
+    }
+    for (k = 0; k < N_LOG_CATEGORIES; k++)
+        if (n == 0) inst->logOn[k] = on;
+    for (i = 0; i < n; i++)
+        for (k = 0; k < N_LOG_CATEGORIES; k++)
+            if (strcmp(categories[i], LOG_NAMES[k]) == 0) inst->logOn[k] = on;
+    return OK;
 }
 
 bool fmu_allowed(Instance *inst, const char *fn, int modes) {
@@ -74,6 +102,7 @@ Instance *fmu_instantiate(const char *name, InterfaceType type, int fmiVersion, 
                           LogFn log, void *env) {
     Instance *inst;
     size_t n;
+    int k;
     if (!name) name = "";
     inst = (Instance *)calloc(1, sizeof *inst);
     if (!inst) return NULL;
@@ -83,7 +112,8 @@ Instance *fmu_instantiate(const char *name, InterfaceType type, int fmiVersion, 
     memcpy(inst->name, name, n);
     inst->type = type;
     inst->fmiVersion = fmiVersion;
-    inst->loggingOn = loggingOn;
+    for (k = 0; k < N_LOG_CATEGORIES; k++) inst->logOn[k] = loggingOn;
+    inst->logOn[LOG_logStatusError] = true; /* errors are reported unless the importer switches them off */
     inst->log = log;
     inst->env = env;
     inst->mode = Instantiated;
@@ -155,12 +185,9 @@ static void calculate_if_dirty(Instance *inst) {
     }
 }
 
-/* Values can be read from initialization on (FMI 2.0 sec. 4.2.4, FMI 3.0 sec. 4.1.1). */
-#define GET_MODES (ANY_MODE & ~Instantiated)
-
 Status fmu_get_real(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, double value[]) {
     size_t i;
-    if (!fmu_allowed(inst, fn, GET_MODES) || !valid_vrs(inst, fn, vr, nvr, value, TYPE_Real)) return Error;
+    if (!valid_vrs(inst, fn, vr, nvr, value, TYPE_Real)) return Error;
     calculate_if_dirty(inst);
     inst->s.v[vr_time] = inst->s.time;
     for (i = 0; i < nvr; i++) value[i] = inst->s.v[vr[i]];
@@ -169,9 +196,7 @@ Status fmu_get_real(Instance *inst, const char *fn, const uint32_t vr[], size_t 
 
 Status fmu_set_real(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, const double value[]) {
     size_t i;
-    if (!fmu_allowed(inst, fn, Instantiated | InitializationMode | StepMode | EventMode | ContinuousTimeMode) ||
-        !valid_vrs(inst, fn, vr, nvr, value, TYPE_Real))
-        return Error;
+    if (!valid_vrs(inst, fn, vr, nvr, value, TYPE_Real)) return Error;
     /* check everything first, so that a rejected call changes nothing */
     for (i = 0; i < nvr; i++) {
         if (!settable(inst, fn, vr[i])) return Error;
@@ -187,16 +212,14 @@ Status fmu_set_real(Instance *inst, const char *fn, const uint32_t vr[], size_t 
 
 Status fmu_get_bool(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, bool value[]) {
     size_t i;
-    if (!fmu_allowed(inst, fn, GET_MODES) || !valid_vrs(inst, fn, vr, nvr, value, TYPE_Boolean)) return Error;
+    if (!valid_vrs(inst, fn, vr, nvr, value, TYPE_Boolean)) return Error;
     for (i = 0; i < nvr; i++) value[i] = inst->s.v[vr[i]] != 0.0;
     return OK;
 }
 
 Status fmu_set_bool(Instance *inst, const char *fn, const uint32_t vr[], size_t nvr, const bool value[]) {
     size_t i;
-    if (!fmu_allowed(inst, fn, Instantiated | InitializationMode | StepMode | EventMode | ContinuousTimeMode) ||
-        !valid_vrs(inst, fn, vr, nvr, value, TYPE_Boolean))
-        return Error;
+    if (!valid_vrs(inst, fn, vr, nvr, value, TYPE_Boolean)) return Error;
     for (i = 0; i < nvr; i++)
         if (!settable(inst, fn, vr[i])) return Error;
     for (i = 0; i < nvr; i++) inst->s.v[vr[i]] = value[i] ? 1.0 : 0.0;
@@ -205,7 +228,6 @@ Status fmu_set_bool(Instance *inst, const char *fn, const uint32_t vr[], size_t 
 }
 
 Status fmu_no_variables(Instance *inst, const char *fn, const char *type, size_t nvr) {
-    if (!fmu_allowed(inst, fn, ANY_MODE)) return Error;
     if (nvr == 0) return OK;
     fmu_error(inst, "%s: this FMU has no variables of type %s", fn, type);
     return Error;
@@ -233,9 +255,8 @@ Status fmu_exit_initialization(Instance *inst) {
 }
 
 Status fmu_do_step(Instance *inst, const char *fn, double t, double h) {
-    double tol;
+    double tol, t_before;
     Status status;
-    if (!fmu_allowed(inst, fn, StepMode)) return Error;
     if (!(h > 0.0) || !isfinite(h)) {
         fmu_error(inst, "%s: communicationStepSize must be finite and > 0, got %g", fn, h);
         return Error;
@@ -247,9 +268,10 @@ Status fmu_do_step(Instance *inst, const char *fn, double t, double h) {
         return Error;
     }
     calculate_if_dirty(inst);
+    t_before = inst->s.time;
     inst->s.time = t;
     status = model_do_step(inst, h);
-    if (status >= Error) return status;
+    if (status >= Error) { inst->s.time = t_before; return status; } /* a failed step changes nothing */
     inst->s.time = t + h;  /* land exactly on the communication point */
     inst->s.dirty = true;
     return status;
@@ -269,7 +291,6 @@ size_t fmu_serialized_size(void) { return sizeof(SavedState); }
 
 Status fmu_get_state(Instance *inst, const char *fn, void **state) {
     SavedState *saved;
-    if (!fmu_allowed(inst, fn, ANY_MODE)) return Error;
     if (!state) { fmu_error(inst, "%s: FMUstate pointer is NULL", fn); return Error; }
     saved = (SavedState *)*state;
     if (!saved) {
@@ -295,7 +316,7 @@ static bool valid_state(Instance *inst, const char *fn, const SavedState *saved)
 
 Status fmu_set_state(Instance *inst, const char *fn, const void *state) {
     const SavedState *saved = (const SavedState *)state;
-    if (!fmu_allowed(inst, fn, ANY_MODE) || !valid_state(inst, fn, saved)) return Error;
+    if (!valid_state(inst, fn, saved)) return Error;
     inst->s = saved->s;
     inst->mode = (Mode)saved->mode;
     return OK;
@@ -303,7 +324,7 @@ Status fmu_set_state(Instance *inst, const char *fn, const void *state) {
 
 Status fmu_serialize(Instance *inst, const char *fn, const void *state, uint8_t out[], size_t size) {
     const SavedState *saved = (const SavedState *)state;
-    if (!fmu_allowed(inst, fn, ANY_MODE) || !valid_state(inst, fn, saved)) return Error;
+    if (!valid_state(inst, fn, saved)) return Error;
     if (!out || size != sizeof *saved) {
         fmu_error(inst, "%s: serialized state buffer has %zu bytes, expected %zu", fn, size, sizeof *saved);
         return Error;
@@ -314,7 +335,6 @@ Status fmu_serialize(Instance *inst, const char *fn, const void *state, uint8_t 
 
 Status fmu_deserialize(Instance *inst, const char *fn, const uint8_t in[], size_t size, void **state) {
     SavedState tmp;
-    if (!fmu_allowed(inst, fn, ANY_MODE)) return Error;
     if (!in || !state || size != sizeof tmp) {
         fmu_error(inst, "%s: serialized state has %zu bytes, expected %zu", fn, size, sizeof tmp);
         return Error;
@@ -339,7 +359,6 @@ static bool check_nx(Instance *inst, const char *fn, const void *x, size_t nx) {
 }
 
 Status fmu_set_time(Instance *inst, const char *fn, double time) {
-    if (!fmu_allowed(inst, fn, EventMode | ContinuousTimeMode)) return Error;
     if (!isfinite(time)) { fmu_error(inst, "%s: time must be finite, got %g", fn, time); return Error; }
     inst->s.time = time;
     inst->s.dirty = true;
@@ -347,9 +366,7 @@ Status fmu_set_time(Instance *inst, const char *fn, double time) {
 }
 
 Status fmu_get_states(Instance *inst, const char *fn, double x[], size_t nx) {
-    if (!fmu_allowed(inst, fn, InitializationMode | EventMode | ContinuousTimeMode | Terminated) ||
-        !check_nx(inst, fn, x, nx))
-        return Error;
+    if (!check_nx(inst, fn, x, nx)) return Error;
     calculate_if_dirty(inst);
     model_get_states(inst, x);
     return OK;
@@ -357,7 +374,7 @@ Status fmu_get_states(Instance *inst, const char *fn, double x[], size_t nx) {
 
 Status fmu_set_states(Instance *inst, const char *fn, const double x[], size_t nx) {
     size_t i;
-    if (!fmu_allowed(inst, fn, ContinuousTimeMode) || !check_nx(inst, fn, x, nx)) return Error;
+    if (!check_nx(inst, fn, x, nx)) return Error;
     for (i = 0; i < nx; i++)
         if (!isfinite(x[i])) {
             fmu_error(inst, "%s: continuous state %zu must be finite, got %g", fn, i, x[i]);
@@ -369,9 +386,7 @@ Status fmu_set_states(Instance *inst, const char *fn, const double x[], size_t n
 }
 
 Status fmu_get_derivatives(Instance *inst, const char *fn, double dx[], size_t nx) {
-    if (!fmu_allowed(inst, fn, InitializationMode | EventMode | ContinuousTimeMode | Terminated) ||
-        !check_nx(inst, fn, dx, nx))
-        return Error;
+    if (!check_nx(inst, fn, dx, nx)) return Error;
     calculate_if_dirty(inst);
     model_get_derivatives(inst, dx);
     return OK;
@@ -379,7 +394,7 @@ Status fmu_get_derivatives(Instance *inst, const char *fn, double dx[], size_t n
 
 Status fmu_get_nominals(Instance *inst, const char *fn, double nominals[], size_t nx) {
     size_t i;
-    if (!fmu_allowed(inst, fn, ANY_MODE) || !check_nx(inst, fn, nominals, nx)) return Error;
+    if (!check_nx(inst, fn, nominals, nx)) return Error;
     for (i = 0; i < nx; i++) nominals[i] = 1.0;
     return OK;
 }

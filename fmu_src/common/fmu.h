@@ -40,6 +40,30 @@ typedef enum {
 
 typedef enum { ModelExchange, CoSimulation } InterfaceType;
 
+/* What happens after an Error: the policy these FMUs implement, stated in every
+ * modelDescription.xml (appended to its description) and in README.md. */
+#define ERROR_POLICY                                                                                          \
+    "After Error the instance stays usable: the failed call logs why (category logStatusError) and changes "  \
+    "nothing, so the instance keeps its mode and values, and a corrected parameter can be set and the call "  \
+    "retried; as the FMI standard prescribes for importers, restoring a saved FMU state, Reset and "          \
+    "FreeInstance work too"
+
+/* The log categories, declared in both modelDescription.xml files (LogCategories):
+ * X(name, description). Each message goes to the category of its status. An instance
+ * starts with logStatusError on and the others on only with loggingOn;
+ * fmi*SetDebugLogging switches the categories it lists (all of them when it lists none). */
+#define LOG_CATEGORIES(X)                                                                                     \
+    X(logStatusError, "Errors: the variable or call and the condition it broke")                             \
+    X(logStatusWarning, "Warnings, e.g. an infinite settling-time estimate T2")                               \
+    X(logAll, "Everything else: what initialization computed (gains in use, T2, b)")
+
+enum {
+#define TWIST_LOG_ENUM(name, desc) LOG_##name,
+    LOG_CATEGORIES(TWIST_LOG_ENUM)
+#undef TWIST_LOG_ENUM
+    N_LOG_CATEGORIES
+};
+
 /* Columns of a MODEL_VARIABLES row (the same order everywhere):
  *   X(id, type, causality, variability, start, unit, deps, derivative_of, description)
  * type        Real | Boolean
@@ -78,7 +102,7 @@ typedef struct Instance {
     Mode mode;
     InterfaceType type;
     int fmiVersion;          /* 2 or 3 */
-    bool loggingOn;
+    bool logOn[N_LOG_CATEGORIES]; /* by LOG_ category: is it enabled? */
     char *name;
     LogFn log;               /* set by fmi2.c / fmi3.c */
     void *env;               /* the importer's environment pointer */
@@ -97,6 +121,9 @@ void fmu_log(Instance *inst, Status status, const char *fmt, ...)
 #endif
     ;
 #define fmu_error(inst, ...) fmu_log((inst), Error, __VA_ARGS__)
+
+/* fmi*SetDebugLogging: switch the listed categories (all when n == 0); Error on an unknown name */
+Status fmu_set_debug_logging(Instance *inst, const char *fn, bool on, size_t n, const char *const categories[]);
 
 /* true when `mode` allows the call; otherwise logs that `fn` is out of sequence */
 bool fmu_allowed(Instance *inst, const char *fn, int modes);

@@ -40,6 +40,8 @@ Status model_initialize(Instance *inst) {
     V(T2) = V(delta) > 0.0 ? twist_T2(mu1, mu2, V(N), V(delta)) : INFINITY;
     if (!isfinite(V(T2)))
         fmu_log(inst, Warning, "T2 is infinite: eq. T2simplified needs mu1 > N and mu2 > mu1 - N and delta > 0");
+    fmu_log(inst, OK, "initialized: mu1 = %g, mu2 = %g (%s), T2 = %g s", mu1, mu2,
+            V(tune) != 0.0 ? "tuned by Theorem 1, eqs. C1-C2" : "given", V(T2));
     inst->s.data.t0 = inst->s.time;
     inst->s.data.k_last = 0.0;
     inst->s.data.open = 1;

@@ -14,6 +14,7 @@ Status model_initialize(Instance *inst) {
     V(q) = V(q0);
     V(qd) = V(qd0);
     inst->s.data.substeps = 0.0;
+    fmu_log(inst, OK, "initialized: b = 1/(m l^2 + J) = %g 1/(kg.m2)", V(b));
     return OK;
 }
 
