@@ -3,10 +3,12 @@
 For each model (a directory of ``fmu_src`` with ``config.h`` and ``model.c``)
 and each FMI version (2.0, 3.0) this
 
-1. reads the model's identity and variable table by running
-   ``fmu_src/common/describe.c`` through the C preprocessor, so the XML comes
-   from the same ``MODEL_VARIABLES`` declaration as the C value references;
-2. writes ``modelDescription.xml`` (and, for FMI 3, ``sources/buildDescription.xml``);
+1. reads the model's identity and variable table by compiling
+   ``fmu_src/common/describe.c`` against its ``config.h`` into a small program
+   that prints them as JSON, so the XML comes from the same ``MODEL_VARIABLES``
+   declaration as the C value references and range checks;
+2. writes ``modelDescription.xml`` (and, for FMI 3, ``sources/buildDescription.xml``)
+   with :mod:`xml.etree.ElementTree`;
 3. compiles the binary as C99 with ``-Wall -Wextra -Wpedantic ... -Werror`` against the FMI
    headers of the installed fmpy (``fmpy/c-code``);
 4. zips binary, ``sources/`` (from which ``fmpy.build.build_platform_binary``
@@ -28,7 +30,7 @@ import uuid
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
+import xml.etree.ElementTree as ET
 
 import fmpy
 
@@ -43,6 +45,8 @@ COMMON = FMU_SRC / "common"
 MODELS = {"controller": "TwistingController", "pendulum": "Pendulum"}
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow",
           "-Wconversion", "-Werror"]
+#: flags for describe.c, a program run at build time (not part of an FMU)
+CFLAGS_PROGRAM = ["-std=c99", "-O0", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wconversion", "-Werror"]
 GENERATION_TOOL = f"twist-fmi {__version__}"
 
 
@@ -84,8 +88,11 @@ class Variable:
     type: str        # Real | Boolean
     causality: str
     variability: str
-    start: str
+    start: float
     unit: str
+    min: float | None  # None: no bound
+    max: float | None
+    strict: str      # which bounds are strict: "", "min", "max" or "min max"
     deps: str        # "*": all knowns, else names separated by spaces
     derivative_of: str
     description: str
@@ -96,10 +103,12 @@ class Model:
     name: str
     identifier: str
     description: str
+    error_policy: str
     has_me: bool
     n_states: int
-    stop_time: str
-    step_size: str
+    stop_time: float
+    step_size: float
+    log_categories: list[tuple[str, str]] = field(default_factory=list)
     variables: list[Variable] = field(default_factory=list)
     guid: str = ""
 
@@ -110,42 +119,54 @@ class Model:
         raise TwistFmiError(f"{self.name}: unknown variable {c_id!r} in a dependency list")
 
 
-def _unquote(s: str) -> str:
-    s = s.strip()
-    if len(s) >= 2 and s[0] == s[-1] == '"':
-        # adjacent string literals are not concatenated by the preprocessor
-        return "".join(part for part in s[1:-1].split('" "'))
-    return s
-
-
-def describe(model_dir: Path, gen_dir: Path) -> Model:
-    """Read a model's identity and variable table through the C preprocessor."""
-    cmd = [compiler(), "-E", "-P", f"-I{model_dir}", f"-I{gen_dir}", f"-I{COMMON}", str(COMMON / "describe.c")]
+def describe_json(model_dir: Path, gen_dir: Path, work_dir: Path) -> dict:
+    """Compile ``fmu_src/common/describe.c`` against a model's ``config.h`` and return the JSON it prints."""
+    exe = work_dir / f"describe-{model_dir.name}"
+    cmd = [compiler(), *CFLAGS_PROGRAM, f"-I{model_dir}", f"-I{gen_dir}", f"-I{COMMON}", str(COMMON / "describe.c"),
+           "-o", str(exe), "-lm"]
     try:
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-    except (OSError, subprocess.CalledProcessError) as exc:
-        raise TwistFmiError(f"preprocessing {model_dir.name}/config.h failed: {getattr(exc, 'stderr', exc)}") from None
-    text = " ".join(out.split("\n"))
-    head, _, meta = text.partition("TWIST_MODEL")
-    fields = [_unquote(f) for f in meta.split("TWIST_SEP")]
-    name, ident, desc, has_me, n_states, stop, step = fields
-    m = Model(name, ident, desc, has_me.strip() not in ("0", ""), int(n_states), stop, step)
-    m.variables.append(Variable("time", "time", 0, "Real", "independent", "continuous", "", "s", "", "",
-                                "Simulation time"))
-    for i, row in enumerate(head.split("TWIST_VARIABLE")[1:], start=1):
-        c_id, typ, caus, var, start, unit, deps, der, d = [_unquote(f) for f in row.split("TWIST_SEP")]
-        fmi_name = f"der({der})" if der else c_id
-        m.variables.append(Variable(fmi_name, c_id, i, typ, caus, var, start, unit, deps, der, d))
+        res = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise TwistFmiError(f"C compiler {compiler()!r} not found: {exc}") from None
+    if res.returncode != 0 or res.stderr.strip():
+        raise TwistFmiError(f"compiling describe.c for {model_dir.name} failed:\n{res.stderr}")
+    try:
+        out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
+        return json.loads(out)
+    except (OSError, subprocess.CalledProcessError, ValueError) as exc:
+        raise TwistFmiError(f"describing {model_dir.name} failed: {exc}") from None
+
+
+def describe(model_dir: Path, gen_dir: Path, work_dir: Path | None = None) -> Model:
+    """Read a model's identity and variable table: the JSON of :func:`describe_json`."""
+    if work_dir is None:
+        with tempfile.TemporaryDirectory(prefix="twist-fmi-describe-") as tmp:
+            return describe(model_dir, gen_dir, Path(tmp))
+    d = describe_json(model_dir, gen_dir, work_dir)
+    m = Model(d["name"], d["identifier"], d["description"], d["error_policy"], d["has_me"], d["n_states"],
+              d["stop_time"], d["step_size"], [(c["name"], c["description"]) for c in d["log_categories"]])
+    m.variables.append(Variable("time", "time", 0, "Real", "independent", "continuous", 0.0, "s", None, None, "",
+                                "", "", "Simulation time"))
+    for i, r in enumerate(d["variables"], start=1):
+        der = r["derivative_of"]
+        m.variables.append(Variable(f"der({der})" if der else r["id"], r["id"], i, r["type"], r["causality"],
+                                    r["variability"], float(r["start"]), r["unit"], r["min"], r["max"], r["strict"],
+                                    r["deps"], der, r["description"]))
     digest = hashlib.sha256(json.dumps([GENERATION_TOOL, m.name, [v.__dict__ for v in m.variables]],
                                        sort_keys=True).encode()).hexdigest()
     m.guid = "{" + str(uuid.UUID(digest[:32])) + "}"
     return m
 
 
-# --- modelDescription.xml --------------------------------------------------------
+# --- modelDescription.xml, written with xml.etree.ElementTree ------------------------
+#: The annotation that carries twist-fmi's range strictness: FMI 2 <VendorAnnotations><Tool name=...>,
+#: FMI 3 <Annotations><Annotation type=...>. Read by :mod:`twist_fmi.ranges`.
+ANNOTATION = "twist-fmi"
+
+
 def _fmt_start(v: Variable) -> str:
     if v.type == "Boolean":
-        return "true" if float(v.start) != 0.0 else "false"
+        return "true" if v.start != 0.0 else "false"
     return repr(float(v.start))
 
 
@@ -186,16 +207,48 @@ def _deps(m: Model, v: Variable, key, has_time: bool = True) -> str | None:
     return " ".join(str(key(m.by_id(d))) for d in names)
 
 
-def _units_categories_experiment(m: Model) -> list[str]:
+def _el(parent, tag: str, **attrs) -> ET.Element:
+    """A sub-element with the attributes that are not None, in the given order."""
+    return ET.SubElement(parent, tag, {k: v for k, v in attrs.items() if v is not None})
+
+
+def _range_attrs(v: Variable) -> dict:
+    return {"min": None if v.min is None else repr(float(v.min)),
+            "max": None if v.max is None else repr(float(v.max))}
+
+
+def _model_description(m: Model) -> str:
+    """The model's description, then the error policy."""
+    return f"{m.description}. {m.error_policy}."
+
+
+def _head(root, m: Model) -> None:
     """The elements between the interface types and the variables, the same in FMI 2 and 3."""
-    return (['  <UnitDefinitions>'] + [f'    <Unit name={quoteattr(u)}/>' for u in _units(m)] +
-            ['  </UnitDefinitions>', '  <LogCategories>',
-             '    <Category name="logStatusError" description="Errors: the parameter or call and the condition it broke"/>',
-             '    <Category name="logStatusWarning" description="Warnings"/>',
-             '    <Category name="logAll" description="Everything else (with debug logging on)"/>',
-             '  </LogCategories>',
-             f'  <DefaultExperiment startTime="0" stopTime="{m.stop_time}" stepSize="{m.step_size}"/>',
-             '  <ModelVariables>'])
+    units = _el(root, "UnitDefinitions")
+    for u in _units(m):
+        _el(units, "Unit", name=u)
+    cats = _el(root, "LogCategories")
+    for name, desc in m.log_categories:
+        _el(cats, "Category", name=name, description=desc)
+    _el(root, "DefaultExperiment", startTime="0", stopTime=repr(float(m.stop_time)), stepSize=repr(float(m.step_size)))
+
+
+def _strictness(parent, m: Model) -> None:
+    """twist-fmi's annotation: which min/max of which variable are exclusive.
+
+    One <Ranges> element (FMI 2 allows a Tool a single child), a <Range> for each
+    variable with a strict bound."""
+    parent = _el(parent, "Ranges")
+    for v in m.variables:
+        if v.strict:
+            sides = v.strict.split()
+            _el(parent, "Range", variable=v.name, minExclusive="true" if "min" in sides else None,
+                maxExclusive="true" if "max" in sides else None)
+
+
+def _serialize(root) -> str:
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
 def model_description_fmi2(m: Model) -> str:
@@ -203,116 +256,110 @@ def model_description_fmi2(m: Model) -> str:
     # insist on a start value that FMI 2 forbids it; value reference 0 stays `time`.
     variables = [v for v in m.variables if v.causality != "independent"]
     index = {v.c_id: k for k, v in enumerate(variables, start=1)}
-    src = "\n".join(f'      <File name="{f}"/>' for f in ("fmu.c", "fmi2.c", "model.c"))
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           '<fmiModelDescription fmiVersion="2.0"',
-           f'  modelName="{m.name}"', f'  description={quoteattr(m.description)}',
-           f'  guid="{m.guid}"', f'  generationTool="{GENERATION_TOOL}"',
-           '  variableNamingConvention="structured"', '  numberOfEventIndicators="0">']
-    if m.has_me:
-        out += [f'  <ModelExchange modelIdentifier="{m.identifier}" canGetAndSetFMUstate="true"'
-                ' canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true">',
-                '    <SourceFiles>', src, '    </SourceFiles>', '  </ModelExchange>']
-    out += [f'  <CoSimulation modelIdentifier="{m.identifier}" canHandleVariableCommunicationStepSize="true"'
-            ' canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true">',
-            '    <SourceFiles>', src, '    </SourceFiles>', '  </CoSimulation>']
-    out += _units_categories_experiment(m)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": m.name, "description": _model_description(m), "guid": m.guid,
+        "generationTool": GENERATION_TOOL, "variableNamingConvention": "structured", "numberOfEventIndicators": "0"})
+    caps = {"canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true", "canNotUseMemoryManagementFunctions": "true"}
+    kinds = ([("ModelExchange", {})] if m.has_me else []) + [
+        ("CoSimulation", {"canHandleVariableCommunicationStepSize": "true"})]
+    for tag, extra in kinds:
+        kind = _el(root, tag, modelIdentifier=m.identifier, **extra, **caps)
+        files = _el(kind, "SourceFiles")
+        for f in ("fmu.c", "fmi2.c", "model.c"):
+            _el(files, "File", name=f)
+    _head(root, m)
+    _strictness(_el(_el(root, "VendorAnnotations"), "Tool", name=ANNOTATION), m)
+    mv = _el(root, "ModelVariables")
     for k, v in enumerate(variables, start=1):
-        attrs = f'name={quoteattr(v.name)} valueReference="{v.vr}" description={quoteattr(v.description)}'
-        if v.causality != "local":
-            attrs += f' causality="{v.causality}"'
-        attrs += f' variability="{v.variability}"'
-        init = _initial(v)
-        if init:
-            attrs += f' initial="{init}"'
-        tattrs = ""
-        if v.type == "Real" and v.unit:
-            tattrs += f' unit={quoteattr(v.unit)}'
-        if _has_start(v):
-            tattrs += f' start="{_fmt_start(v)}"'
-        if v.derivative_of:
-            tattrs += f' derivative="{index[v.derivative_of]}"'
-        out += [f'    <!-- index {k} -->', f'    <ScalarVariable {attrs}>', f'      <{v.type}{tattrs}/>',
-                '    </ScalarVariable>']
-    out += ['  </ModelVariables>', '  <ModelStructure>']
-
-    def unknowns(tag, vs):
-        if not vs:
-            return []
-        rows = [f'    <{tag}>']
-        for v in vs:
-            d = _deps(m, v, lambda x: index[x.c_id], has_time=False)
-            rows.append(f'      <Unknown index="{index[v.c_id]}"' + ('' if d is None else f' dependencies="{d}"') + '/>')
-        return rows + [f'    </{tag}>']
-    out += unknowns("Outputs", _outputs(m))
-    out += unknowns("Derivatives", _derivatives(m))
+        mv.append(ET.Comment(f" index {k} "))
+        sv = _el(mv, "ScalarVariable", name=v.name, valueReference=str(v.vr), description=v.description,
+                 causality=None if v.causality == "local" else v.causality, variability=v.variability,
+                 initial=_initial(v))
+        _el(sv, v.type, unit=v.unit if v.type == "Real" and v.unit else None,
+            **(_range_attrs(v) if v.type == "Real" else {}),
+            start=_fmt_start(v) if _has_start(v) else None,
+            derivative=str(index[v.derivative_of]) if v.derivative_of else None)
+    ms = _el(root, "ModelStructure")
+    for tag, vs in (("Outputs", _outputs(m)), ("Derivatives", _derivatives(m))):
+        if vs:
+            group = _el(ms, tag)
+            for v in vs:
+                _el(group, "Unknown", index=str(index[v.c_id]),
+                    dependencies=_deps(m, v, lambda x: index[x.c_id], has_time=False))
     # initial unknowns: dependencies not declared (they depend on the parameters)
-    out += ['    <InitialUnknowns>'] + [f'      <Unknown index="{index[v.c_id]}"/>'
-                                        for v in sorted(_initial_unknowns(m), key=lambda v: index[v.c_id])]
-    out += ['    </InitialUnknowns>', '  </ModelStructure>', '</fmiModelDescription>', '']
-    return "\n".join(out)
+    group = _el(ms, "InitialUnknowns")
+    for v in sorted(_initial_unknowns(m), key=lambda v: index[v.c_id]):
+        _el(group, "Unknown", index=str(index[v.c_id]))
+    return _serialize(root)
 
 
 def model_description_fmi3(m: Model) -> str:
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           '<fmiModelDescription fmiVersion="3.0"',
-           f'  modelName="{m.name}"', f'  description={quoteattr(m.description)}',
-           f'  instantiationToken="{m.guid}"', f'  generationTool="{GENERATION_TOOL}"',
-           '  variableNamingConvention="structured">']
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": m.name, "description": _model_description(m),
+        "instantiationToken": m.guid, "generationTool": GENERATION_TOOL, "variableNamingConvention": "structured"})
+    caps = {"canGetAndSetFMUState": "true", "canSerializeFMUState": "true"}
     if m.has_me:
-        out += [f'  <ModelExchange modelIdentifier="{m.identifier}" canGetAndSetFMUState="true"'
-                ' canSerializeFMUState="true"/>']
-    out += [f'  <CoSimulation modelIdentifier="{m.identifier}" canHandleVariableCommunicationStepSize="true"'
-            ' canGetAndSetFMUState="true" canSerializeFMUState="true" hasEventMode="false"/>']
-    out += _units_categories_experiment(m)
+        _el(root, "ModelExchange", modelIdentifier=m.identifier, **caps)
+    _el(root, "CoSimulation", modelIdentifier=m.identifier, canHandleVariableCommunicationStepSize="true", **caps,
+        hasEventMode="false")
+    _head(root, m)
+    mv = _el(root, "ModelVariables")
     for v in m.variables:
         tag = "Float64" if v.type == "Real" else "Boolean"
-        attrs = f'name={quoteattr(v.name)} valueReference="{v.vr}" description={quoteattr(v.description)}'
-        attrs += f' causality="{v.causality}" variability="{v.variability}"'
-        init = _initial(v)
-        if init:
-            attrs += f' initial="{init}"'
-        if tag == "Float64" and v.unit:
-            attrs += f' unit={quoteattr(v.unit)}'
-        if _has_start(v):
-            attrs += f' start="{_fmt_start(v)}"'
-        if v.derivative_of:
-            attrs += f' derivative="{m.by_id(v.derivative_of).vr}"'
-        out.append(f'    <{tag} {attrs}/>')
-    out += ['  </ModelVariables>', '  <ModelStructure>']
+        _el(mv, tag, name=v.name, valueReference=str(v.vr), description=v.description, causality=v.causality,
+            variability=v.variability, initial=_initial(v), unit=v.unit if tag == "Float64" and v.unit else None,
+            **(_range_attrs(v) if tag == "Float64" else {}),
+            start=_fmt_start(v) if _has_start(v) else None,
+            derivative=str(m.by_id(v.derivative_of).vr) if v.derivative_of else None)
+    ms = _el(root, "ModelStructure")
     for tag, vs in (("Output", _outputs(m)), ("ContinuousStateDerivative", _derivatives(m)),
                     ("InitialUnknown", _initial_unknowns(m))):
         for v in vs:
-            d = None if tag == "InitialUnknown" else _deps(m, v, lambda x: x.vr)
-            out.append(f'    <{tag} valueReference="{v.vr}"' + ('' if d is None else f' dependencies="{d}"') + '/>')
-    out += ['  </ModelStructure>', '</fmiModelDescription>', '']
-    return "\n".join(out)
+            _el(ms, tag, valueReference=str(v.vr),
+                dependencies=None if tag == "InitialUnknown" else _deps(m, v, lambda x: x.vr))
+    _strictness(_el(_el(root, "Annotations"), "Annotation", type=ANNOTATION), m)
+    return _serialize(root)
 
 
 def build_description_fmi3(m: Model) -> str:
-    files = "\n".join(f'      <SourceFile name="{f}"/>' for f in ("fmu.c", "fmi3.c", "model.c"))
-    return "\n".join(['<?xml version="1.0" encoding="UTF-8"?>', '<fmiBuildDescription fmiVersion="3.0">',
-                      f'  <BuildConfiguration modelIdentifier="{m.identifier}">',
-                      '    <SourceFileSet language="C99">', files, '    </SourceFileSet>',
-                      '  </BuildConfiguration>', '</fmiBuildDescription>', ''])
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    files = _el(_el(root, "BuildConfiguration", modelIdentifier=m.identifier), "SourceFileSet", language="C99")
+    for f in ("fmu.c", "fmi3.c", "model.c"):
+        _el(files, "SourceFile", name=f)
+    return _serialize(root)
+
+
+def _range_text(v: Variable) -> str:
+    """The range column of the documentation: "> 0", "(0, 1)", "" for none."""
+    sides = v.strict.split()
+    if v.min is not None and v.max is not None:
+        return f"{'(' if 'min' in sides else '['}{v.min:g}, {v.max:g}{')' if 'max' in sides else ']'}"
+    if v.min is not None:
+        return f"{'>' if 'min' in sides else '>='} {v.min:g}"
+    if v.max is not None:
+        return f"{'<' if 'max' in sides else '<='} {v.max:g}"
+    return ""
 
 
 def documentation(m: Model, fmi: int) -> str:
+    # the variables of this version's modelDescription.xml: FMI 2 has no `time`
+    variables = [v for v in m.variables if fmi == 3 or v.causality != "independent"]
     rows = "\n".join(
         f"<tr><td><code>{html.escape(v.name)}</code></td><td>{v.vr}</td><td>{v.causality}</td>"
-        f"<td>{v.variability}</td><td>{html.escape(v.start if _has_start(v) else '')}</td>"
-        f"<td>{html.escape(v.unit)}</td><td>{html.escape(v.description)}</td></tr>" for v in m.variables)
+        f"<td>{v.variability}</td><td>{html.escape(_fmt_start(v) if _has_start(v) else '')}</td>"
+        f"<td>{html.escape(v.unit)}</td><td>{html.escape(_range_text(v))}</td>"
+        f"<td>{html.escape(v.description)}</td></tr>" for v in variables)
     return f"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>{m.name}</title></head><body>
-<h1>{m.name} (FMI {fmi}.0)</h1>
+<html><head><meta charset="utf-8"><title>{html.escape(m.name)}</title></head><body>
+<h1>{html.escape(m.name)} (FMI {fmi}.0)</h1>
 <p>{html.escape(m.description)}.</p>
 <p>Generated by {GENERATION_TOOL}. References: R. I. Verdes Kairuz, Y. Orlov, L. T. Aguilar,
 "Convergence time estimate and tuning of twisting algorithm".</p>
-<p>Errors (invalid parameters, non-finite inputs or steps, unknown value references, calls out of
+<p>Errors (parameters outside their range, non-finite inputs or steps, unknown value references, calls out of
 sequence) return Error and log a message in category <code>logStatusError</code> naming the variable
-and the condition it broke.</p>
+and the condition it broke. {html.escape(m.error_policy)}.</p>
 <table border="1"><tr><th>name</th><th>value reference</th><th>causality</th><th>variability</th>
-<th>start</th><th>unit</th><th>description</th></tr>
+<th>start</th><th>unit</th><th>range</th><th>description</th></tr>
 {rows}
 </table></body></html>
 """
@@ -401,7 +448,7 @@ def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) ->
             gen_dir = gen_root / model_subdir
             gen_dir.mkdir(parents=True)
             (gen_dir / "paper_defaults.h").write_text(paper_defaults_header())
-            m = describe(model_dir, gen_dir)
+            m = describe(model_dir, gen_dir, tmp)
             if m.name != name:
                 raise TwistFmiError(f"{model_subdir}/config.h names the model {m.name!r}, expected {name!r}")
             (gen_dir / "guid.h").write_text(

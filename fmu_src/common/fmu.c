@@ -14,17 +14,50 @@ enum { VAR_constant, VAR_fixed, VAR_tunable, VAR_discrete, VAR_continuous };
 
 typedef struct {
     const char *name;
-    unsigned char type, causality, variability;
-    double start;
+    unsigned char type, causality, variability, strict;
+    double start, min, max;
 } VarInfo;
 
 static const VarInfo VARS[N_VARIABLES] = {
-    {"time", TYPE_Real, CAUS_independent, VAR_continuous, 0.0},
-#define TWIST_INFO(id, type, caus, var, start, unit, deps, der, desc) \
-    {#id, TYPE_##type, CAUS_##caus, VAR_##var, (double)(start)},
+    {"time", TYPE_Real, CAUS_independent, VAR_continuous, CLOSED, 0.0, -INF, INF},
+#define TWIST_INFO(id, type, caus, var, start, unit, min, max, strict, deps, der, desc) \
+    {#id, TYPE_##type, CAUS_##caus, VAR_##var, strict, (double)(start), (double)(min), (double)(max)},
     MODEL_VARIABLES(TWIST_INFO)
 #undef TWIST_INFO
 };
+
+/* --- ranges: the min, max and strict columns ---------------------------------- */
+/* The message for value x of variable v if it lies outside v's range, or NULL.
+ * twist_fmi/ranges.py words it identically, from the modelDescription.xml. */
+static const char *range_violation(const VarInfo *v, double x, char *buf, size_t size) {
+    const bool lo = v->min > -INF, hi = v->max < INF;
+    const bool lo_open = (v->strict & OPEN_MIN) != 0, hi_open = (v->strict & OPEN_MAX) != 0;
+    const bool below = lo && (lo_open ? !(x > v->min) : !(x >= v->min));
+    const bool above = hi && (hi_open ? !(x < v->max) : !(x <= v->max));
+    if (!below && !above) return NULL;
+    if (lo && hi)
+        snprintf(buf, size, "%s must lie in %c%g, %g%c, got %g", v->name, lo_open ? '(' : '[', v->min, v->max,
+                 hi_open ? ')' : ']', x);
+    else if (lo)
+        snprintf(buf, size, "%s must be %s %g, got %g", v->name, lo_open ? ">" : ">=", v->min, x);
+    else
+        snprintf(buf, size, "%s must be %s %g, got %g", v->name, hi_open ? "<" : "<=", v->max, x);
+    return buf;
+}
+
+/* Every parameter within its range; Error naming the first that is not. */
+static Status check_ranges(Instance *inst) {
+    char buf[256];
+    size_t i;
+    for (i = 1; i < N_VARIABLES; i++) {
+        if (VARS[i].causality != CAUS_parameter || VARS[i].type != TYPE_Real) continue;
+        if (range_violation(&VARS[i], inst->s.v[i], buf, sizeof buf)) {
+            fmu_error(inst, "%s", buf);
+            return Error;
+        }
+    }
+    return OK;
+}
 
 const char *fmu_var_name(size_t vr) { return vr < N_VARIABLES ? VARS[vr].name : "?"; }
 
@@ -246,7 +279,9 @@ Status fmu_enter_initialization(Instance *inst, double startTime) {
 }
 
 Status fmu_exit_initialization(Instance *inst) {
-    Status status = model_initialize(inst);
+    Status status = check_ranges(inst);
+    if (status >= Error) return status;
+    status = model_initialize(inst);
     if (status >= Error) return status;
     inst->s.dirty = true;
     calculate_if_dirty(inst);

@@ -3,10 +3,20 @@
  * A model is a directory with two files (see fmu_src/controller, fmu_src/pendulum):
  *   config.h  its identity and its variable table, MODEL_VARIABLES(X), one row a
  *             variable. The rows are the one declaration of each variable: the C
- *             value references below, and (through twist_fmi/build.py, which runs
- *             them through the C preprocessor) both modelDescription.xml files
- *             come from them.
+ *             value references and range checks (fmu.c), and both
+ *             modelDescription.xml files, which twist_fmi/build.py writes from the
+ *             JSON that describe.c, compiled against the config.h, prints.
  *   model.c   its physics: the model_* functions declared at the end of this file.
+ *
+ * A config.h defines MODEL_NAME ("..."), MODEL_IDENTIFIER (a C identifier),
+ * MODEL_DESCRIPTION ("..."), MODEL_HAS_ME (0/1), N_STATES, DEFAULT_STOP_TIME,
+ * DEFAULT_STEP_SIZE, a ModelData struct and MODEL_VARIABLES(X), whose rows are
+ *
+ *   X(id, type, causality, variability, start, unit, min, max, strict, deps, derivative_of, description)
+ *
+ * (the columns are explained at the enum of value references below), e.g.
+ *   X(J, Real, parameter, fixed, 3.11e-3, "kg.m2", 0.0, INF, OPEN_MIN, "", "", "Moment of inertia J")
+ * for J > 0 (min 0, exclusive; no max), and -INF, INF, CLOSED for no range at all.
  *
  * fmi2.c and fmi3.c translate the standard's calls into the functions of fmu.c:
  * the call-sequence state machine (a mode mask per call), get/set by value
@@ -16,6 +26,7 @@
 #ifndef TWIST_FMU_H
 #define TWIST_FMU_H
 
+#include <math.h>
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -64,8 +75,13 @@ enum {
     N_LOG_CATEGORIES
 };
 
+/* The strictness column of a row: which of its bounds exclude their value. */
+typedef enum { CLOSED = 0, OPEN_MIN = 1, OPEN_MAX = 2, OPEN = 3 } Strictness;
+/* No bound: min -INF or max INF. */
+#define INF HUGE_VAL
+
 /* Columns of a MODEL_VARIABLES row (the same order everywhere):
- *   X(id, type, causality, variability, start, unit, deps, derivative_of, description)
+ *   X(id, type, causality, variability, start, unit, min, max, strict, deps, derivative_of, description)
  * type        Real | Boolean
  * causality   parameter | calculatedParameter | input | output | local
  * variability fixed | tunable | continuous | discrete
@@ -73,6 +89,14 @@ enum {
  *             variables (outputs, calculatedParameters, derivatives); there it
  *             is the value before initialization, and `initial` is "calculated".
  * unit        the unit string ("" for Booleans)
+ * min, max    the range of a parameter (-INF, INF: none; Booleans: -INF, INF).
+ *             Checked on leaving initialization mode, with Error "J must be > 0,
+ *             got 0"; written as min/max into both XMLs; strictness as a
+ *             twist-fmi annotation (VendorAnnotations / Annotations), which
+ *             twist_fmi/ranges.py reads to give the same verdict and message.
+ *             Conditions between variables (delta against R and beta) stay in
+ *             model_initialize.
+ * strict      CLOSED (min <= v <= max) | OPEN_MIN (min < v) | OPEN_MAX (v < max) | OPEN
  * deps        for outputs and derivatives: the knowns they depend on (inputs,
  *             continuous states, `time`), a space-separated list of names
  *             ("" none, "*" all knowns); an output that is a state lists itself
@@ -80,7 +104,7 @@ enum {
  * Value reference 0 is the independent variable `time`; the rows follow from 1. */
 enum {
     vr_time = 0,
-#define TWIST_VR(id, type, caus, var, start, unit, deps, der, desc) vr_##id,
+#define TWIST_VR(id, type, caus, var, start, unit, min, max, strict, deps, der, desc) vr_##id,
     MODEL_VARIABLES(TWIST_VR)
 #undef TWIST_VR
     N_VARIABLES

@@ -19,31 +19,31 @@ typedef struct {
     int open;        /* the current time is a sample instant: outputs follow the inputs */
 } ModelData;
 
-/*  X(id, type, causality, variability, start, unit, deps, derivative_of, description) */
+/*  X(id, type, causality, variability, start, unit, min, max, strict, deps, derivative_of, description) */
 #define MODEL_VARIABLES(X) \
-    X(q,      Real, input,  continuous, 0.0, "rad",    "",      "", "Measured angular position q") \
-    X(qd,     Real, input,  continuous, 0.0, "rad/s",  "",      "", "Measured angular velocity dq/dt") \
-    X(x1,     Real, output, continuous, 0.0, "rad",    "q",     "", "Position error x1 = q - r (sampled)") \
-    X(x2,     Real, output, continuous, 0.0, "rad/s",  "qd",    "", "Velocity error x2 = dq/dt (sampled)") \
-    X(u,      Real, output, continuous, 0.0, "rad/s2", "q qd",  "", "Twisting law u = -mu2 sign(x1) - mu1 sign(x2), sign(0) = 0 (eq. u2def)") \
-    X(tau,    Real, output, continuous, 0.0, "N.m",    "q qd",  "", "Torque u/b + fv x2 + m g l sin(x1 + r) (eq. tau); u if compensate = false") \
-    X(V,      Real, output, continuous, 0.0, "rad2/s2","q qd",  "", "Lyapunov function V = mu2 |x1| + x2^2/2 (eq. LyapTwisting)") \
-    X(r,      Real, parameter, tunable, PAPER_r, "rad", "", "", "Reference position r") \
-    X(mu1,    Real, parameter, fixed, PAPER_mu1, "rad/s2", "", "", "Gain mu1 on sign(x2), used when tune = false") \
-    X(mu2,    Real, parameter, fixed, PAPER_mu2, "rad/s2", "", "", "Gain mu2 on sign(x1), used when tune = false") \
-    X(tune,   Boolean, parameter, fixed, 0, "", "", "", "Compute mu1, mu2 from R, beta, rho, delta, N, Ts, margin with Theorem 1 (eqs. C1-C2)") \
-    X(R,      Real, parameter, fixed, PAPER_R, "rad2/s2", "", "", "Size of the initial domain G_R = {V <= R} (eq. G1def)") \
-    X(beta,   Real, parameter, fixed, PAPER_beta, "1", "", "", "Tuning variable beta > 1 (eq. Rbeta)") \
-    X(rho,    Real, parameter, fixed, PAPER_rho, "1", "", "", "Tuning variable rho in (0, 1) (eq. Rbeta)") \
-    X(delta,  Real, parameter, fixed, PAPER_delta, "1", "", "", "Tuning variable delta > sqrt(2R)(beta+1)/(beta-1) (eq. Rbeta)") \
-    X(N,      Real, parameter, fixed, PAPER_N, "rad/s2", "", "", "Disturbance bound |w| <= N (eq. disturbound)") \
-    X(Ts,     Real, parameter, fixed, PAPER_Ts, "s", "", "", "Prescribed convergence time Ts") \
-    X(margin, Real, parameter, fixed, TUNING_DEFAULT_MARGIN, "1", "", "", "Relative margin above the strict bounds of eqs. C1-C2 when tune = true") \
-    X(compensate, Boolean, parameter, fixed, 1, "", "", "", "Add the friction/gravity compensator of eq. tau; false: tau = u (any double integrator)") \
+    X(q,      Real, input,  continuous, 0.0, "rad", -INF, INF, CLOSED,    "",      "", "Measured angular position q") \
+    X(qd,     Real, input,  continuous, 0.0, "rad/s", -INF, INF, CLOSED,  "",      "", "Measured angular velocity dq/dt") \
+    X(x1,     Real, output, continuous, 0.0, "rad", -INF, INF, CLOSED,    "q",     "", "Position error x1 = q - r (sampled)") \
+    X(x2,     Real, output, continuous, 0.0, "rad/s", -INF, INF, CLOSED,  "qd",    "", "Velocity error x2 = dq/dt (sampled)") \
+    X(u,      Real, output, continuous, 0.0, "rad/s2", -INF, INF, CLOSED, "q qd",  "", "Twisting law u = -mu2 sign(x1) - mu1 sign(x2), sign(0) = 0 (eq. u2def)") \
+    X(tau,    Real, output, continuous, 0.0, "N.m", -INF, INF, CLOSED,    "q qd",  "", "Torque u/b + fv x2 + m g l sin(x1 + r) (eq. tau); u if compensate = false") \
+    X(V,      Real, output, continuous, 0.0, "rad2/s2", -INF, INF, CLOSED,"q qd",  "", "Lyapunov function V = mu2 |x1| + x2^2/2 (eq. LyapTwisting)") \
+    X(r,      Real, parameter, tunable, PAPER_r, "rad", -INF, INF, CLOSED, "", "", "Reference position r") \
+    X(mu1,    Real, parameter, fixed, PAPER_mu1, "rad/s2", 0.0, INF, OPEN_MIN, "", "", "Gain mu1 on sign(x2), used when tune = false") \
+    X(mu2,    Real, parameter, fixed, PAPER_mu2, "rad/s2", 0.0, INF, OPEN_MIN, "", "", "Gain mu2 on sign(x1), used when tune = false") \
+    X(tune,   Boolean, parameter, fixed, 0, "", -INF, INF, CLOSED, "", "", "Compute mu1, mu2 from R, beta, rho, delta, N, Ts, margin with Theorem 1 (eqs. C1-C2)") \
+    X(R,      Real, parameter, fixed, PAPER_R, "rad2/s2", 0.0, INF, OPEN_MIN, "", "", "Size of the initial domain G_R = {V <= R} (eq. G1def)") \
+    X(beta,   Real, parameter, fixed, PAPER_beta, "1", 1.0, INF, OPEN_MIN, "", "", "Tuning variable beta > 1 (eq. Rbeta)") \
+    X(rho,    Real, parameter, fixed, PAPER_rho, "1", 0.0, 1.0, OPEN, "", "", "Tuning variable rho in (0, 1) (eq. Rbeta)") \
+    X(delta,  Real, parameter, fixed, PAPER_delta, "1", 0.0, INF, OPEN_MIN, "", "", "Tuning variable delta > sqrt(2R)(beta+1)/(beta-1) (eq. Rbeta)") \
+    X(N,      Real, parameter, fixed, PAPER_N, "rad/s2", 0.0, INF, CLOSED, "", "", "Disturbance bound |w| <= N (eq. disturbound)") \
+    X(Ts,     Real, parameter, fixed, PAPER_Ts, "s", 0.0, INF, OPEN_MIN, "", "", "Prescribed convergence time Ts") \
+    X(margin, Real, parameter, fixed, TUNING_DEFAULT_MARGIN, "1", 0.0, INF, OPEN_MIN, "", "", "Relative margin above the strict bounds of eqs. C1-C2 when tune = true") \
+    X(compensate, Boolean, parameter, fixed, 1, "", -INF, INF, CLOSED, "", "", "Add the friction/gravity compensator of eq. tau; false: tau = u (any double integrator)") \
     TABLE1_VARIABLES(X) \
-    X(sample_period, Real, parameter, fixed, 0.0, "s", "", "", "Sampling period: 0 samples at every communication point; > 0 samples on its own clock and holds the outputs between samples") \
-    X(mu1_used, Real, calculatedParameter, fixed, PAPER_mu1, "rad/s2", "", "", "Gain mu1 in use (given or tuned)") \
-    X(mu2_used, Real, calculatedParameter, fixed, PAPER_mu2, "rad/s2", "", "", "Gain mu2 in use (given or tuned)") \
-    X(T2,     Real, calculatedParameter, fixed, 0.0, "s", "", "", "Settling-time estimate T2 of eq. T2simplified for the gains in use (inf when mu1 <= N or mu2 <= mu1 - N)")
+    X(sample_period, Real, parameter, fixed, 0.0, "s", 0.0, INF, CLOSED, "", "", "Sampling period: 0 samples at every communication point; > 0 samples on its own clock and holds the outputs between samples") \
+    X(mu1_used, Real, calculatedParameter, fixed, PAPER_mu1, "rad/s2", -INF, INF, CLOSED, "", "", "Gain mu1 in use (given or tuned)") \
+    X(mu2_used, Real, calculatedParameter, fixed, PAPER_mu2, "rad/s2", -INF, INF, CLOSED, "", "", "Gain mu2 in use (given or tuned)") \
+    X(T2,     Real, calculatedParameter, fixed, 0.0, "s", -INF, INF, CLOSED, "", "", "Settling-time estimate T2 of eq. T2simplified for the gains in use (inf when mu1 <= N or mu2 <= mu1 - N)")
 
 #endif

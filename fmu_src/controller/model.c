@@ -9,18 +9,8 @@ static double sgn(double x) { return (x > 0.0) - (x < 0.0); } /* sign(0) = 0 */
 
 Status model_initialize(Instance *inst) {
     double mu1, mu2, bound;
-    REQUIRE(V(m) > 0.0, "m must be > 0, got %g", V(m));
-    REQUIRE(V(l) > 0.0, "l must be > 0, got %g", V(l));
-    REQUIRE(V(J) > 0.0, "J must be > 0, got %g", V(J));
-    REQUIRE(V(fv) >= 0.0, "fv must be >= 0, got %g", V(fv));
-    REQUIRE(V(sample_period) >= 0.0, "sample_period must be >= 0, got %g", V(sample_period));
-    REQUIRE(V(N) >= 0.0, "N must be >= 0 (eq. disturbound), got %g", V(N));
+    /* each parameter's own range is checked before, from the table in config.h (fmu.c) */
     if (V(tune) != 0.0) {
-        REQUIRE(V(R) > 0.0, "R must be > 0 (eq. Rbeta), got %g", V(R));
-        REQUIRE(V(beta) > 1.0, "beta must be > 1 (eq. Rbeta), got %g", V(beta));
-        REQUIRE(V(rho) > 0.0 && V(rho) < 1.0, "rho must lie in (0, 1) (eq. Rbeta), got %g", V(rho));
-        REQUIRE(V(Ts) > 0.0, "Ts must be > 0, got %g", V(Ts));
-        REQUIRE(V(margin) > 0.0, "margin must be > 0 (the bounds of eqs. C1-C2 are strict), got %g", V(margin));
         bound = twist_delta_min(V(R), V(beta));
         REQUIRE(V(delta) > bound, "delta must be > sqrt(2R)(beta+1)/(beta-1) = %g (eq. Rbeta), got %g", bound,
                 V(delta));
@@ -32,14 +22,12 @@ Status model_initialize(Instance *inst) {
     } else {
         mu1 = V(mu1);
         mu2 = V(mu2);
-        REQUIRE(mu1 > 0.0, "mu1 must be > 0, got %g", mu1);
-        REQUIRE(mu2 > 0.0, "mu2 must be > 0, got %g", mu2);
     }
     V(mu1_used) = mu1;
     V(mu2_used) = mu2;
-    V(T2) = V(delta) > 0.0 ? twist_T2(mu1, mu2, V(N), V(delta)) : INFINITY;
+    V(T2) = twist_T2(mu1, mu2, V(N), V(delta));
     if (!isfinite(V(T2)))
-        fmu_log(inst, Warning, "T2 is infinite: eq. T2simplified needs mu1 > N and mu2 > mu1 - N and delta > 0");
+        fmu_log(inst, Warning, "T2 is infinite: eq. T2simplified needs mu1 > N and mu2 > mu1 - N");
     fmu_log(inst, OK, "initialized: mu1 = %g, mu2 = %g (%s), T2 = %g s", mu1, mu2,
             V(tune) != 0.0 ? "tuned by Theorem 1, eqs. C1-C2" : "given", V(T2));
     inst->s.data.t0 = inst->s.time;

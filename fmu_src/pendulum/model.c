@@ -5,11 +5,7 @@
 #include "fmu.h"
 
 Status model_initialize(Instance *inst) {
-    REQUIRE(V(m) > 0.0, "m must be > 0, got %g", V(m));
-    REQUIRE(V(l) > 0.0, "l must be > 0, got %g", V(l));
-    REQUIRE(V(J) > 0.0, "J must be > 0, got %g", V(J));
-    REQUIRE(V(fv) >= 0.0, "fv must be >= 0, got %g", V(fv));
-    REQUIRE(V(max_step) > 0.0, "max_step must be > 0, got %g", V(max_step));
+    /* each parameter's own range is checked before, from the table in config.h (fmu.c) */
     V(b) = 1.0 / (V(m) * V(l) * V(l) + V(J));
     V(q) = V(q0);
     V(qd) = V(qd0);
