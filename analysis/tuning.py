@@ -47,6 +47,20 @@ def delta_lower_bound(R: float, beta: float) -> float:
     return math.sqrt(2.0 * R) * (beta + 1.0) / (beta - 1.0)
 
 
+def delta_condition(R: float, beta: float, delta: float, margin: float = DEFAULT_MARGIN) -> str | None:
+    """Check eq. Rbeta's delta > sqrt(2R)(beta+1)/(beta-1); the message, with the fix, or None.
+
+    The TwistingController FMU words the same check identically (``%g`` numbers),
+    so an experiment file, ``twist-fmi tune`` and the FMU refuse the same delta
+    with the same text, which suggests ``delta = bound * (1 + margin)``.
+    """
+    bound = delta_lower_bound(R, beta)
+    if delta > bound:
+        return None
+    return (f"delta must be > sqrt(2R)(beta+1)/(beta-1) = {'%g' % bound} (the tuning conditions, eq. Rbeta), "
+            f"got {'%g' % delta}: set delta = {'%g' % (bound * (1.0 + margin))}, the bound times (1 + margin)")
+
+
 def mu1_lower_bound(beta: float, delta: float, N: float, Ts: float) -> float:
     """Strict lower bound on mu1 of eq. C1: 2 delta / (Ts sqrt(1 - beta^-2)) + N."""
     beta, delta = _finite("beta", beta), _finite("delta", delta)
@@ -226,7 +240,7 @@ def tune(R: float, beta: float, rho: float, N: float, Ts: float,
     if delta is None:
         delta = delta_min * (1.0 + margin)
     elif delta <= delta_min:
-        raise ValueError(f"delta must be > sqrt(2R)(beta+1)/(beta-1) = {delta_min:.6g} (eq. Rbeta), got {delta!r}")
+        raise ValueError(delta_condition(R, beta, delta, margin))
     mu1_min = mu1_lower_bound(beta, delta, N, Ts)
     mu1 = mu1_min * (1.0 + margin)
     if not math.isfinite(mu1):

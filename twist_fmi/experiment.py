@@ -46,7 +46,9 @@ An experiment file has these tables (every key is optional unless marked
 
 Any unknown key, wrong type or out-of-range value raises
 :class:`~twist_fmi.errors.TwistFmiError` with one line naming the key and what
-was expected.
+was expected. The ranges of FMU parameters are the FMUs' own, read from their
+modelDescription.xml by :func:`twist_fmi.ranges.violation`: the file is refused
+with the message the FMU would log (``plant.J: J must be > 0, got 0``).
 """
 from __future__ import annotations
 
@@ -63,6 +65,7 @@ else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
 from analysis import paper, tuning
+from twist_fmi import ranges
 from twist_fmi.errors import TwistFmiError
 
 ORDERINGS = ("gauss-seidel", "jacobi")
@@ -167,10 +170,11 @@ class Experiment:
 
 # --- schema -------------------------------------------------------------------
 # key -> (kind, default, constraint). kind: "float", "bool", "str", "int".
-# constraint: (lo, lo_open, hi, hi_open) for numbers or a tuple of choices.
+# constraint: (lo, lo_open, hi, hi_open) for numbers or a tuple of choices;
+# for an FMU parameter, the FMU's name: its range, verdict and message come from
+# that FMU's modelDescription.xml through twist_fmi.ranges (one table, in C).
 _POS = (0.0, True, None, False)      # > 0
-_NONNEG = (0.0, False, None, False)  # >= 0
-_ANY = (None, False, None, False)
+_CTRL, _PLANT = "TwistingController", "Pendulum"
 
 _T = paper.TUNING
 _P = paper.TABLE1
@@ -184,36 +188,36 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "fmi": ("int", 2, FMI_VERSIONS),
     },
     "controller": {
-        "r": ("float", paper.REFERENCE, _ANY),
+        "r": ("float", paper.REFERENCE, _CTRL),
         "tune": ("bool", False, None),
-        "mu1": ("float", None, _POS),
-        "mu2": ("float", None, _POS),
+        "mu1": ("float", None, _CTRL),
+        "mu2": ("float", None, _CTRL),
         "compensate": ("bool", True, None),
-        "sample_period": ("float", 0.0, _NONNEG),
+        "sample_period": ("float", 0.0, _CTRL),
     },
     "tuning": {
-        "R": ("float", _T.R, _POS),
-        "beta": ("float", _T.beta, (1.0, True, None, False)),
-        "rho": ("float", _T.rho, (0.0, True, 1.0, True)),
-        "delta": ("float", _T.delta, _POS),
-        "N": ("float", _T.N, _NONNEG),
-        "Ts": ("float", _T.Ts, _POS),
-        "margin": ("float", tuning.DEFAULT_MARGIN, _POS),
+        "R": ("float", _T.R, _CTRL),
+        "beta": ("float", _T.beta, _CTRL),
+        "rho": ("float", _T.rho, _CTRL),
+        "delta": ("float", _T.delta, _CTRL),
+        "N": ("float", _T.N, _CTRL),
+        "Ts": ("float", _T.Ts, _CTRL),
+        "margin": ("float", tuning.DEFAULT_MARGIN, _CTRL),
     },
-    "plant": {
-        "m": ("float", _P.m, _POS),
-        "l": ("float", _P.l, _POS),
-        "J": ("float", _P.J, _NONNEG),
-        "g": ("float", _P.g, _ANY),
-        "fv": ("float", _P.fv, _NONNEG),
-        "max_step": ("float", 1e-4, _POS),
+    "plant": {  # Table 1's rows are the same in both FMUs
+        "m": ("float", _P.m, _PLANT),
+        "l": ("float", _P.l, _PLANT),
+        "J": ("float", _P.J, _PLANT),
+        "g": ("float", _P.g, _PLANT),
+        "fv": ("float", _P.fv, _PLANT),
+        "max_step": ("float", 1e-4, _PLANT),
     },
     "disturbance": {
-        "A": ("float", _D.A, _ANY),
-        "w": ("float", _D.w, _ANY),
+        "A": ("float", _D.A, _PLANT),
+        "w": ("float", _D.w, _PLANT),
     },
 }
-_STATE_KEYS = {"q0": ("float", None, _ANY), "qd0": ("float", None, _ANY)}
+_STATE_KEYS = {"q0": ("float", None, _PLANT), "qd0": ("float", None, _PLANT)}
 _TOP_KEYS = ("name", *SCHEMA, "initial_states")
 
 
@@ -247,8 +251,29 @@ def _choice(key: str, value: Any, choices: tuple) -> Any:
     return value
 
 
+def model_description(model: str, fmi: int = 2) -> Path:
+    """The built FMU whose modelDescription.xml holds ``model``'s parameter ranges (built if needed)."""
+    from twist_fmi import build  # the build needs a C compiler: only when a range is checked
+    path = build.fmu_path(model, fmi)
+    if not path.exists():
+        build.build_all()
+    return path
+
+
+def _fmu_number(key: str, model: str, value: Any) -> float:
+    """A number for FMU parameter ``key``, checked by the FMU's own range (twist_fmi.ranges)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TwistFmiError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
+    problem = ranges.violation(model_description(model), key.rsplit(".", 1)[-1], value)
+    if problem:
+        raise TwistFmiError(f"{key}: {problem}")
+    return float(value)
+
+
 def _check_value(key: str, spec: tuple, value: Any) -> Any:
     kind, _default, c = spec
+    if kind == "float" and isinstance(c, str):
+        return _fmu_number(key, c, value)
     if kind == "bool":
         if not isinstance(value, bool):
             raise TwistFmiError(f"{key}: expected a boolean (true or false), got {type(value).__name__} {value!r}")
@@ -316,9 +341,9 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None,
     cgiven, ctrl = tables["controller"]
     tun = tables["tuning"][1]
     # Theorem 1's structural conditions (eq. Rbeta) beyond the per-key ranges.
-    dmin = tuning.delta_lower_bound(tun["R"], tun["beta"])
-    if not tun["delta"] > dmin:
-        raise TwistFmiError(f"tuning.delta: expected > sqrt(2R)(beta+1)/(beta-1) = {dmin:.6g} (eq. Rbeta), got {tun['delta']!r}")
+    problem = tuning.delta_condition(tun["R"], tun["beta"], tun["delta"], tun["margin"])
+    if problem:  # worded as the FMU words it
+        raise TwistFmiError(f"tuning.delta: {problem}")
     if ctrl["tune"]:
         for k in ("mu1", "mu2"):
             if k in cgiven:

@@ -9,11 +9,14 @@ static double sgn(double x) { return (x > 0.0) - (x < 0.0); } /* sign(0) = 0 */
 
 Status model_initialize(Instance *inst) {
     double mu1, mu2, bound;
-    /* each parameter's own range is checked before, from the table in config.h (fmu.c) */
+    /* each parameter's own range is checked before, from the table in config.h (fmu.c);
+     * here the condition between them, worded as analysis.tuning.delta_condition words it:
+     * eq. Rbeta bounds delta whether the gains are tuned or given (T2 needs it) */
+    bound = twist_delta_min(V(R), V(beta));
+    REQUIRE(V(delta) > bound,
+            "delta must be > sqrt(2R)(beta+1)/(beta-1) = %g (the tuning conditions, eq. Rbeta), got %g: "
+            "set delta = %g, the bound times (1 + margin)", bound, V(delta), bound * (1.0 + V(margin)));
     if (V(tune) != 0.0) {
-        bound = twist_delta_min(V(R), V(beta));
-        REQUIRE(V(delta) > bound, "delta must be > sqrt(2R)(beta+1)/(beta-1) = %g (eq. Rbeta), got %g", bound,
-                V(delta));
         mu1 = twist_mu1_min(V(beta), V(delta), V(N), V(Ts)) * (1.0 + V(margin));
         mu2 = twist_mu2_min(mu1, V(R), V(beta), V(rho), V(N)) * (1.0 + V(margin));
         REQUIRE(isfinite(mu1) && isfinite(mu2),
