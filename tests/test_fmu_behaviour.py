@@ -93,7 +93,8 @@ def test_fmi2_and_fmi3_give_identical_numbers(fmus, name):
 def _law(q, qd, r, mu1, mu2, compensate, P=paper.TABLE1):
     x1, x2 = q - r, qd
     u = -mu2 * np.sign(x1) - mu1 * np.sign(x2)  # eq. u2def, sign(0) = 0
-    tau = u / P.b + P.fv * x2 + P.m * P.g * P.l * np.sin(x1 + r) if compensate else u  # eq. tau
+    # the compensating torque, eq. tau; without compensation the torque u/b (N.m), never u (rad/s2)
+    tau = u / P.b + P.fv * x2 + P.m * P.g * P.l * np.sin(x1 + r) if compensate else u / P.b
     return x1, x2, u, tau, mu2 * abs(x1) + x2**2 / 2  # eq. LyapTwisting
 
 

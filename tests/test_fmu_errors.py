@@ -360,8 +360,10 @@ def test_error_fmpy(unpacked, name, fmi):
     ("inst", "{00000000-0000-0000-0000-000000000000}", "does not match this binary's"),
 ])
 def test_instantiate_refused_fmpy(unpacked, model, fmi, instance_name, guid, expect):
+    inst = FmpyInstance.__new__(FmpyInstance)  # keep the object, and the messages it logged, past the failure
     with pytest.raises(Exception, match="Failed to instantiate"):
-        FmpyInstance(unpacked, model, fmi, instance_name=instance_name, guid=guid)
+        inst.__init__(unpacked, model, fmi, instance_name=instance_name, guid=guid)
+    assert any(expect in m for _, m in inst.messages), inst.messages
 
 
 def test_tunable_r_in_step_mode(unpacked):

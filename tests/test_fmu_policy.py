@@ -1,6 +1,8 @@
 """Issue 11: the error policy (stated in the modelDescription and README), the log
 categories honoured by fmi*SetDebugLogging, and the one table of call modes."""
 import re
+import subprocess
+import sys
 from ctypes import byref
 from pathlib import Path
 
@@ -146,3 +148,36 @@ def test_one_table_of_call_modes(fmi):
         assert f"CHECK({fn})" in body or "CHECK(fmi3##" in body or f"NOT_PROVIDED({fn}," in body, fn
         assert fn in table or "CHECK(fmi3##" in body, fn
     assert "fmu_allowed" not in re.sub(r"#define CHECK.*?\n.*?\n", "", src, flags=re.S)
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_tune_keeps_the_given_delta_in_the_fmu_and_the_cli_alike(fmus, tmp_path, fmi):
+    """tune = true with R = 10 and the default delta (3.1, below its bound 6.7082): the FMU and
+    `twist-fmi tune --R 10` both keep delta as given, refuse it, and say which delta to set."""
+    r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", "tune", "--R", "10"], capture_output=True, text=True,
+                       cwd=ROOT)
+    assert r.returncode == 2, r.stderr
+    cli = r.stderr.strip()
+    assert cli.startswith("twist-fmi: error: ") and len(cli.splitlines()) == 1
+    i = Inst(fmus, tmp_path, "TwistingController", fmi)
+    i.s.setBoolean([i.vr["tune"]], [True])
+    i.set(R=10.0)
+    i.enter()
+    i.error(i.s.exitInitializationMode)
+    fmu = i.messages[-1][2]
+    i.s.freeInstance()
+    assert cli == "twist-fmi: error: " + fmu
+    assert "delta must be > sqrt(2R)(beta+1)/(beta-1) = 6.7082" in fmu and "got 3.1: set delta = 6.77529" in fmu
+    # and the suggested delta works in both
+    r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", "tune", "--R", "10", "--delta", "6.77529", "--json"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    i = Inst(fmus, tmp_path / "again", "TwistingController", fmi)
+    i.s.setBoolean([i.vr["tune"]], [True])
+    i.set(R=10.0, delta=6.77529)
+    i.enter()
+    i.s.exitInitializationMode()
+    import json
+    assert i.get("mu1_used", "mu2_used") == pytest.approx([json.loads(r.stdout)["mu1"], json.loads(r.stdout)["mu2"]],
+                                                          rel=1e-12)
+    i.s.freeInstance()

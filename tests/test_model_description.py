@@ -20,7 +20,15 @@ import pytest
 BEFORE = Path(__file__).parent / "data" / "model_description_before"
 ALL = [(name, fmi) for fmi in (2, 3) for name in ("TwistingController", "Pendulum")]
 #: (model, variable) -> why its description changed
-CHANGED_DESCRIPTIONS: dict = {}
+_ROLE = "equations cited by their role (the twisting law, eq. u2def)"
+CHANGED_DESCRIPTIONS = {
+    **{("TwistingController", v): _ROLE for v in ("N", "R", "T2", "V", "beta", "rho", "margin", "tune")},
+    ("TwistingController", "delta"): _ROLE + "; kept as given when tune = true",
+    ("TwistingController", "tau"): "with compensate = false tau = u/b [N.m], not u [rad/s2]",
+    ("TwistingController", "u"): _ROLE + "; u is the output for a double integrator",
+    ("TwistingController", "compensate"): "tau = u/b without compensation; u drives a double integrator",
+    **{("Pendulum", v): _ROLE for v in ("A", "w", "b", "der(qd)", "omega")},
+}
 
 
 def _value(v):
@@ -75,7 +83,21 @@ def test_generated_xml_is_semantically_the_same_as_before(fmus, name, fmi):
     assert tool.get("name" if fmi == 2 else "type") == "twist-fmi"
     assert [r.tag for r in tool] == ["Ranges"]
     assert len(tool[0]) > 0 and all(r.tag == "Range" and r.get("variable") for r in tool[0])
-    assert new_add["description"].startswith(old_add["description"] + ". After Error the instance stays usable")
+    # the model's description (its equations now cited by role), then the error policy
+    assert ". After Error the instance stays usable" in new_add["description"]
+    assert "eq. " in old_add["description"] and "(the " in new_add["description"]
+
+
+@pytest.mark.parametrize("name, fmi", ALL)
+def test_documentation_lists_the_variables_of_its_model_description(fmus, name, fmi):
+    """documentation/index.html lists exactly the modelDescription's variables: FMI 2 has no `time`."""
+    import fmpy
+    import re
+    with zipfile.ZipFile(fmus[name, fmi]) as z:
+        doc = z.read("documentation/index.html").decode()
+    listed = re.findall(r"<tr><td><code>([^<]+)</code>", doc)
+    assert listed == [v.name for v in fmpy.read_model_description(str(fmus[name, fmi])).modelVariables]
+    assert ("time" in listed) == (fmi == 3)
 
 
 def test_model_name_is_escaped(tmp_path):

@@ -50,9 +50,15 @@ def test_random_admissible_inputs_always_give_T2_within_Ts():
         R, beta, rho = rng.uniform(0.01, 50), rng.uniform(1.01, 20), rng.uniform(0.01, 0.99)
         N, Ts, margin = rng.uniform(0, 5), rng.uniform(0.05, 10), rng.uniform(1e-6, 0.5)
         res = tuning.tune(R, beta, rho, N, Ts, margin=margin)
-        assert res.satisfied
-        assert res.T2 <= res.T2_simple <= Ts * (1 + 1e-12)
-        assert res.eta < 1 / beta
+        # the paper's conditions, written out here rather than read back from tune()
+        delta, mu1, mu2 = res.delta, res.mu1, res.mu2
+        assert delta > math.sqrt(2 * R) * (beta + 1) / (beta - 1)                        # eq. Rbeta
+        assert mu1 > 2 * delta / (Ts * math.sqrt(1 - beta**-2)) + N                      # eq. C1
+        assert mu2 > max(math.sqrt(R / 2), rho * math.sqrt(R / (2 * (1 - rho))), rho, beta * mu1, mu1 + N)  # C2
+        eta = (mu1 - N) / mu2
+        assert eta < 1 / beta                                                            # eq. tau1param
+        T2 = delta * (math.sqrt(1 - eta**2) + 1) / ((mu1 - N) * math.sqrt(1 - eta**2))  # eq. T2simplified
+        assert T2 == pytest.approx(res.T2, rel=1e-12) and T2 <= Ts * (1 + 1e-12)
 
 
 def test_check_reports_violations_by_name():

@@ -24,7 +24,9 @@ def _tune_args(p):
     p.add_argument("--R", type=float, default=d.R, help="size of the initial domain G_R (default %(default)s)")
     p.add_argument("--beta", type=float, default=d.beta, help="beta > 1 (default %(default)s)")
     p.add_argument("--rho", type=float, default=d.rho, help="rho in (0,1) (default %(default)s)")
-    p.add_argument("--delta", type=float, default=None, help="delta; default: its lower bound times (1 + margin)")
+    p.add_argument("--delta", type=float, default=d.delta,
+                   help="delta, kept as given like the FMU's (default %(default)s, the FMU's start value); one at or "
+                        "below its bound is refused with the value to use")
     p.add_argument("--N", type=float, default=d.N, help="disturbance bound (default %(default)s)")
     p.add_argument("--Ts", type=float, default=d.Ts, help="prescribed convergence time [s] (default %(default)s)")
     p.add_argument("--margin", type=float, default=None, help="relative margin above each bound (default 0.01)")
@@ -38,8 +40,6 @@ def _tune_run(a):
     if (a.mu1 is None) != (a.mu2 is None):
         raise TwistFmiError("--mu1 and --mu2 go together")
     if a.mu1 is not None:
-        if a.delta is None:
-            raise TwistFmiError("--delta is needed to check given gains")
         if a.margin is not None:
             raise TwistFmiError("--margin applies to chosen gains, not to given --mu1/--mu2")
         res = tuning.check(a.mu1, a.mu2, a.R, a.beta, a.rho, a.delta, a.N, a.Ts)
@@ -50,12 +50,13 @@ def _tune_run(a):
         print(json.dumps(res.as_dict(), indent=2))
         return 0
     print(f"Theorem 1 with R={res.R:g} beta={res.beta:g} rho={res.rho:g} delta={res.delta:.6g} N={res.N:g} Ts={res.Ts:g} s")
-    print(f"  delta > {res.delta_min:.6g}   (eq. Rbeta)")
-    print(f"  mu1   > {res.mu1_min:.6g}   (eq. C1)")
-    print(f"  mu2   > {res.mu2_min:.6g}   (eq. C2, for mu1 = {res.mu1:.6g})")
+    print(f"  delta > {res.delta_min:.6g}   (the tuning conditions, eq. Rbeta)")
+    print(f"  mu1   > {res.mu1_min:.6g}   (Theorem 1's gain condition on mu1, eq. C1)")
+    print(f"  mu2   > {res.mu2_min:.6g}   (Theorem 1's gain condition on mu2, eq. C2, for mu1 = {res.mu1:.6g})")
     how = "given" if res.margin is None else f"chosen, margin {res.margin:g}"
     print(f"  gains ({how}): mu1 = {res.mu1:.6g}, mu2 = {res.mu2:.6g}")
-    print(f"  eta = {res.eta:.6g} (eq. tau1param), T2 = {res.T2:.6g} s (eq. T2simplified) <= {res.T2_simple:.6g} s (eq. ineqT2)")
+    print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time estimate, "
+          f"eq. T2simplified) <= {res.T2_simple:.6g} s (its simple bound, eq. ineqT2)")
     if res.satisfied:
         print(f"  Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s")
     else:
@@ -227,7 +228,7 @@ def _worst_case_run(a):
     print(f"  disturbance: {r.disturbance}")
     print(f"  best simple candidate: {r.best_simple:.6g} s ({r.best_simple_name})")
     print(f"  analytic bound for any |w| <= N: {r.upper_bound:.6g} s")
-    print(f"  T2 = {r.T2:.6g} s (eq. T2simplified), Ts = {r.Ts:g} s: worst found is "
+    print(f"  T2 = {r.T2:.6g} s (the settling-time estimate, eq. T2simplified), Ts = {r.Ts:g} s: worst found is "
           f"{r.settling_time / r.T2:.1%} of T2, {r.settling_time / r.Ts:.1%} of Ts")
     return 0
 

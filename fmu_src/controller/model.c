@@ -1,5 +1,5 @@
-/* TwistingController: the twisting law (eq. u2def), the compensator (eq. tau),
- * the Lyapunov function (eq. LyapTwisting) and Theorem 1 tuning (eqs. C1-C2). */
+/* TwistingController: the twisting law (eq. u2def), the compensating torque (eq. tau),
+ * the Lyapunov function (eq. LyapTwisting) and Theorem 1's gain conditions (eqs. C1-C2). */
 #include <math.h>
 
 #include "fmu.h"
@@ -48,10 +48,10 @@ static void sample(Instance *inst) {
     V(x2) = x2;
     V(u) = u;
     V(V) = mu2 * fabs(x1) + 0.5 * x2 * x2;                                  /* eq. LyapTwisting */
-    if (V(compensate) != 0.0)                                               /* eq. tau, b = 1/(m l^2 + J) */
-        V(tau) = u * (V(m) * V(l) * V(l) + V(J)) + V(fv) * x2 + V(m) * V(g) * V(l) * sin(x1 + V(r));
-    else
-        V(tau) = u;
+    /* the compensating torque, eq. tau, with 1/b = m l^2 + J; without compensation only the
+     * inertia scaling u/b, still a torque in N.m (a double integrator takes u itself) */
+    V(tau) = u * (V(m) * V(l) * V(l) + V(J));
+    if (V(compensate) != 0.0) V(tau) += V(fv) * x2 + V(m) * V(g) * V(l) * sin(x1 + V(r));
 }
 
 void model_calculate(Instance *inst) {
