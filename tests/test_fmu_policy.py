@@ -98,8 +98,8 @@ def test_after_an_error_the_instance_stays_usable(fmus, tmp_path, name, fmi):
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_log_categories_are_declared_and_honoured(fmus, tmp_path, fmi):
     md = read_model_description(str(fmus["TwistingController", fmi]))
-    assert [c for c in md.logCategories] == ["logStatusError", "logStatusWarning", "logAll"] or \
-        [c.name for c in md.logCategories] == ["logStatusError", "logStatusWarning", "logAll"]
+    assert [c.name for c in md.logCategories] == ["logStatusError", "logStatusWarning", "logAll"]
+    assert all(c.description for c in md.logCategories)
 
     def run(setup, logging_on=False):
         i = Inst(fmus, tmp_path / str(len(list(tmp_path.iterdir()))), "TwistingController", fmi, logging_on)

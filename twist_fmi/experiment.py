@@ -56,6 +56,7 @@ import math
 import os
 import sys
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -251,13 +252,15 @@ def _choice(key: str, value: Any, choices: tuple) -> Any:
     return value
 
 
+@lru_cache(maxsize=None)
 def model_description(model: str, fmi: int = 2) -> Path:
-    """The built FMU whose modelDescription.xml holds ``model``'s parameter ranges (built if needed)."""
+    """The built FMU whose modelDescription.xml holds ``model``'s parameter ranges.
+
+    The build is incremental and runs once per process here, so the ranges are
+    those of the current ``fmu_src``."""
     from twist_fmi import build  # the build needs a C compiler: only when a range is checked
-    path = build.fmu_path(model, fmi)
-    if not path.exists():
-        build.build_all()
-    return path
+    build.build_all()
+    return build.fmu_path(model, fmi)
 
 
 def _fmu_number(key: str, model: str, value: Any) -> float:

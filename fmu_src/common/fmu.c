@@ -232,9 +232,16 @@ Status fmu_set_real(Instance *inst, const char *fn, const uint32_t vr[], size_t 
     if (!valid_vrs(inst, fn, vr, nvr, value, TYPE_Real)) return Error;
     /* check everything first, so that a rejected call changes nothing */
     for (i = 0; i < nvr; i++) {
+        char buf[256];
         if (!settable(inst, fn, vr[i])) return Error;
         if (!isfinite(value[i])) {
             fmu_error(inst, "%s: %s must be finite, got %g", fn, VARS[vr[i]].name, value[i]);
+            return Error;
+        }
+        /* a (tunable) parameter set after initialization gets the range check of its row now */
+        if (!(inst->mode & (Instantiated | InitializationMode)) && VARS[vr[i]].causality == CAUS_parameter &&
+            range_violation(&VARS[vr[i]], value[i], buf, sizeof buf)) {
+            fmu_error(inst, "%s: %s", fn, buf);
             return Error;
         }
     }

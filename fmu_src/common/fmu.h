@@ -90,8 +90,9 @@ typedef enum { CLOSED = 0, OPEN_MIN = 1, OPEN_MAX = 2, OPEN = 3 } Strictness;
  *             is the value before initialization, and `initial` is "calculated".
  * unit        the unit string ("" for Booleans)
  * min, max    the range of a parameter (-INF, INF: none; Booleans: -INF, INF).
- *             Checked on leaving initialization mode, with Error "J must be > 0,
- *             got 0"; written as min/max into both XMLs; strictness as a
+ *             Checked on leaving initialization mode (and when a tunable one is
+ *             set later), with Error "J must be > 0, got 0"; written as min/max
+ *             into both XMLs; strictness as a
  *             twist-fmi annotation (VendorAnnotations / Annotations), which
  *             twist_fmi/ranges.py reads to give the same verdict and message.
  *             Conditions between variables (delta against R and beta) stay in
