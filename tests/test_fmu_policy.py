@@ -16,7 +16,10 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.logging import addLoggerProxy
 
 ROOT = Path(__file__).resolve().parent.parent
+from twist_fmi import build
+
 ALL = [(name, fmi) for fmi in (2, 3) for name in ("TwistingController", "Pendulum")]
+EVERY = [(name, fmi) for fmi in (2, 3) for name in build.MODELS.values()]
 POLICY_START = "After Error the instance stays usable"
 
 
@@ -62,7 +65,7 @@ class Inst:
         return e.value
 
 
-@pytest.mark.parametrize("name, fmi", ALL)
+@pytest.mark.parametrize("name, fmi", EVERY)
 def test_policy_is_stated_in_the_model_description_and_the_readme(fmus, name, fmi):
     md = read_model_description(str(fmus[name, fmi]))
     policy = md.description[md.description.index(POLICY_START):]

@@ -88,7 +88,8 @@ def test_generated_xml_is_semantically_the_same_as_before(fmus, name, fmi):
     assert "eq. " in old_add["description"] and "(the " in new_add["description"]
 
 
-@pytest.mark.parametrize("name, fmi", ALL)
+@pytest.mark.parametrize("name, fmi", [(n, f) for f in (2, 3)
+                                       for n in ("TwistingController", "Pendulum", "DoubleIntegrator", "Actuator")])
 def test_documentation_lists_the_variables_of_its_model_description(fmus, name, fmi):
     """documentation/index.html lists exactly the modelDescription's variables: FMI 2 has no `time`."""
     import fmpy

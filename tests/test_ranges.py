@@ -14,17 +14,19 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.fmi3 import FMU3Slave
 from fmpy.logging import addLoggerProxy
 
-from twist_fmi import experiment, ranges
+from twist_fmi import build, experiment, ranges
 from twist_fmi.errors import TwistFmiError
 
-ALL = [(name, fmi) for fmi in (2, 3) for name in ("TwistingController", "Pendulum")]
+ALL = [(name, fmi) for fmi in (2, 3) for name in build.MODELS.values()]
 BASE = {"controller": {"mu1": 6.63, "mu2": 33.24}, "initial_states": [{"q0": 0.0, "qd0": 1.6}]}
 
 
-def _toml_key(name):
-    """The experiment file's key for FMU parameter `name` ([table] key)."""
+def _toml_key(model, name):
+    """The experiment file's key ([table] key) for parameter `name` of FMU `model`, if it has one."""
     for table, schema in experiment.SCHEMA.items():
-        if name in schema:
+        if name in schema and schema[name][2] == model:
+            return table, name
+        if name in schema and table == "plant" and model == "TwistingController":  # Table 1: both FMUs
             return table, name
     return None
 
@@ -84,14 +86,16 @@ def test_fmu_modelDescription_and_experiment_agree_on_every_bound(fmus, tmp_path
     table = ranges.ranges(fmus[name, fmi])
     params = {v.name for v in fmu.md.modelVariables if v.causality == "parameter" and v.type in ("Real", "Float64")}
     bounded = [n for n in sorted(params) if table[n].min is not None or table[n].max is not None]
-    assert {"J", "m", "l", "fv"} <= set(bounded)  # and the controller's gains and tuning variables
+    assert bounded
+    if name in ("TwistingController", "Pendulum"):
+        assert {"J", "m", "l", "fv"} <= set(bounded)
     if name == "TwistingController":
         assert {"mu1", "mu2", "R", "beta", "rho", "delta", "N", "Ts", "margin", "sample_period"} <= set(bounded)
         assert (table["rho"].min_exclusive, table["rho"].max_exclusive) == (True, True)
         assert not table["N"].min_exclusive and table["J"].min_exclusive
     checked = 0
     for n in bounded:
-        key = _toml_key(n)
+        key = _toml_key(name, n)
         for value in _probes(table[n]):
             by_fmu = fmu.verdict(n, value)
             by_md = ranges.violation(fmus[name, fmi], n, value)
