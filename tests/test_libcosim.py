@@ -136,8 +136,8 @@ def test_open_loop_does_not_converge(fmus, vrs):
 
 
 def test_double_integrator_loop(fmus):
-    """The DoubleIntegrator under libcosim: TwistingController (compensate = false, so its tau
-    is u) drives it through u against the feedback disturbance w = N sign(x2) (code 3) that
+    """The DoubleIntegrator under libcosim: TwistingController (compensate = false) drives it
+    through u, its acceleration output, against the feedback disturbance w = N sign(x2) (code 3) that
     twist-fmi worst-case considers. The connections carry the values (Jacobi), the applied
     disturbance is +-N, and the loop started in G_R stays there and settles."""
     log_output_level(CosimLogLevel.ERROR)
