@@ -18,10 +18,11 @@
  *   X(J, Real, parameter, fixed, 3.11e-3, "kg.m2", 0.0, INF, OPEN_MIN, "", "", "Moment of inertia J")
  * for J > 0 (min 0, exclusive; no max), and -INF, INF, CLOSED for no range at all.
  *
- * fmi2.c and fmi3.c translate the standard's calls into the functions of fmu.c:
- * the call-sequence state machine (a mode mask per call), get/set by value
- * reference, logging, and the FMU state. No global state: every instance is
- * independent.
+ * fmi2.c and fmi3.c translate the standard's calls into the functions of fmu.c
+ * (get/set by value reference, range checks, logging, the FMU state); each
+ * starts with the one table of the modes its functions may be called in
+ * (MODES_fmi2* / MODES_fmi3*), checked by CHECK(fn) at the top of every
+ * function. No global state: every instance is independent.
  */
 #ifndef TWIST_FMU_H
 #define TWIST_FMU_H
