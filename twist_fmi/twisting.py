@@ -45,9 +45,9 @@ def theorem1(p: dict, where: str = "") -> tuning.Tuning:
         res = tuning.check(p["mu1"], p["mu2"], p["R"], p["beta"], p["rho"], p["delta"], p["N"], p["Ts"])
     except ValueError as exc:
         raise TwistFmiError(f"{where}{exc}") from None
-    if not res.delta > res.delta_min:
-        raise TwistFmiError(f"{where}delta: expected > sqrt(2R)(beta+1)/(beta-1) = {res.delta_min:.6g} "
-                            f"(eq. Rbeta), got {res.delta!r}")
+    problem = tuning.delta_condition(p["R"], p["beta"], p["delta"], p["margin"])
+    if problem:   # worded as the FMU words it
+        raise TwistFmiError(f"{where}delta: {problem}")
     return res
 
 
