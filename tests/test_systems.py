@@ -245,3 +245,35 @@ def test_an_external_input_signal_is_set_from_its_own_column(fmu_dir):
     assert not np.array_equal(res["plant.q"], ref["plant.q"])
     with pytest.raises(Exception, match=r"inputs: plant.tau is not an unconnected input"):
         cosim.run(exp, 0, inputs={"plant.tau": np.zeros(n + 1)})
+
+
+def test_an_algorithm_and_an_observer_plug_in_without_edits(fmu_dir):
+    """A new ordering is one registered function; a new observer is an object with start/finish."""
+    @algorithms.algorithm("gauss-seidel-reversed")
+    def reversed_gs(w):   # the components in the opposite order
+        from dataclasses import replace
+        rw = replace(w, components=w.components[::-1])
+        s = algorithms.ALGORITHMS["gauss-seidel"](rw)
+        flip = len(w.components) - 1
+        return algorithms.Schedule(init=(), ops=tuple(replace(o, comp=flip - o.comp) for o in s.ops))
+
+    class Count:
+        def start(self, run):
+            self.names = [c.name for c in run.components]
+
+        def finish(self, run, result, metadata):
+            self.rows, self.status = len(result.t), result.status
+
+    try:
+        exp = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir).with_overrides(
+            ordering="gauss-seidel-reversed")
+        obs = Count()
+        res = cosim.run(exp, 0, observers=[obs])
+        assert res.ok and obs.names == ["plant", "controller"] and (obs.rows, obs.status) == (2001, "completed")
+        # the controller first: it acts on the plant's x of the step before (its start input at t_0)
+        np.testing.assert_array_equal(res["controller.x1"][1:], res["plant.q"][:-1])
+        assert res["controller.x1"][0] == 0.0 and res["plant.q"][0] == 0.0 and res["plant.qd"][0] == 1.6
+        np.testing.assert_array_equal(res["controller.x2"][1:], res["plant.qd"][:-1])
+        assert not np.array_equal(res["plant.q"], cosim.run(exp.with_overrides(ordering="gauss-seidel"), 0)["plant.q"])
+    finally:
+        del algorithms.ALGORITHMS["gauss-seidel-reversed"]

@@ -62,10 +62,12 @@ _COMPONENT_KEYS = ("name", "fmu", "parameters")
 
 
 def orderings() -> tuple:
+    """Every registered algorithm (``run.ordering`` values)."""
     from twist_fmi.algorithms import ALGORITHMS
     return tuple(ALGORITHMS)
 
 
+#: The orderings the sweep's predictions model (any registered algorithm runs: :func:`orderings`).
 ORDERINGS = ("gauss-seidel", "jacobi")
 
 
