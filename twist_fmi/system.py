@@ -37,18 +37,32 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT_TYPES = ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt8", "UInt16", "UInt32", "UInt64", "Enumeration")
 
 
-def check_start_value(component: str, variable, value) -> None:
-    """Raise if ``value`` lies outside the ``min``/``max`` of ``variable`` (an fmpy ModelVariable).
+def check_start_value(component, variable, value) -> None:
+    """Raise if ``value`` lies outside the range of ``variable`` (an fmpy ModelVariable) of ``component``.
 
-    One place for the range rule, so that it can give exactly the FMU's own
-    message once the modelDescription carries strict bounds too.
+    The one place for the range rule. A Real variable's range and message are
+    the FMU's own, read from its modelDescription by :func:`twist_fmi.ranges.violation`
+    (``min``/``max`` and twist-fmi's strict-bound annotation): the file is refused
+    with the text the FMU would log (``plant.J: J must be > 0, got 0``). Other
+    variables use ``min``/``max`` as the inclusive bounds of the FMI standard.
     """
+    from twist_fmi import ranges
+    name = getattr(component, "name", component)
+    path = getattr(getattr(component, "fmu", None), "path", None)
+    if path is not None and variable.type in REAL_TYPES:
+        try:
+            problem = ranges.violation(path, variable.name, value)
+        except KeyError:
+            problem = None
+        if problem:
+            raise TwistFmiError(f"{name}.{variable.name}: {problem}")
+        return
     lo = _bound(variable.min)
     hi = _bound(variable.max)
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         rng = " and ".join(s for s in ((f">= {lo:g}" if lo is not None else ""),
                                        (f"<= {hi:g}" if hi is not None else "")) if s)
-        raise TwistFmiError(f"{component}.{variable.name}: expected a value {rng} (the FMU's min/max), got {value!r}")
+        raise TwistFmiError(f"{name}.{variable.name}: expected a value {rng} (the FMU's min/max), got {value!r}")
 
 
 def _bound(b):
@@ -207,7 +221,10 @@ def check_parameters(component: Component, values: Mapping, what: str = "") -> d
                                 f"(expected fixed, tunable, discrete or continuous)")
         value = check_type(f"{what}{component.name}", v, value)
         if not isinstance(value, bool):
-            check_start_value(f"{what}{component.name}", v, value)
+            try:
+                check_start_value(component, v, value)
+            except TwistFmiError as exc:
+                raise TwistFmiError(f"{what}{exc}") from None
         out[name] = value
     return out
 

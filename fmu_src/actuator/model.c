@@ -11,15 +11,7 @@
 
 #include "fmu.h"
 
-#define V(name) (inst->s.v[vr_##name])
-
-#define REQUIRE(cond, ...) \
-    do { if (!(cond)) { fmu_error(inst, __VA_ARGS__); return Error; } } while (0)
-
 Status model_initialize(Instance *inst) {
-    REQUIRE(V(T_a) >= 0.0, "T_a must be >= 0 (0 = no lag), got %g", V(T_a));
-    REQUIRE(V(u_max) >= 0.0, "u_max must be >= 0 (0 = no saturation), got %g", V(u_max));
-    REQUIRE(V(quantum) >= 0.0, "quantum must be >= 0 (0 = no quantization), got %g", V(quantum));
     REQUIRE(V(u_max) == 0.0 || fabs(V(y0)) <= V(u_max),
             "y0 must satisfy |y0| <= u_max = %g (the saturated lag cannot start outside it), got %g", V(u_max),
             V(y0));
