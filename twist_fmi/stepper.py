@@ -11,7 +11,7 @@ other than OK, which cosim handles exactly as with the Python executor (a
 Warning is logged and the block resumed at the next operation; anything else
 ends the run with the FMU's own message).
 
-The operations (``notes/PLAN_CONTRACT.md``), once per step k at ``t_k = k * h``:
+The operations (:class:`twist_fmi.algorithms.Op`), once per step k at ``t_k = k * h``:
 
 ``get``
     ``fmi2GetReal`` / ``fmi3GetFloat64`` of ``vrs`` into row k, columns ``cols``
