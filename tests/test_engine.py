@@ -319,7 +319,7 @@ class Bar:
     def close(self):
         pass
 cosim._progress = lambda n, enabled: Bar()
-e = experiment.load(sys.argv[1]).with_overrides(h=1e-6, T=10.0)   # 1e7 steps: seconds of work
+e = experiment.load(sys.argv[1]).with_overrides(h=1e-6, T=5.0)   # 5e6 steps: 1-2 s of work
 try:
     cosim.run(e, 0, engine="c")
     print("completed", flush=True)
