@@ -18,7 +18,6 @@ Tolerances
 """
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import zipfile

@@ -65,7 +65,7 @@ kind.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache, partial
+from functools import lru_cache
 from typing import Callable, Sequence
 
 import numpy as np
@@ -346,14 +346,12 @@ class PythonExecutor:
         if op.kind == GET or op.contiguous:
             ptr, cell = fmi.movable_pointer()
             self._keep.append(ptr)
-            args = (c.instance, vrs, n, ptr, n) if c.fmi == 3 else (c.instance, vrs, n, ptr)
-            ns[f"F{tag}"], ns[f"A{tag}"] = partial(fn, *args), cell
+            ns[f"F{tag}"], ns[f"A{tag}"] = fmi.bind_values(c.fmi, fn, c.instance, vrs, ptr), cell
             off = 8 * int(op.cols[0])
             return [f"A{tag}.value = r + {off}" if off else f"A{tag}.value = r", f"st = F{tag}()"]
         scratch = fmi.double_array(n)      # a set from scattered columns: gather first
         self._keep.append(scratch)
-        args = (c.instance, vrs, n, scratch, n) if c.fmi == 3 else (c.instance, vrs, n, scratch)
-        ns[f"F{tag}"], ns[f"B{tag}"] = partial(fn, *args), scratch
+        ns[f"F{tag}"], ns[f"B{tag}"] = fmi.bind_values(c.fmi, fn, c.instance, vrs, scratch), scratch
         return [f"B{tag}[{i}] = mv[kw + {int(col)}]" for i, col in enumerate(op.cols)] + [f"st = F{tag}()"]
 
     @staticmethod

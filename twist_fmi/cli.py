@@ -168,8 +168,7 @@ def _sweep_args(p):
 
 
 def _sweep_run(a):
-    from twist_fmi import sweep
-    from twist_fmi import twisting
+    from twist_fmi import sweep, twisting
     spec = sweep.load(a.sweep, fmu_dir=a.fmu_dir)
     res = sweep.run(spec, a.out, mcap=not a.no_mcap)
     if a.json:

@@ -26,7 +26,8 @@ import os
 import shutil
 import zipfile
 from ctypes import POINTER, byref, c_bool, c_double, c_int, c_uint, c_void_p
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Sequence
 
@@ -389,6 +390,15 @@ def fmi3_step_flags():
     term = c_bool()
     return (ctypes.pointer(c_bool()), ctypes.pointer(term), ctypes.pointer(c_bool()),
             ctypes.pointer(c_double())), term
+
+
+def bind_values(fmi_version: int, fn, instance: int, vrs, buffer):
+    """``fn`` (fmi2GetReal/SetReal or fmi3GetFloat64/SetFloat64) bound to all its arguments: a
+    zero-argument call returning the status. ``buffer``: a ctypes array or a movable pointer."""
+    n = len(vrs)
+    if fmi_version == 3:
+        return partial(fn, instance, vrs, n, buffer, n)
+    return partial(fn, instance, vrs, n, buffer)
 
 
 def address(array) -> int:

@@ -84,7 +84,6 @@ def export(exp, out: str | os.PathLike, run: int = 0) -> Path:
     TwistFmiError
         If ``run`` is not one of the experiment's runs.
     """
-    from twist_fmi import twisting  # noqa: F401  (the model checks are registered)
     if not 0 <= run < len(exp.initial_states):
         raise TwistFmiError(f"--run: expected an index in 0..{len(exp.initial_states) - 1}, got {run}")
     out = Path(out)
