@@ -9,7 +9,8 @@ Tolerances
   connected outputs), so the run starts at the origin, where both conventions
   agree: the law there is 0 and the disturbance d(t) moves the pendulum.
   simulate_ssp also accumulates its time (t += h), and applies only the
-  parameter set it is given: the test builds it from the archive's bindings
+  parameter set it is given, not the archive's bindings (FMPy 0.3.32's
+  fmpy/ssp/simulation.py; CATIA-Systems/FMPy issue #234): the test builds it from the archive's bindings
   with fmpy's own reader, names prefixed by the component as simulate_ssp
   expects, and Boolean values as bools (its set_value takes any non-zero
   value, the string "false" too, as true).
