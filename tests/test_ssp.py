@@ -60,11 +60,23 @@ def test_export_round_trips_through_our_master(paper, exported):
         assert {"SystemStructure.ssd", "resources/Pendulum.fmu", "resources/TwistingController.fmu",
                 "resources/plant.ssv", "resources/controller.ssv"} <= names
         assert z.read("resources/Pendulum.fmu") == paper.system.components[0].fmu.path.read_bytes()
+    assert [c.parameters for c in back.system.components] == [c.parameters for c in paper.system.components]
     for i in (0, 1):
         assert back.parameters(i) == paper.parameters(i)
         a, b = cosim.run(back, i), cosim.run(paper, i)
         assert a.ok and b.ok
         np.testing.assert_array_equal(_bits(a.recording.rec), _bits(b.recording.rec))
+
+
+def test_runs_overriding_different_start_values_round_trip(paper, tmp_path):
+    data = dict(paper.data)
+    data["initial_states"] = [{"plant": {"q0": 0.01, "qd0": 0.0}}, {"plant": {"qd0": -1.0}}]
+    data["components"] = [dict(data["components"][0], parameters={**data["components"][0]["parameters"],
+                                                                  "q0": 0.02}), data["components"][1]]
+    exp = experiment.parse(data, fmu_dir=paper.fmu_dir)
+    back = experiment.load(ssp.export(exp, tmp_path / "x.ssp", run=0))
+    assert back.parameters(1)["plant"]["q0"] == 0.02 and back.parameters(0)["plant"]["q0"] == 0.01
+    assert [back.parameters(i) for i in (0, 1)] == [exp.parameters(i) for i in (0, 1)]
 
 
 def test_libcosim_runs_our_ssp_and_matches_our_jacobi_run(exported):

@@ -11,7 +11,8 @@
   (``startTime="0"``, ``stopTime=T``) whose annotations carry the
   communication step for libcosim (``com.opensimulationplatform``:
   ``osp:FixedStepAlgorithm baseStepSize``) and the ordering, the runs and the
-  log for twist-fmi (``org.twist-fmi``);
+  log for twist-fmi (``org.twist-fmi``: the components' own start values and
+  each run's overrides as ``ssv:ParameterSet`` s);
 * ``resources/``: the FMUs and the ``.ssv`` files.
 
 The parameter values are those of one run (``run``, default 0): the
@@ -138,6 +139,10 @@ def export(exp, out: str | os.PathLike, run: int = 0) -> Path:
     tf = ET.SubElement(anns, _q("ssc", "Annotation"), {"type": "org.twist-fmi"})
     run_el = ET.SubElement(tf, _q("tf", "Run"), {"h": repr(exp.h), "T": repr(exp.T), "ordering": exp.ordering,
                                                  "parameterSetOfRun": str(run)})
+    # the components' own start values (the bindings hold run `run`'s, overrides included)
+    base = {f"{c.name}.{k}": v for c in sys_.components for k, v in c.parameters.items()}
+    run_el.append(_parameter_set("parameters", base, {f"{c.name}.{k}": _TYPES[c.fmu.variables[k].type]
+                                                      for c in sys_.components for k in c.parameters}))
     for i, over in enumerate(exp.initial_states):
         flat = {f"{comp}.{k}": v for comp, vals in over.items() for k, v in vals.items()}
         types = {f"{comp}.{k}": _TYPES[sys_.component(comp).fmu.variables[k].type]
@@ -325,15 +330,22 @@ def _load(p: Path):
             run["ordering"] = tf.get("ordering", "gauss-seidel")
             base_run = int(tf.get("parameterSetOfRun", "0"))
             states = []
+            base = None
             for ps in tf.findall("ssv:ParameterSet", NS):
                 flat = _read_parameter_set(ps, "org.twist-fmi annotation")
                 over: dict = {}
                 for k, v in flat.items():
                     comp, _, var = k.partition(".")
                     over.setdefault(comp, {})[var] = v
-                states.append(over)
-            # the bindings hold run base_run's values: take its overrides out of the components' start values
-            if states and 0 <= base_run < len(states):
+                if ps.get("name") == "parameters":
+                    base = over
+                else:
+                    states.append(over)
+            if base is not None:   # the components' own start values, without any run's overrides
+                for c in components:
+                    c["parameters"] = base.get(c["name"], {})
+            elif states and 0 <= base_run < len(states):
+                # only the bindings: take run base_run's overrides out of the components' start values
                 for comp, vals in states[base_run].items():
                     for var in vals:
                         if comp in names:
