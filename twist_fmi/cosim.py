@@ -261,7 +261,9 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 [algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name)
                  for i in ctx.instances])
             ex = algorithms.executor(plan, rec, h, engine)
-            ex.singles("init"), ex.singles("final")   # bound before the clock starts, like the loop
+            prepare = getattr(ex, "singles", None)   # bind init and final before the clock starts
+            if prepare is not None:
+                prepare("init"), prepare("final")
             t0 = time.perf_counter()
             recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress)
         except fmi.Stop as exc:
