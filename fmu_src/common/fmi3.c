@@ -1,4 +1,5 @@
 /* FMI 3.0 entry points: a thin translation onto fmu.c. */
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -27,19 +28,21 @@ static bool check_lengths(Instance *inst, const char *fn, size_t nvr, size_t nVa
 static fmi3Instance instantiate(fmi3String name, fmi3String token, InterfaceType type, fmi3Boolean loggingOn,
                                 fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage, const char *fn) {
     Instance *inst;
+    char message[256];
     if (!name || !*name) {
-        if (logMessage) logMessage(env, fmi3Error, "logStatusError", "instanceName must be a non-empty string");
+        snprintf(message, sizeof message, "%s: instanceName must be a non-empty string", fn);
+        if (logMessage) logMessage(env, fmi3Error, "logStatusError", message);
         return NULL;
     }
     if (!token || strcmp(token, MODEL_GUID) != 0) {
-        if (logMessage) logMessage(env, fmi3Error, "logStatusError",
-                                   "instantiationToken does not match this binary's " MODEL_GUID);
+        snprintf(message, sizeof message, "%s: instantiationToken does not match this binary's %s", fn, MODEL_GUID);
+        if (logMessage) logMessage(env, fmi3Error, "logStatusError", message);
         return NULL;
     }
-    (void)fn;
     inst = fmu_instantiate(name, type, 3, loggingOn, fmi3_log, env);
     if (!inst) {
-        if (logMessage) logMessage(env, fmi3Error, "logStatusError", "out of memory");
+        snprintf(message, sizeof message, "%s: out of memory", fn);
+        if (logMessage) logMessage(env, fmi3Error, "logStatusError", message);
         return NULL;
     }
     inst->logMessage = (void (*)(void))logMessage;
@@ -63,7 +66,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
     (void)resourcePath; (void)visible;
     if (!MODEL_HAS_ME) {
         if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                                   MODEL_NAME " supports Co-Simulation only");
+                                   "fmi3InstantiateModelExchange: " MODEL_NAME " supports Co-Simulation only");
         return NULL;
     }
     return instantiate(instanceName, instantiationToken, ModelExchange, loggingOn, instanceEnvironment, logMessage,
@@ -82,7 +85,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     (void)nRequiredIntermediateVariables; (void)intermediateUpdate;
     if (eventModeUsed) {
         if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                                   "eventModeUsed=true but this FMU has no event mode (hasEventMode=false)");
+                                   "fmi3InstantiateCoSimulation: eventModeUsed=true but this FMU has no event mode "
+                                   "(hasEventMode=false)");
         return NULL;
     }
     return instantiate(instanceName, instantiationToken, CoSimulation, loggingOn, instanceEnvironment, logMessage,
@@ -99,7 +103,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
     (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
     (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
     if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                               "Scheduled Execution is not supported");
+                               "fmi3InstantiateScheduledExecution: Scheduled Execution is not supported");
     return NULL;
 }
 
