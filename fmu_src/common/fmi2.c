@@ -1,4 +1,5 @@
 /* FMI 2.0 entry points: a thin translation onto fmu.c. */
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -45,6 +46,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                           MODEL_GUID);
         return NULL;
     }
+    if (fmuType != fmi2ModelExchange && fmuType != fmi2CoSimulation) {
+        functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
+                          "fmi2Instantiate: fmuType %d is neither fmi2ModelExchange nor fmi2CoSimulation",
+                          (int)fmuType);
+        return NULL;
+    }
     if (fmuType == fmi2ModelExchange && !MODEL_HAS_ME) {
         functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
                           "fmi2Instantiate: %s supports Co-Simulation only", MODEL_NAME);
@@ -67,6 +74,10 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
     CHECK("fmi2SetupExperiment", Instantiated);
+    if (!isfinite(startTime)) {
+        fmu_error(INST, "fmi2SetupExperiment: startTime must be finite, got %g", startTime);
+        return fmi2Error;
+    }
     INST->s.time = startTime;
     return fmi2OK;
 }

@@ -214,7 +214,7 @@ Status fmu_no_variables(Instance *inst, const char *fn, const char *type, size_t
 /* --- initialization and stepping -------------------------------------------- */
 Status fmu_enter_initialization(Instance *inst, double startTime) {
     if (!isfinite(startTime)) {
-        fmu_error(inst, "startTime must be finite, got %g", startTime);
+        fmu_error(inst, "fmi%dEnterInitializationMode: startTime must be finite, got %g", inst->fmiVersion, startTime);
         return Error;
     }
     inst->s.time = startTime;
