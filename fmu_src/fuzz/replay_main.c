@@ -5,6 +5,7 @@
  * runs LLVMFuzzerTestOneInput on every file given (a directory: every file in it), then on N inputs
  * of 1..L bytes drawn from a xorshift64* generator seeded with S. A finding aborts (the driver prints
  * it, and the sanitizers print theirs); the exit status is 0 only when no input found anything.
+ * With TWIST_FUZZ_SAVE=FILE each random input is written to FILE before it runs (for triage).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dirent.h>
@@ -80,6 +81,7 @@ static long run_path(const char *path) {
 
 int main(int argc, char **argv) {
     unsigned long long seed = 1, runs = 0, max_len = 256, r;
+    const char *save = getenv("TWIST_FUZZ_SAVE");
     long files = 0;
     int i;
     uint8_t *buf;
@@ -97,6 +99,10 @@ int main(int argc, char **argv) {
         const size_t len = 1 + (size_t)(rng() % max_len);
         size_t j;
         for (j = 0; j < len; j++) buf[j] = (uint8_t)(rng() >> 56);
+        if (save) { /* triage: the input about to run is in this file if it aborts */
+            FILE *f = fopen(save, "wb");
+            if (!f || fwrite(buf, 1, len, f) != len || fclose(f) != 0) { fprintf(stderr, "fuzz_replay: cannot write %s\n", save); return 2; }
+        }
         LLVMFuzzerTestOneInput(buf, len);
     }
     free(buf);
