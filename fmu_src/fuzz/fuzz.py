@@ -176,11 +176,12 @@ def _last_int(pattern: str, text: str) -> int:
 
 
 def _minimize(exe: Path, corpus: Path, tmp: Path) -> None:
-    """Replace the corpus by libFuzzer's minimized merge of it (fewer, smaller files to commit)."""
+    """Replace the corpus by libFuzzer's merge of it that keeps every covered edge (not every hit count
+    or compared value, which would keep thousands of files): a few hundred small files to commit."""
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    res = subprocess.run([str(exe), "-merge=1", "-max_len=512", str(tmp), str(corpus)], capture_output=True,
-                         text=True, env=_sanitizer_env())
+    res = subprocess.run([str(exe), "-merge=1", "-use_counters=0", "-use_value_profile=0", "-max_len=512", str(tmp),
+                          str(corpus)], capture_output=True, text=True, env=_sanitizer_env())
     if res.returncode == 0 and any(tmp.iterdir()):
         shutil.rmtree(corpus)
         shutil.copytree(tmp, corpus)

@@ -67,6 +67,7 @@ static const int VAR_IS_BOOL[] = {0, MODEL_VARIABLES(BOOL_ROW)};
 static volatile const char *g_call = "(none)"; /* the call in progress, for the watchdog */
 static int g_nerr;                            /* Error-level messages logged during the current call */
 static char g_lastmsg[1200];
+static int g_verbose; /* TWIST_FUZZ_VERBOSE=1: print every call's status and every message */
 
 /* Print the finding and abort, so that the fuzzer saves the input. TWIST_FUZZ_KEEP_GOING=1 (for
  * triage only) prints each kind of finding once and goes on. */
@@ -134,7 +135,7 @@ static void check_message(int status, const char *category, const char *message)
         if (!names_call_or_variable(message)) finding("the Error message names no call or variable: \"%s\"", message);
     }
     snprintf(g_lastmsg, sizeof g_lastmsg, "%s", message);
-    if (getenv("TWIST_FUZZ_VERBOSE")) fprintf(stderr, "  [%s] %d %s: %s\n", (const char *)g_call, status, category, message);
+    if (g_verbose) fprintf(stderr, "  [%s] %d %s: %s\n", (const char *)g_call, status, category, message);
 }
 
 static void logger2(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
@@ -232,7 +233,8 @@ typedef struct {
     void *c;                /* fmi2Component or fmi3Instance, NULL when the slot is empty */
     int version;            /* 2 or 3 */
     int me;                 /* Model Exchange */
-    int has_logger;         /* the instance can log, so an Error must come with a message */
+    int has_logger;         /* the instance can log, so an Error must come with a message ... */
+    int errors_logged;      /* ... unless fmi*SetDebugLogging switched category logStatusError off */
     fmi2CallbackFunctions cb;
 } Slot;
 
@@ -264,13 +266,22 @@ static int end(int status, int flags) {
     if (status >= 3 && g_nerr == 0 && !(flags & SILENT_OK)) finding("returned %s without logging an Error message",
                                                                     status == 3 ? "Error" : "Fatal");
     if (g_nerr > 0 && status < 2) finding("logged an Error (\"%s\") but returned %s", g_lastmsg, status ? "Warning" : "OK");
+    if (g_verbose) fprintf(stderr, "%s -> %d\n", (const char *)g_call, status);
     g_call = "(between calls)";
     return status;
 }
 
 #define CALL(name, flags, expr) (begin(name), end((int)(expr), (flags)))
 
-static int silent(const Slot *s) { return (!s->c || !s->has_logger) ? SILENT_OK : 0; }
+static int silent(const Slot *s) { return (!s->c || !s->has_logger || !s->errors_logged) ? SILENT_OK : 0; }
+
+/* After fmi*SetDebugLogging(on, n, cats) returned OK: all categories (n = 0) or the listed ones are on/off. */
+static void debug_logging_set(Slot *s, int on, size_t n, const char *const cats[]) {
+    size_t i;
+    for (i = 0; i < n; i++)
+        if (strcmp(cats[i], "logStatusError") == 0) s->errors_logged = on;
+    if (n == 0) s->errors_logged = on;
+}
 
 static void *xmalloc(size_t n) {
     void *p = malloc(n ? n : 1);
@@ -364,6 +375,7 @@ static void instantiate(Rd *r, int k, int version) {
     free_slot(k);
     s->version = version;
     s->me = me;
+    s->errors_logged = 1; /* an instance starts with logStatusError on */
     if (version == 2) {
         int type = me ? fmi2ModelExchange : fmi2CoSimulation;
         fmi2CallbackFunctions *cb = &s->cb;
@@ -658,7 +670,8 @@ static void fmi2_op(Rd *r, Slot *s, int k, int f) {
     case F2_DEBUG: {
         static const char *cats[] = {"logStatusError", "logStatusWarning", "logAll", "nonsense", ""};
         const uint8_t how = u8(r);
-        (void)CALL("fmi2SetDebugLogging", q, fmi2SetDebugLogging(c, how & 1, (how >> 1) % 6, cats));
+        const size_t n = (size_t)((how >> 1) % 6);
+        if (CALL("fmi2SetDebugLogging", q, fmi2SetDebugLogging(c, how & 1, n, (how & 0x80) ? NULL : cats)) == 0) debug_logging_set(s, how & 1, n, cats);
         break;
     }
     case F2_INSTANTIATE: instantiate(r, k, 2); break;
@@ -886,7 +899,8 @@ static void fmi3_op(Rd *r, Slot *s, int k, int f) {
     case F3_DEBUG: {
         static const char *cats[] = {"logStatusError", "logStatusWarning", "logAll", "nonsense", ""};
         const uint8_t how = u8(r);
-        (void)CALL("fmi3SetDebugLogging", q, fmi3SetDebugLogging(c, how & 1, (how >> 1) % 6, cats));
+        const size_t n = (size_t)((how >> 1) % 6);
+        if (CALL("fmi3SetDebugLogging", q, fmi3SetDebugLogging(c, how & 1, n, (how & 0x80) ? NULL : cats)) == 0) debug_logging_set(s, how & 1, n, cats);
         break;
     }
     case F3_INSTANTIATE: instantiate(r, k, 3); break;
@@ -1107,6 +1121,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         memset(&sa, 0, sizeof sa);
         sa.sa_handler = on_watchdog;
         sigaction(SIGPROF, &sa, NULL);
+        g_verbose = getenv("TWIST_FUZZ_VERBOSE") != NULL;
         installed = 1;
     }
     memset(&watchdog, 0, sizeof watchdog);
