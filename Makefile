@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.twist-fmi-installed
 
-.PHONY: all venv fmus cosim test bench clean
+.PHONY: all venv fmus cosim test bench fuzz clean
 
 all: fmus
 
@@ -29,6 +29,14 @@ test: fmus
 
 bench: fmus
 	$(BIN)/python benchmarks/bench_step_loop.py
+
+# libFuzzer + ASan + UBSan on both FMUs (FMI 2 and 3) for FUZZ_SECONDS in all, then llvm-cov line coverage.
+# The corpus in fmu_src/fuzz/corpus grows and is minimized: commit it. See fmu_src/fuzz/fuzz.py.
+FUZZ_SECONDS ?= 600
+fuzz: $(STAMP)
+	@command -v clang >/dev/null && command -v llvm-cov >/dev/null && command -v llvm-profdata >/dev/null || \
+	  { echo "make fuzz needs clang with libFuzzer and llvm-cov: apt-get install clang libclang-rt-14-dev llvm"; exit 2; }
+	$(BIN)/python fmu_src/fuzz/fuzz.py run --seconds $(FUZZ_SECONDS)
 
 clean:
 	rm -rf build
