@@ -27,7 +27,7 @@ spec.loader.exec_module(fuzz)
 @pytest.fixture(scope="module")
 def drivers(tmp_path_factory):
     out = tmp_path_factory.mktemp("fuzz")
-    return {m: fuzz.compile_driver(m, "sanitize", CC, out) for m in fuzz.MODELS}
+    return {m: fuzz.compile_driver(m, "sanitize", CC, out) for m in fuzz.targets()}
 
 
 def _run(exe, *args, **env):
@@ -35,10 +35,12 @@ def _run(exe, *args, **env):
                           env={**fuzz._sanitizer_env(), **env})
 
 
-@pytest.mark.parametrize("model", fuzz.MODELS)
+@pytest.mark.parametrize("model", fuzz.targets())
 def test_corpus_regressions_and_random_inputs_find_nothing(drivers, model):
+    """Each model (FMI 2 and 3) and, where this tree has it, the compiled stepper (issue 10)."""
     dirs = fuzz._input_dirs(model)
-    assert fuzz.CORPUS / model in dirs and fuzz.REGRESSIONS / model in dirs
+    assert fuzz.CORPUS / model in dirs
+    assert model == "stepper" or fuzz.REGRESSIONS / model in dirs
     n_files = sum(1 for d in dirs for f in d.iterdir() if f.is_file())
     res = _run(drivers[model], "-seed", 20261213, "-runs", RANDOM_RUNS, *dirs)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -80,7 +82,7 @@ def test_every_exported_function_is_driven(drivers):
     nm = shutil.which("nm")
     if nm is None:
         pytest.skip("nm (binutils) is not installed")
-    objs = sorted((next(iter(drivers.values())).parent / "obj" / "sanitize").glob("*/fmi[23].o"))
+    objs = sorted((drivers["controller"].parent / "obj" / "sanitize").glob("*/fmi[23].o"))
     assert objs
     out = subprocess.run([nm, "--defined-only", "-g", *map(str, objs)], capture_output=True, text=True,
                          check=True).stdout

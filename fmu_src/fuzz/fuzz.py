@@ -33,6 +33,14 @@ sys.path.insert(0, str(ROOT))
 from twist_fmi import build as fmu_build  # noqa: E402  (the FMUs' own build: headers, sources, flags)
 
 MODELS = ("controller", "pendulum")
+#: the master's compiled stepper (issue 10), fuzzed by fuzz_stepper.c; TWIST_STEPPER_DIR may point elsewhere
+STEPPER_DIR = Path(os.environ.get("TWIST_STEPPER_DIR", ROOT / "twist_fmi" / "_stepper"))
+
+
+def targets() -> tuple[str, ...]:
+    """The fuzz targets: each model (with FMI 2 and 3), and the stepper where this tree has it."""
+    return MODELS + (("stepper",) if (STEPPER_DIR / "stepper.c").exists() else ())
+
 CORPUS = HERE / "corpus"
 REGRESSIONS = HERE / "regressions"
 OUT = ROOT / "build" / "fuzz"
@@ -56,10 +64,19 @@ def fmu_sources(model: str) -> list[Path]:
     return [common / "fmu.c", common / "fmi2.c", common / "fmi3.c", fmu_build.FMU_SRC / model / "model.c"]
 
 
+def target_sources(model: str) -> tuple[list[Path], Path, list[str]]:
+    """(the code under test, its driver, include flags) of a target."""
+    if model == "stepper":
+        return [STEPPER_DIR / "stepper.c"], HERE / "fuzz_stepper.c", [f"-I{STEPPER_DIR}", f"-I{fmu_build.fmi_headers()}"]
+    return fmu_sources(model), HERE / "fuzz_fmu.c", []
+
+
 def compile_driver(model: str, kind: str, cc: str, out_dir: Path) -> Path:
     """Compile the driver for ``model``: kind 'libfuzzer', 'sanitize' (replay main) or 'coverage'."""
-    gen = generated_headers(model, out_dir / "gen" / model)
-    inc = [f"-I{gen}", f"-I{fmu_build.FMU_SRC / model}", f"-I{fmu_build.COMMON}", f"-I{fmu_build.fmi_headers()}"]
+    sources, driver, inc = target_sources(model)
+    if not inc:
+        gen = generated_headers(model, out_dir / "gen" / model)
+        inc = [f"-I{gen}", f"-I{fmu_build.FMU_SRC / model}", f"-I{fmu_build.COMMON}", f"-I{fmu_build.fmi_headers()}"]
     if kind == "libfuzzer":
         flags = ["-O1", "-fsanitize=fuzzer,address,undefined", *SANITIZE[1:]]
         mains: list[Path] = []
@@ -74,7 +91,7 @@ def compile_driver(model: str, kind: str, cc: str, out_dir: Path) -> Path:
     exe = out_dir / f"fuzz_{model}_{kind}"
     objs = []
     # the FMU's code with the FMU build's own warning flags, the driver with -Wall -Wextra
-    for src in fmu_sources(model) + [HERE / "fuzz_fmu.c"] + mains:
+    for src in sources + [driver] + mains:
         obj = out_dir / "obj" / kind / model / (src.stem + ".o")
         obj.parent.mkdir(parents=True, exist_ok=True)
         warn = FMU_WARNINGS if src.parent != HERE else ["-Wall", "-Wextra", "-Werror"]
@@ -103,7 +120,7 @@ def _input_dirs(model: str) -> list[Path]:
 def replay(cc: str = "cc", runs: int = 20000, seed: int = 1, out_dir: Path = OUT / "replay") -> int:
     """gcc (or ``cc``) + ASan/UBSan: every committed input, then ``runs`` seeded random inputs, per model."""
     failures = 0
-    for model in MODELS:
+    for model in targets():
         exe = compile_driver(model, "sanitize", cc, out_dir)
         cmd = [str(exe), "-seed", str(seed), "-runs", str(runs), *map(str, _input_dirs(model))]
         res = subprocess.run(cmd, capture_output=True, text=True, env=_sanitizer_env())
@@ -130,9 +147,10 @@ def fuzz(seconds: int, out_dir: Path = OUT) -> dict:
     clang = _tool("clang")
     if clang is None:
         sys.exit(f"fuzz.py: clang with libFuzzer is needed: {INSTALL_HINT}")
-    per_model = max(1, seconds // len(MODELS))
+    names = targets()
+    per_model = max(1, seconds // len(names))
     stats = {}
-    for model in MODELS:
+    for model in names:
         try:
             exe = compile_driver(model, "libfuzzer", clang, out_dir)
         except SystemExit as exc:
@@ -162,8 +180,8 @@ def fuzz(seconds: int, out_dir: Path = OUT) -> dict:
               + ("" if rc == 0 else f" (libFuzzer exit {rc}, see {log})"), flush=True)
         _minimize(exe, corpus, out_dir / "merge" / model)
     stats["coverage"] = coverage(out_dir)
-    total = sum(s["executions"] for k, s in stats.items() if k in MODELS)
-    nfind = sum(len(s["findings"]) for k, s in stats.items() if k in MODELS)
+    total = sum(s["executions"] for k, s in stats.items() if k in names)
+    nfind = sum(len(s["findings"]) for k, s in stats.items() if k in names)
     print(f"total: {total} executions, {nfind} findings, line coverage of the FMU C code "
           f"{stats['coverage']['total']['percent']:.1f} %")
     (out_dir / "fuzz_stats.json").write_text(json.dumps(stats, indent=1))
@@ -196,7 +214,7 @@ def coverage(out_dir: Path = OUT) -> dict:
     shutil.rmtree(cov_dir, ignore_errors=True)
     cov_dir.mkdir(parents=True)
     exes, profiles = [], []
-    for model in MODELS:
+    for model in targets():
         exe = compile_driver(model, "coverage", clang, cov_dir)
         raw = cov_dir / f"{model}.profraw"
         env = dict(os.environ, LLVM_PROFILE_FILE=str(raw))
@@ -205,20 +223,23 @@ def coverage(out_dir: Path = OUT) -> dict:
         profiles.append(str(raw))
     merged = cov_dir / "merged.profdata"
     subprocess.run([profdata, "merge", "-sparse", *profiles, "-o", str(merged)], check=True)
-    sources = sorted({str(p) for m in MODELS for p in fmu_sources(m)})
+    sources = sorted({str(p) for m in targets() for p in target_sources(m)[0]})
     out = subprocess.run([llvm_cov, "export", "-summary-only", exes[0], *[f"-object={e}" for e in exes[1:]],
                           f"-instr-profile={merged}", *sources], check=True, capture_output=True, text=True).stdout
     data = json.loads(out)["data"][0]
     report = {}
     for f in data["files"]:
         lines = f["summary"]["lines"]
-        report[str(Path(f["filename"]).relative_to(ROOT))] = dict(covered=lines["covered"], count=lines["count"],
+        name = Path(f["filename"])
+        report[str(name.relative_to(ROOT) if name.is_relative_to(ROOT) else name)] = dict(covered=lines["covered"], count=lines["count"],
                                                                   percent=lines["percent"])
-    t = data["totals"]["lines"]
-    report["total"] = dict(covered=t["covered"], count=t["count"], percent=t["percent"])
+    fmu = [r for name, r in report.items() if name.startswith("fmu_src/")]
+    covered, count = sum(r["covered"] for r in fmu), sum(r["count"] for r in fmu)
+    report["total"] = dict(covered=covered, count=count, percent=100.0 * covered / max(count, 1))  # the FMU C code
     print("line coverage of the FMU C code (llvm-cov, corpus + regressions replayed):")
     for name, r in report.items():
-        print(f"  {name:36s} {r['covered']:4d} / {r['count']:4d} lines  {r['percent']:5.1f} %")
+        label = "total (the FMU C code, fmu_src/)" if name == "total" else name
+        print(f"  {label:36s} {r['covered']:4d} / {r['count']:4d} lines  {r['percent']:5.1f} %")
     subprocess.run([llvm_cov, "show", exes[0], *[f"-object={e}" for e in exes[1:]], f"-instr-profile={merged}",
                     "-format=text", f"-output-dir={cov_dir / 'show'}", *sources], check=True, capture_output=True)
     return report
@@ -237,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if a.cmd == "run":
         stats = fuzz(a.seconds)
-        bad = sum(len(s["findings"]) + (s["exit"] != 0) for k, s in stats.items() if k in MODELS)
+        bad = sum(len(s["findings"]) + (s["exit"] != 0) for k, s in stats.items() if k in targets())
         return 1 if bad else 0
     if a.cmd == "coverage":
         coverage()

@@ -546,7 +546,7 @@ static void init_sequence(Rd *r, Slot *s) {
 /* k steps of size h from the FMU's own time, with fresh inputs before each */
 static void step_run(Rd *r, Slot *s) {
     const uint8_t how = u8(r);
-    const int k = 1 + (how & 0x1F);
+    const int k = 1 + (how & 0x07); /* few: a Pendulum step may take up to 1e6 RK4 substeps */
     const double h = dbl(r);
     int i;
     double t = fmu_time(s);

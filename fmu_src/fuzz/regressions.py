@@ -66,7 +66,7 @@ class Program:
         return self
 
     def steps(self, slot=0, fmi=2, h="1e-3", k=1):
-        """The composite: k steps of size h from the FMU's time."""
+        """The composite: k (1..8) steps of size h from the FMU's time."""
         f = F2["F2_C_STEPS"] if fmi == 2 else F3["F3_C_STEPS"]
         self.b += bytes([slot, f, k - 1]) + dbl(h)
         return self
