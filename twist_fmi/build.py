@@ -42,7 +42,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FMU_SRC = ROOT / "fmu_src"
 COMMON = FMU_SRC / "common"
 #: model directory -> FMU name
-MODELS = {"controller": "TwistingController", "pendulum": "Pendulum"}
+MODELS = {"controller": "TwistingController", "pendulum": "Pendulum", "double_integrator": "DoubleIntegrator",
+          "actuator": "Actuator"}
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow",
           "-Wconversion", "-Werror"]
 #: flags for describe.c, a program run at build time (not part of an FMU)
@@ -248,7 +249,10 @@ def _strictness(parent, m: Model) -> None:
 
 def _serialize(root) -> str:
     ET.indent(root, space="  ")
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    text = ET.tostring(root, encoding="unicode")
+    # "<X a="1"/>" as before, not ElementTree's "<X a="1" />": safe, since ElementTree escapes ">" in
+    # attribute values, so " />" only ever ends an empty element
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + text.replace(" />", "/>") + "\n"
 
 
 def model_description_fmi2(m: Model) -> str:
@@ -431,7 +435,7 @@ def fmu_path(name: str, fmi: int, out: str | Path = ROOT / "build" / "fmus") -> 
 
 
 def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) -> BuildResult:
-    """Build all four FMUs into ``out`` (incremental unless ``force``)."""
+    """Build every model of :data:`MODELS` for FMI 2 and 3 into ``out`` (incremental unless ``force``)."""
     out = Path(out)
     if not out.is_absolute():
         out = Path.cwd() / out
