@@ -180,6 +180,11 @@ Status fmu_get_derivatives(Instance *inst, const char *fn, double dx[], size_t n
 Status fmu_get_nominals(Instance *inst, const char *fn, double nominals[], size_t nx);
 
 /* --- helpers for model.c, which has an `Instance *inst` in scope ------------- */
+/* The most RK4 substeps a Co-Simulation step may take (the Pendulum, the DoubleIntegrator): about 60 ms
+ * of CPU time at about 60 ns a substep, so that no call keeps the importer waiting for seconds (the
+ * per-call budget of fmu_src/fuzz/fuzz_fmu.c). A longer step is an Error naming max_step. */
+#define MAX_SUBSTEPS 1e6
+
 /* The value of variable `name` (a MODEL_VARIABLES id), read or written. */
 #define V(name) (inst->s.v[vr_##name])
 /* Unless `cond` holds: log an Error with the printf-style message and return Error. */

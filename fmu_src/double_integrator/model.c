@@ -115,9 +115,9 @@ Status model_do_step(Instance *inst, double h) {
     const double n = fmax(1.0, ceil(h / V(max_step) - 1e-9));
     const double dt = h / n, t0 = inst->s.time;
     double x1 = V(x1), x2 = V(x2), i;
-    if (!(n <= 1e8)) { /* would take hours, or never end once i + 1 == i */
-        fmu_error(inst, "a step of %g s with max_step = %g needs %g RK4 substeps, more than the 1e8 allowed", h,
-                  V(max_step), n);
+    if (!(n <= MAX_SUBSTEPS)) { /* also never ends once i + 1 == i */
+        fmu_error(inst, "a step of %g s with max_step = %g needs %g RK4 substeps, more than the %g allowed: "
+                  "raise max_step or shorten the step", h, V(max_step), n, MAX_SUBSTEPS);
         return Error;
     }
     for (i = 0.0; i < n; i += 1.0) { /* u and d_ext are held over the step */

@@ -32,10 +32,6 @@ void model_calculate(Instance *inst) {
     V(der_qd) = accel(inst, inst->s.time, V(q), V(qd));
 }
 
-/* The most RK4 substeps one communication step may take: about 60 ms of CPU time (a substep costs
- * about 60 ns), so that no call keeps the importer waiting for seconds (the fuzz driver's budget). */
-#define MAX_SUBSTEPS 1e6
-
 Status model_do_step(Instance *inst, double h) {
     const double n = fmax(1.0, ceil(h / V(max_step) - 1e-9));
     const double dt = h / n, t0 = inst->s.time;
