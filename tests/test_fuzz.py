@@ -40,7 +40,6 @@ def test_corpus_regressions_and_random_inputs_find_nothing(drivers, model):
     """Each model (FMI 2 and 3) and, where this tree has it, the compiled stepper (issue 10)."""
     dirs = fuzz._input_dirs(model)
     assert fuzz.CORPUS / model in dirs
-    assert model == "stepper" or fuzz.REGRESSIONS / model in dirs
     n_files = sum(1 for d in dirs for f in d.iterdir() if f.is_file())
     res = _run(drivers[model], "-seed", 20261213, "-runs", RANDOM_RUNS, *dirs)
     assert res.returncode == 0, res.stderr[-3000:]

@@ -3,7 +3,7 @@
     python fmu_src/fuzz/fuzz.py run [--seconds 600]      # what `make fuzz` runs: libFuzzer + coverage
     python fmu_src/fuzz/fuzz.py replay [--runs N]        # gcc + ASan/UBSan, corpus + regressions + random
 
-One binary per model (controller, pendulum), each holding that model with both FMI versions: the
+One binary per model (controller, pendulum, ...: twist_fmi.build.MODELS), each holding that model with both FMI versions: the
 driver is linked with fmu_src/common/{fmu,fmi2,fmi3}.c and the model's model.c, compiled with the
 generated headers of twist_fmi/build.py (paper_defaults.h, guid.h) and fmpy's FMI headers.
 
@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from twist_fmi import build as fmu_build  # noqa: E402  (the FMUs' own build: headers, sources, flags)
 
-MODELS = ("controller", "pendulum")
+MODELS = tuple(fmu_build.MODELS)  #: every model directory of fmu_src that the FMU build builds
 #: the master's compiled stepper (issue 10), fuzzed by fuzz_stepper.c; TWIST_STEPPER_DIR may point elsewhere
 STEPPER_DIR = Path(os.environ.get("TWIST_STEPPER_DIR", ROOT / "twist_fmi" / "_stepper"))
 

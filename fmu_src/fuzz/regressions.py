@@ -99,9 +99,11 @@ def inputs() -> dict[str, tuple[bytes, str]]:
             Program(C).instantiate(fmi=fmi).init(fmi=fmi, start="NaN").b,
             "fmi2SetupExperiment: startTime must be finite" if fmi == 2 else
             "fmi3EnterInitializationMode: startTime must be finite")
-        # the Pendulum's 1e8 substeps per step: seconds inside one doStep
-        out[f"{P}/slow-step-1e8-substeps-fmi{fmi}"] = (
-            Program(P).instantiate(fmi=fmi).init(fmi=fmi).steps(fmi=fmi, h=1e4).b, "more than the 1e+06 allowed")
+        # the Pendulum's and the DoubleIntegrator's 1e8 substeps per step: seconds inside one doStep
+        for model in (P, "double_integrator"):
+            out[f"{model}/slow-step-1e8-substeps-fmi{fmi}"] = (
+                Program(model).instantiate(fmi=fmi).init(fmi=fmi).steps(fmi=fmi, h=1e4).b,
+                "more than the 1e+06 allowed")
     # FMI 3 instantiation errors named no call
     out[f"{C}/fmi3-instantiate-me-message"] = (Program(C).instantiate(fmi=3, me=True).b,
                                                "fmi3InstantiateModelExchange: TwistingController")
