@@ -413,7 +413,8 @@ class BuildResult:
 
 def _inputs_hash() -> str:
     h = hashlib.sha256()
-    files = sorted(p for p in FMU_SRC.rglob("*") if p.is_file())
+    # fmu_src/fuzz (the fuzz drivers and their corpus, which `make fuzz` rewrites) is not part of any FMU
+    files = sorted(p for p in FMU_SRC.rglob("*") if p.is_file() and p.relative_to(FMU_SRC).parts[0] != "fuzz")
     files += [Path(__file__).resolve(), ROOT / "analysis" / "paper.py", ROOT / "analysis" / "tuning.py"]
     for f in files:
         h.update(str(f.relative_to(ROOT)).encode())
