@@ -30,7 +30,8 @@ test: fmus
 bench: fmus
 	$(BIN)/python benchmarks/bench_step_loop.py
 
-# libFuzzer + ASan + UBSan on both FMUs (FMI 2 and 3) for FUZZ_SECONDS in all, then llvm-cov line coverage.
+# libFuzzer + ASan + UBSan on every FMU (FMI 2 and 3) and the compiled stepper, FUZZ_SECONDS in all,
+# then llvm-cov line coverage.
 # The corpus in fmu_src/fuzz/corpus grows and is minimized: commit it. See fmu_src/fuzz/fuzz.py.
 FUZZ_SECONDS ?= 600
 fuzz: $(STAMP)

@@ -8,7 +8,8 @@ driver is linked with fmu_src/common/{fmu,fmi2,fmi3}.c and the model's model.c, 
 generated headers of twist_fmi/build.py (paper_defaults.h, guid.h) and fmpy's FMI headers.
 
 `run` needs clang with libFuzzer (Debian: clang, libclang-rt-14-dev) and llvm-cov/llvm-profdata
-(llvm). It fuzzes each model for half the time, with the corpus in fmu_src/fuzz/corpus/MODEL (new
+(llvm). It fuzzes each target (every model, and the stepper where twist_fmi/_stepper/stepper.c exists)
+for an equal share of the time, one process at a time, with the corpus in fmu_src/fuzz/corpus/MODEL (new
 inputs are added there, then the corpus is minimized), the regression inputs of
 fmu_src/fuzz/regressions/MODEL replayed first, and findings saved in build/fuzz/findings/MODEL.
 Then a separate build with -fprofile-instr-generate -fcoverage-mapping replays the corpus and the
