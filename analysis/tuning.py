@@ -72,13 +72,16 @@ def mu2_lower_bound(mu1: float, R: float, beta: float, rho: float, N: float) -> 
     _check_common(R, beta, rho)
     if N < 0:
         raise ValueError(f"N must be >= 0 (eq. disturbound), got {N!r}")
-    return max(
-        math.sqrt(R / 2.0),
-        rho * math.sqrt(R / (2.0 * (1.0 - rho))),
-        rho,
-        beta * mu1,
-        mu1 + N,
-    )
+    return max(v for _, v in _c2_terms(mu1, R, beta, rho, N))
+
+
+def _c2_terms(mu1, R, beta, rho, N):
+    """The five terms of eq. C2 with their names, in the paper's order."""
+    return (("sqrt(R/2)", math.sqrt(R / 2.0)),
+            ("rho sqrt(R/(2(1-rho)))", rho * math.sqrt(R / (2.0 * (1.0 - rho)))),
+            ("rho", rho),
+            ("beta mu1", beta * mu1),
+            ("mu1 + N", mu1 + N))
 
 
 def settling_time_bound(mu1: float, mu2: float, N: float, delta: float) -> float:
@@ -136,9 +139,12 @@ class Tuning:
     T2 : float
         Settling-time estimate of eq. T2simplified [s].
     T2_simple : float
-        Its simpler upper bound, eq. ineqT2 [s].
+        The right-hand side of eq. ineqT2, 2 delta / ((mu1 - N) sqrt(1 - beta^-2)) [s].
+        It bounds T2 only when eta < 1/beta (eq. tau1param), which eq. C2
+        implies; see :attr:`ineqT2_holds`.
     satisfied : bool
-        Whether every condition of Theorem 1 holds.
+        Whether every condition of Theorem 1 holds. Only then is T2 a bound
+        on the settling time from G_R (eqs. comp, upperBound).
     violations : tuple of str
         The conditions that fail, each naming the parameter.
     """
@@ -161,9 +167,16 @@ class Tuning:
     satisfied: bool
     violations: tuple[str, ...] = field(default_factory=tuple)
 
+    @property
+    def ineqT2_holds(self) -> bool:
+        """Whether eq. ineqT2, T2 <= T2_simple, holds: its premise eta < 1/beta
+        (eq. tau1param) is met and T2 is finite."""
+        return math.isfinite(self.T2) and self.eta < 1.0 / self.beta
+
     def as_dict(self) -> dict:
         d = asdict(self)
         d["violations"] = list(self.violations)
+        d["ineqT2_holds"] = self.ineqT2_holds
         return d
 
 
@@ -264,7 +277,8 @@ def check(mu1: float, mu2: float, R: float, beta: float, rho: float, delta: floa
     if not mu1 > mu1_min:
         violations.append(f"mu1 must be > {mu1_min:.6g} (eq. C1)")
     if not mu2 > mu2_min:
-        violations.append(f"mu2 must be > {mu2_min:.6g} (eq. C2)")
+        term = max(_c2_terms(mu1, R, beta, rho, N), key=lambda nv: nv[1])[0]
+        violations.append(f"mu2 must be > {term} = {mu2_min:.6g} (eq. C2)")
     eta = (mu1 - N) / mu2
     finite = mu1 > N and eta < 1
     T2 = settling_time_bound(mu1, mu2, N, delta) if finite else math.inf

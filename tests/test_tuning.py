@@ -118,3 +118,36 @@ def test_cli_bad_input_is_one_line_and_nonzero():
 def test_overflowing_gains_say_why():
     with pytest.raises(ValueError, match=r"gains of eqs. C1-C2 overflow: Ts = 1e-320"):
         tuning.tune(P.R, P.beta, P.rho, P.N, 1e-320)
+
+
+def test_cli_tune_never_prints_a_false_ineqT2(capsys):
+    """The paper's issue case: eta = 0.4 > 1/beta, so T2 = 8.10 s exceeds eq. ineqT2's 7.91 s."""
+    assert main(["tune", "--delta", "3.1", "--mu1", "1", "--mu2", "2"]) == 1
+    out = capsys.readouterr().out
+    T2 = tuning.settling_time_bound(1, 2, P.N, 3.1)
+    rhs = tuning.settling_time_simple_bound(1, P.N, 3.1, P.beta)
+    assert T2 > rhs  # the inequality really is false here
+    assert "(eq. ineqT2)" not in out and "<= " + f"{rhs:.6g}" not in out
+    assert "mu1 must be > 6.52785 (eq. C1)" in out and "mu2 must be > beta mu1 = 5 (eq. C2)" in out
+    assert "eq. ineqT2 fails: it needs eta < 1/beta = 0.2" in out and "here eta = 0.4" in out
+    assert f"T2 = {T2:.6g} s is eq. T2simplified evaluated at these gains" in out
+
+
+def test_cli_tune_prints_ineqT2_as_a_bound_only_when_it_is_one(capsys):
+    """Whatever the gains, a printed `T2 = a s ... <= b s (eq. ineqT2)` has a <= b and Theorem 1 holding."""
+    import re
+    rng = np.random.default_rng(7)
+    printed = 0
+    for _ in range(60):
+        mu1 = rng.uniform(0.1, 12)
+        mu2 = mu1 * rng.uniform(0.5, 8)
+        rc = main(["tune", "--delta", "3.1", "--mu1", repr(mu1), "--mu2", repr(mu2)])
+        out = capsys.readouterr().out
+        m = re.search(r"T2 = (\S+) s \(eq. T2simplified\) <= (\S+) s \(eq. ineqT2\)", out)
+        if m:
+            printed += 1
+            assert rc == 0 and "Theorem 1 holds" in out
+            assert float(m.group(1)) <= float(m.group(2))
+        else:
+            assert rc == 1 and "Theorem 1 does NOT hold" in out
+    assert 0 < printed < 60  # both branches were exercised

@@ -55,12 +55,28 @@ def _tune_run(a):
     print(f"  mu2   > {res.mu2_min:.6g}   (eq. C2, for mu1 = {res.mu1:.6g})")
     how = "given" if res.margin is None else f"chosen, margin {res.margin:g}"
     print(f"  gains ({how}): mu1 = {res.mu1:.6g}, mu2 = {res.mu2:.6g}")
-    print(f"  eta = {res.eta:.6g} (eq. tau1param), T2 = {res.T2:.6g} s (eq. T2simplified) <= {res.T2_simple:.6g} s (eq. ineqT2)")
     if res.satisfied:
+        print(f"  eta = {res.eta:.6g} (eq. tau1param), T2 = {res.T2:.6g} s (eq. T2simplified) "
+              f"<= {res.T2_simple:.6g} s (eq. ineqT2)")
         print(f"  Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s")
+        return 0
+    # Without the theorem's conditions neither T2 nor eq. ineqT2 is a bound: say what fails and what T2 is.
+    print(f"  eta = {res.eta:.6g} (eq. tau1param), T2 = {res.T2:.6g} s (eq. T2simplified)")
+    print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
+    if res.T2 == float("inf"):
+        print(f"  T2 is infinite: eq. T2simplified needs mu1 > N and eta = (mu1 - N)/mu2 < 1, here mu1 = {res.mu1:.6g}, "
+              f"N = {res.N:g}, eta = {res.eta:.6g}")
+        return 1
+    print(f"  T2 = {res.T2:.6g} s is eq. T2simplified evaluated at these gains; without the theorem it bounds no "
+          "settling time")
+    if res.ineqT2_holds:
+        print(f"  eq. ineqT2 still holds as an inequality, T2 <= {res.T2_simple:.6g} s (eta < 1/beta = "
+              f"{1 / res.beta:.6g}), but it bounds no settling time either")
     else:
-        print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
-    return 0 if res.satisfied else 1
+        print(f"  eq. ineqT2 fails: it needs eta < 1/beta = {1 / res.beta:.6g} (eq. tau1param, implied by "
+              f"mu2 > beta mu1 in eq. C2), here eta = {res.eta:.6g}, and T2 = {res.T2:.6g} s "
+              f"{'>' if res.T2 > res.T2_simple else '<='} {res.T2_simple:.6g} s, its right-hand side")
+    return 1
 
 
 # --- build --------------------------------------------------------------------
