@@ -31,6 +31,18 @@ def _tune_args(p):
     p.add_argument("--mu1", type=float, default=None, help="check these gains instead of choosing them")
     p.add_argument("--mu2", type=float, default=None, help="check these gains instead of choosing them")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", metavar="FILE", default=None,
+                   help="draw the paper's Fig. 1 (G_R, B_r1, B_r2, B_delta, O4) for these parameters into FILE")
+
+
+def _plot_proof_sets(res, path):
+    from analysis import proof_sets
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    ax, _ = proof_sets.proof_sets(res.R, res.rho, res.delta, res.mu2).plot()
+    ax.figure.savefig(path, dpi=130)
+    plt.close(ax.figure)
 
 
 def _tune_run(a):
@@ -46,15 +58,29 @@ def _tune_run(a):
     else:
         margin = tuning.DEFAULT_MARGIN if a.margin is None else a.margin
         res = tuning.tune(a.R, a.beta, a.rho, a.N, a.Ts, delta=a.delta, margin=margin)
+    if a.plot is not None:
+        _plot_proof_sets(res, a.plot)
     if a.json:
         print(json.dumps(res.as_dict(), indent=2))
         return 0
+    return _tune_text(res, a)
+
+
+def _tune_text(res, a) -> int:
     print(f"Theorem 1 with R={res.R:g} beta={res.beta:g} rho={res.rho:g} delta={res.delta:.6g} N={res.N:g} Ts={res.Ts:g} s")
     print(f"  delta > {res.delta_min:.6g}   (eq. Rbeta)")
     print(f"  mu1   > {res.mu1_min:.6g}   (eq. C1)")
     print(f"  mu2   > {res.mu2_min:.6g}   (eq. C2, for mu1 = {res.mu1:.6g})")
     how = "given" if res.margin is None else f"chosen, margin {res.margin:g}"
     print(f"  gains ({how}): mu1 = {res.mu1:.6g}, mu2 = {res.mu2:.6g}")
+    rc = _tune_verdict(res)
+    if a.plot is not None:
+        print(f"Fig. 1 (the sets of the proof) -> {a.plot}")
+    return rc
+
+
+def _tune_verdict(res) -> int:
+    """The settling-time lines of the report; 0 if Theorem 1 holds, else 1."""
     if res.satisfied:
         print(f"  eta = {res.eta:.6g} (eq. tau1param), T2 = {res.T2:.6g} s (eq. T2simplified) "
               f"<= {res.T2_simple:.6g} s (eq. ineqT2)")
