@@ -1,4 +1,4 @@
-"""Reports of co-simulation runs: summary.json, the printed table, Fig. 2 and Fig. 3.
+"""Reports of co-simulation runs: summary.json, the printed table, Fig. 1, Fig. 2 and Fig. 3.
 
 Summary entry of one run (``summary.json`` holds a list of these)
 ------------------------------------------------------------------
@@ -177,13 +177,28 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     return p
 
 
+def fig1(exp, path: str | os.PathLike) -> Path:
+    """Fig. 1: the sets G_R, B_r1, B_r2, B_delta and the point O4 of the proof, for the experiment's
+    R, rho, delta and mu2 (:mod:`analysis.proof_sets`)."""
+    from analysis import proof_sets
+    plt = _plt()
+    t = exp.tuning
+    ax, _ = proof_sets.proof_sets(t["R"], t["rho"], t["delta"], exp.mu2).plot()
+    p = Path(path)
+    ax.figure.savefig(p, dpi=130)
+    plt.close(ax.figure)
+    return p
+
+
 def write(results: Sequence, out_dir: str | os.PathLike) -> list[dict]:
-    """summary.json, fig2.png, fig3.png and foxglove_layout.json in ``out_dir``; returns the rows."""
+    """summary.json, fig1.png, fig2.png, fig3.png and foxglove_layout.json in ``out_dir``; returns the rows."""
     from twist_fmi import mcap_log
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = [summarize(r) for r in results]
     (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+    if results:
+        fig1(results[0].experiment, out / "fig1.png")
     plotted = [r for r in results if len(r.t) > 1]
     if plotted:
         fig2(plotted, out / "fig2.png")
