@@ -163,7 +163,11 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     # the zoom: four times the largest steady band
     az.set_xlim(-(z1 or R / mu2), z1 or R / mu2)
     az.set_ylim(-(z2 or math.sqrt(2 * R)), z2 or math.sqrt(2 * R))
+    from matplotlib.ticker import MaxNLocator
     for a, title in ((ax, "phase portrait and $G_R$"), (az, "near the origin (4x the steady band)")):
+        # few ticks, and small values as mantissas times a common power of ten, so labels never collide
+        a.xaxis.set_major_locator(MaxNLocator(nbins=5, symmetric=True))
+        a.ticklabel_format(style="sci", scilimits=(-2, 3), useMathText=True)
         a.set_xlabel("$x_1$ [rad]")
         a.set_ylabel("$x_2$ [rad/s]")
         a.set_title(title, fontsize=9)
