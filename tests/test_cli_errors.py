@@ -46,3 +46,36 @@ def test_a_run_too_long_to_record_is_refused_before_it_starts(tmp_path):
     f.write_text('[run]\nh = 1e-3\nT = 1e9\n[[initial_states]]\nq0 = 0\nqd0 = 0\n')
     r = _run("cosim", str(f))
     assert r.returncode == 2 and "run.T: expected at most 1e+08 steps" in r.stderr
+
+
+def test_version_is_the_package_version():
+    from importlib.metadata import version
+    from twist_fmi import __version__
+    r = _run("--version")
+    assert r.returncode == 0 and r.stdout == f"twist-fmi {__version__}\n"
+    assert version("twist-fmi") == __version__  # pyproject.toml reads it from twist_fmi.__version__
+
+
+def test_help_texts_show_no_rst_markup():
+    from twist_fmi.cli import COMMANDS
+    for args in (["--help"], *([name, "--help"] for name, *_ in COMMANDS)):
+        r = _run(*args)
+        assert r.returncode == 0 and "usage: twist-fmi" in r.stdout
+        assert "``" not in r.stdout and ":data:" not in r.stdout, args
+
+
+def test_readme_command_table_lists_every_option():
+    """Each sub-command's README row names all its options, so the table cannot drift from the parser."""
+    import re
+    from twist_fmi.cli import make_parser
+    rows = {}
+    for line in (ROOT / "README.md").read_text().splitlines():
+        m = re.match(r"\| `twist-fmi ([a-z-]+)(.*?)` \|", line)
+        if m:
+            rows[m.group(1)] = m.group(2)
+    sub = next(a for a in make_parser()._actions if a.dest == "command")
+    for name, p in sub.choices.items():
+        assert name in rows, f"README command table has no row for {name}"
+        opts = [o for a in p._actions for o in a.option_strings if o.startswith("--") and o != "--help"]
+        missing = [o for o in opts if not re.search(re.escape(o) + r"\b", rows[name])]
+        assert not missing, (name, missing)

@@ -1,4 +1,4 @@
-"""The ``twist-fmi`` command line.
+"""The twist-fmi command line.
 
 Every sub-command is registered in :data:`COMMANDS` as ``(name, add_arguments, run)``.
 Bad input exits with status 2 and one line ``twist-fmi: error: ...``.
@@ -290,7 +290,9 @@ COMMANDS = [
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from twist_fmi import __version__
     parser = _Parser(prog="twist-fmi", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"twist-fmi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, help_, add_args, run in COMMANDS:
         p = sub.add_parser(name, help=help_)
