@@ -5,7 +5,8 @@ A sweep file (``examples/sweep.toml``)::
 
     experiment = "paper.toml"         # required: an experiment file, relative to this one
     [sweep]
-    h = [1e-4, 2e-4, 5e-4, 1e-3]      # required: communication steps [s]; each must divide T
+    h = [1e-4, 2e-4, 5e-4, 1e-3]      # required: communication steps [s]; each must divide the
+                                      # experiment's run.T, checked for all before the first run
     orderings = ["gauss-seidel", "jacobi"]   # default: both
     fmi = 2                           # default: the experiment's
     initial_states = [0, 1]           # indices into the experiment's; default: all
@@ -34,8 +35,9 @@ which a larger band reaches sooner) and into the fixed level set
 V <= V_target R (``settling_time_V``). The guarantee is judged on the second:
 a run keeps it if it stays in G_R and settles into V <= V_target R before Ts.
 
-A run that fails (an FMU error, a bad h) is recorded with its reason and the
-others still run.
+A run that fails (an FMU error) is recorded with its reason and the others
+still run. A step that does not divide T is refused when the file is loaded,
+before any run, with the key ``sweep.h[i]`` that holds it.
 """
 from __future__ import annotations
 
@@ -95,6 +97,8 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> SweepSpec:
     if not isinstance(hs, list) or not hs or not all(
             isinstance(h, (int, float)) and not isinstance(h, bool) and math.isfinite(h) and h > 0 for h in hs):
         raise _fail("sweep.h", "a non-empty list of numbers > 0 [s]", hs)
+    for i, h in enumerate(hs):  # every step, before any run, named by this file's key
+        _check_step(exp, float(h), f"sweep.h[{i}]", data["experiment"])
     orderings = sw.get("orderings", list(experiment.ORDERINGS))
     if not isinstance(orderings, list) or not orderings or not all(o in experiment.ORDERINGS for o in orderings):
         raise _fail("sweep.orderings", f"a non-empty list of {', '.join(experiment.ORDERINGS)}", orderings)
@@ -110,6 +114,19 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> SweepSpec:
     if isinstance(vt, bool) or not isinstance(vt, (int, float)) or not 0 < vt < 1:
         raise _fail("sweep.V_target", "a number in (0, 1), the fraction of R", vt)
     return SweepSpec(exp, tuple(float(h) for h in hs), tuple(orderings), int(fmi), tuple(idx), float(vt), source)
+
+
+def _check_step(exp: experiment.Experiment, h: float, key: str, exp_file: str) -> None:
+    """Raise naming ``key`` unless the experiment accepts the step h (it must divide run.T)."""
+    try:
+        exp.with_overrides(h=h)
+    except TwistFmiError:
+        steps = exp.T / h
+        why = (f"T/h = {steps:.6g} steps, more than {experiment.MAX_STEPS:.0e}"
+               if abs(steps - round(steps)) <= 1e-9 * steps and round(steps) >= 1
+               else f"T/h = {steps:.6g} is not a whole number of steps")
+        raise TwistFmiError(f"{key}: expected a step that divides run.T = {exp.T:g} s of {exp_file} ({why}), "
+                            f"got {h!r}") from None
 
 
 def load(path: str | os.PathLike) -> SweepSpec:
