@@ -50,9 +50,15 @@ def test_random_admissible_inputs_always_give_T2_within_Ts():
         R, beta, rho = rng.uniform(0.01, 50), rng.uniform(1.01, 20), rng.uniform(0.01, 0.99)
         N, Ts, margin = rng.uniform(0, 5), rng.uniform(0.05, 10), rng.uniform(1e-6, 0.5)
         res = tuning.tune(R, beta, rho, N, Ts, margin=margin)
-        assert res.satisfied
-        assert res.T2 <= res.T2_simple <= Ts * (1 + 1e-12)
-        assert res.eta < 1 / beta
+        # the paper's conditions, written out here rather than read back from tune()
+        delta, mu1, mu2 = res.delta, res.mu1, res.mu2
+        assert delta > math.sqrt(2 * R) * (beta + 1) / (beta - 1)                        # eq. Rbeta
+        assert mu1 > 2 * delta / (Ts * math.sqrt(1 - beta**-2)) + N                      # eq. C1
+        assert mu2 > max(math.sqrt(R / 2), rho * math.sqrt(R / (2 * (1 - rho))), rho, beta * mu1, mu1 + N)  # C2
+        eta = (mu1 - N) / mu2
+        assert eta < 1 / beta                                                            # eq. tau1param
+        T2 = delta * (math.sqrt(1 - eta**2) + 1) / ((mu1 - N) * math.sqrt(1 - eta**2))  # eq. T2simplified
+        assert T2 == pytest.approx(res.T2, rel=1e-12) and T2 <= Ts * (1 + 1e-12)
 
 
 def test_check_reports_violations_by_name():
@@ -127,7 +133,7 @@ def test_cli_tune_never_prints_a_false_ineqT2(capsys):
     T2 = tuning.settling_time_bound(1, 2, P.N, 3.1)
     rhs = tuning.settling_time_simple_bound(1, P.N, 3.1, P.beta)
     assert T2 > rhs  # the inequality really is false here
-    assert "(eq. ineqT2)" not in out and "<= " + f"{rhs:.6g}" not in out
+    assert "eq. ineqT2)" not in out and "<= " + f"{rhs:.6g}" not in out  # no "... <= b s (..., eq. ineqT2)"
     assert "mu1 must be > 6.52785 (eq. C1)" in out and "mu2 must be > beta mu1 = 5 (eq. C2)" in out
     assert "eq. ineqT2 fails: it needs eta < 1/beta = 0.2" in out and "here eta = 0.4" in out
     assert f"T2 = {T2:.6g} s is eq. T2simplified evaluated at these gains" in out
@@ -143,7 +149,7 @@ def test_cli_tune_prints_ineqT2_as_a_bound_only_when_it_is_one(capsys):
         mu2 = mu1 * rng.uniform(0.5, 8)
         rc = main(["tune", "--delta", "3.1", "--mu1", repr(mu1), "--mu2", repr(mu2)])
         out = capsys.readouterr().out
-        m = re.search(r"T2 = (\S+) s \(eq. T2simplified\) <= (\S+) s \(eq. ineqT2\)", out)
+        m = re.search(r"T2 = (\S+) s \([^)]*eq. T2simplified\) <= (\S+) s \([^)]*eq. ineqT2\)", out)
         if m:
             printed += 1
             assert rc == 0 and "Theorem 1 holds" in out

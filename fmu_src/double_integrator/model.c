@@ -10,11 +10,6 @@
 
 #include "fmu.h"
 
-#define V(name) (inst->s.v[vr_##name])
-
-#define REQUIRE(cond, ...) \
-    do { if (!(cond)) { fmu_error(inst, __VA_ARGS__); return Error; } } while (0)
-
 /* The code held by `disturbance`, or -1 if it is not one of the codes. */
 static int kind_of(double code) {
     return (code >= 0.0 && code < (double)DIST_KINDS && code == floor(code)) ? (int)code : -1;
@@ -23,8 +18,6 @@ static int kind_of(double code) {
 Status model_initialize(Instance *inst) {
     const double N = V(N);
     const int kind = kind_of(V(disturbance));
-    REQUIRE(N >= 0.0, "N must be >= 0 (eq. disturbound), got %g", N);
-    REQUIRE(V(max_step) > 0.0, "max_step must be > 0, got %g", V(max_step));
     REQUIRE(kind >= 0, "disturbance must be one of the codes 0, 1, ..., %d (see its description), got %g",
             DIST_KINDS - 1, V(disturbance));
     /* only the chosen kind's parameters can make |w| exceed N */
@@ -34,8 +27,6 @@ Status model_initialize(Instance *inst) {
     if (kind == DIST_SINE)
         REQUIRE(fabs(V(A)) <= N, "A must satisfy |A| <= N = %g (eq. disturbound), got %g", N, V(A));
     if (kind == DIST_CURVES) {
-        REQUIRE(V(lam_out) >= 0.0, "lam_out must be >= 0, got %g", V(lam_out));
-        REQUIRE(V(lam_ret) >= 0.0, "lam_ret must be >= 0, got %g", V(lam_ret));
         REQUIRE(fabs(V(w_out_first)) <= N, "w_out_first must satisfy |w_out_first| <= N = %g (eq. disturbound), got %g",
                 N, V(w_out_first));
         REQUIRE(fabs(V(w_out_second)) <= N,
