@@ -1,7 +1,7 @@
 """Issue 11, one table for every range: each parameter's range is declared once (its
 MODEL_VARIABLES row) and the FMU, its modelDescription.xml (read by twist_fmi.ranges)
-and the experiment file give the same verdict with the same message on each side of
-each bound."""
+and the experiment file (a component's start value, twist_fmi.system.check_start_value)
+give the same verdict with the same message on each side of each bound."""
 import math
 from ctypes import byref
 
@@ -18,17 +18,16 @@ from twist_fmi import build, experiment, ranges
 from twist_fmi.errors import TwistFmiError
 
 ALL = [(name, fmi) for fmi in (2, 3) for name in build.MODELS.values()]
-BASE = {"controller": {"mu1": 6.63, "mu2": 33.24}, "initial_states": [{"q0": 0.0, "qd0": 1.6}]}
 
 
-def _toml_key(model, name):
-    """The experiment file's key ([table] key) for parameter `name` of FMU `model`, if it has one."""
-    for table, schema in experiment.SCHEMA.items():
-        if name in schema and schema[name][2] == model:
-            return table, name
-        if name in schema and table == "plant" and model == "TwistingController":  # Table 1: both FMUs
-            return table, name
-    return None
+def _system_verdict(fmu_dir, model, fmi, name, value):
+    """The experiment file's verdict on ``name = value`` for a component ``c`` of ``model``: None or its line."""
+    data = {"run": {"fmi": fmi}, "components": [{"name": "c", "fmu": model, "parameters": {name: value}}]}
+    try:
+        experiment.parse(data, fmu_dir=fmu_dir)
+        return None
+    except TwistFmiError as e:
+        return str(e)
 
 
 class Fmu:
@@ -81,7 +80,7 @@ def _probes(r):
 
 
 @pytest.mark.parametrize("name, fmi", ALL)
-def test_fmu_modelDescription_and_experiment_agree_on_every_bound(fmus, tmp_path, name, fmi):
+def test_fmu_modelDescription_and_experiment_agree_on_every_bound(fmus, fmu_dir, tmp_path, name, fmi):
     fmu = Fmu(fmus[name, fmi], fmi, tmp_path)
     table = ranges.ranges(fmus[name, fmi])
     params = {v.name for v in fmu.md.modelVariables if v.causality == "parameter" and v.type in ("Real", "Float64")}
@@ -95,7 +94,6 @@ def test_fmu_modelDescription_and_experiment_agree_on_every_bound(fmus, tmp_path
         assert not table["N"].min_exclusive and table["J"].min_exclusive
     checked = 0
     for n in bounded:
-        key = _toml_key(name, n)
         for value in _probes(table[n]):
             by_fmu = fmu.verdict(n, value)
             by_md = ranges.violation(fmus[name, fmi], n, value)
@@ -103,18 +101,12 @@ def test_fmu_modelDescription_and_experiment_agree_on_every_bound(fmus, tmp_path
                 assert by_fmu == by_md, (n, value)
             else:  # in range: the FMU accepts it, or refuses it for a condition between variables
                 assert by_fmu is None or by_fmu.startswith("delta must be > sqrt(2R)"), (n, value, by_fmu)
-            if key is not None:
-                data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in BASE.items()}
-                data.setdefault(key[0], {})[key[1]] = value
-                try:
-                    experiment.parse(data)
-                    by_toml = None
-                except TwistFmiError as e:
-                    by_toml = str(e)
-                assert (by_toml is None) == (by_fmu is None), (n, value, by_fmu, by_toml)
-                if by_fmu is not None:  # the same core text, after the key it is about
-                    where = "tuning.delta" if by_fmu.startswith("delta must be > sqrt") else f"{key[0]}.{key[1]}"
-                    assert by_toml == f"{where}: {by_fmu}", (n, value)
+            # the experiment file (a component "c" of this FMU with n = value) gives the same verdict
+            by_toml = _system_verdict(fmu_dir, name, fmi, n, value)
+            assert (by_toml is None) == (by_fmu is None), (n, value, by_fmu, by_toml)
+            if by_fmu is not None:  # the same core text, after the component.variable it is about
+                where = "c.delta" if by_fmu.startswith("delta must be > sqrt") else f"c.{n}"
+                assert by_toml == f"{where}: {by_fmu}", (n, value)
             checked += 1
     assert checked >= 5 * len(bounded)
 

@@ -37,7 +37,7 @@ def result(fmu_dir, tmp_path_factory):
     f = _spec(out, f"[sweep]\nh = [5e-4, 1e-3, {BAD_H}, 2e-3]\norderings = ['gauss-seidel', 'jacobi']\n")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(sweep.cosim, "run", _failing_at(BAD_H, sweep.cosim.run))
-        return sweep.run(sweep.load(f), out, fmu_dir=fmu_dir, mcap=False, progress=False), out
+        return sweep.run(sweep.load(f, fmu_dir=fmu_dir), out, mcap=False, progress=False), out
 
 
 def test_every_combination_is_run_and_a_failure_is_recorded(result):
@@ -122,7 +122,7 @@ def test_a_step_that_does_not_divide_T_is_refused_before_any_run(tmp_path, fmu_d
     f = _spec(tmp_path, "[sweep]\nh = [1e-3, 2e-3, 3e-3]\n")
     with pytest.raises(TwistFmiError, match=r"^sweep\.h\[2\]: expected a step that divides run\.T = 2 s .*"
                                             r"T/h = 666\.667 is not a whole number of steps\), got 0\.003$"):
-        sweep.load(f)
+        sweep.load(f, fmu_dir=fmu_dir)
     out = tmp_path / "o"
     r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", "sweep", str(f), "--out", str(out),
                         "--fmu-dir", str(fmu_dir)], capture_output=True, text=True)
