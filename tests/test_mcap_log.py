@@ -138,3 +138,67 @@ def test_foxglove_layout_plots_x1_x2_u(tmp_path):
     paths = sorted(pth["value"] for cfg in lay["configById"].values() for pth in cfg["paths"])
     assert paths == ["/controller.u", "/controller.x1", "/controller.x2"]
     assert all(k.startswith("Plot!") for k in lay["configById"])
+
+
+def _cosim_log(tmp_path, fmu_dir, ordering, sample_period=None):
+    """A short real run of the paper's system, logged; returns (log, its schemas by topic, the experiment)."""
+    from pathlib import Path
+    from twist_fmi import cosim, experiment
+    src = Path(__file__).resolve().parent.parent / "examples" / "paper.toml"
+    text = src.read_text()
+    if sample_period is not None:
+        assert text.count("sample_period = 0.0 ") == 1
+        text = text.replace("sample_period = 0.0 ", f"sample_period = {sample_period!r} ")
+    (tmp_path / "paper.toml").write_text(text)
+    exp = experiment.load(tmp_path / "paper.toml", fmu_dir=fmu_dir).with_overrides(ordering=ordering, T=0.02)
+    f = tmp_path / f"{ordering}.mcap"
+    res = cosim.run(exp, 1, mcap=f)
+    assert res.ok
+    with open(f, "rb") as fh:
+        schemas = {ch.topic: s.data.decode() for s, ch, _ in make_reader(fh).iter_messages()}
+    return mcap_log.read_log(f), schemas, exp
+
+
+def test_schemas_and_metadata_carry_the_fmus_units(tmp_path, fmu_dir):
+    log, schemas, exp = _cosim_log(tmp_path, fmu_dir, "gauss-seidel")
+    for comp, names in exp.log.items():
+        md = exp.system.component(comp).fmu.model_description
+        unit = {v.name: v.unit for v in md.modelVariables}
+        lines = schemas[f"/{comp}"].splitlines()
+        assert len(lines) == len(names)
+        for line, name in zip(lines, names):
+            field = mcap_log.field_name(name)
+            assert unit[name], name  # every logged variable has a unit in its FMU
+            assert line.startswith(f"float64 {field}  # [{unit[name]}] "), line
+            assert log.metadata["units"][f"/{comp}.{field}"] == unit[name]
+    assert log.metadata["units"]["log_time"] == "ns"
+    assert schemas["/plant"].splitlines()[0].startswith("float64 q  # [rad] ")  # the pendulum's angle
+    assert "1970-01-01T00:00:00Z" in log.metadata["timestamps"]["epoch"] and log.log_time_ns[0] == 0
+
+
+@pytest.mark.parametrize("ordering, lag", [("gauss-seidel", 0), ("jacobi", 1)])
+def test_timestamps_record_says_what_the_data_shows(tmp_path, fmu_dir, ordering, lag):
+    """Jacobi: /controller.x1 at t_k is /plant.q at t_{k-1} (and at t_0 of t_0); Gauss-Seidel: of t_k."""
+    log, _, _ = _cosim_log(tmp_path, fmu_dir, ordering)
+    ts = log.metadata["timestamps"]
+    assert ts["ordering"] == ordering
+    q, x1 = log["plant"]["q"], log["controller"]["x1"]
+    if lag:
+        assert "plant.q of t_{k-1} (at t_0: of t_0)" in ts["/controller.x1"]
+        np.testing.assert_array_equal(x1[1:], q[:-1])
+        assert x1[0] == q[0]
+        assert not np.array_equal(x1, q)
+    else:
+        assert ts["/controller.x1"].endswith("held plant.q of t_k")
+        np.testing.assert_array_equal(x1, q)
+    assert ts["/plant.q"] == "plant.q at t_k"
+    assert "held over [t_k, t_k + h]" in ts["/plant.tau"]
+    np.testing.assert_array_equal(log["plant"]["tau"], log["controller"]["tau"])
+    assert "/controller" not in ts  # it samples at every communication point
+
+
+def test_timestamps_record_names_a_controller_on_its_own_clock(tmp_path, fmu_dir):
+    log, _, _ = _cosim_log(tmp_path, fmu_dir, "gauss-seidel", sample_period=0.004)
+    assert "every sample_period = 0.004 s" in log.metadata["timestamps"]["/controller"]
+    x1 = log["controller"]["x1"]
+    assert np.array_equal(x1[1:4], [x1[0]] * 3)  # held between its samples at 0 and 4 ms

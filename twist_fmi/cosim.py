@@ -236,7 +236,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     ctx = _Run(exp, index, system.components)
     obs = list(observers or [])
     if mcap is not None:
-        obs.insert(0, McapObserver(mcap, exp.log))
+        obs.insert(0, McapObserver(mcap, exp.log, system))
     t0 = time.perf_counter()
     interrupted = None
     try:

@@ -9,12 +9,19 @@ Layout of a log
   ``[a-z][a-z0-9_]*``, so the FMU's ``V`` is the field ``v``). For the paper's
   system: ``/plant`` (q, qd, tau, omega; tau is the torque the plant holds over
   the step that starts at this time) and ``/controller`` (x1, x2, u, tau, v).
+  Each schema line carries the field's unit and description from the FMU's
+  modelDescription as a comment (``float64 q  # [rad] Angular position q ...``).
 * One message per communication point on each topic, including t = 0. Message
   k has ``log_time = publish_time = round(k * h * 1e9)`` ns (computed from the
-  integer k, never accumulated) and ``sequence = k``.
+  integer k, never accumulated) and ``sequence = k``: simulation time since the
+  start of the run, not wall-clock time (a viewer shows 0 ns as 1970-01-01
+  00:00:00 UTC), so that a run gives the same file whenever it is made.
 * Metadata record ``experiment`` (the resolved experiment, flattened to
-  string key/values plus the whole thing as JSON under ``json``) and record
-  ``result`` (how the run ended).
+  string key/values plus the whole thing as JSON under ``json``), record
+  ``units`` (``/topic.field`` -> unit), record ``timestamps`` (the epoch, and
+  for each ``/topic.field`` what its value at log time t_k is under the run's
+  ordering: :func:`twist_fmi.observers.timestamps`) and record ``result`` (how
+  the run ended).
 * Attachments: the experiment file and the modelDescription.xml of each FMU.
 
 Messages are written with ``mcap_ros2.writer.Writer`` (its CDR encoder), after
@@ -60,9 +67,17 @@ def topics_for(log: dict) -> dict:
 _CDR_LE = b"\x00\x01\x00\x00"
 
 
-def msgdef(fields: Iterable[str]) -> str:
-    """The ros2msg definition of a flat message of float64 fields."""
-    return "".join(f"float64 {f}\n" for f in fields)
+def msgdef(fields: Iterable[str], comments: Iterable[str] | None = None) -> str:
+    """The ros2msg definition of a flat message of float64 fields.
+
+    ``comments``, one per field (e.g. ``"[rad] Angular position q"``), follow
+    each field after ``#``, which ROS 2 ``.msg`` files allow.
+    """
+    fields = list(fields)
+    notes = [" ".join(str(c).split()) for c in comments] if comments is not None else [""] * len(fields)
+    if len(notes) != len(fields):
+        raise ValueError(f"expected one comment per field ({len(fields)}), got {len(notes)}")
+    return "".join(f"float64 {f}  # {c}\n" if c else f"float64 {f}\n" for f, c in zip(fields, notes))
 
 
 def log_times_ns(n: int, h: float) -> np.ndarray:
@@ -89,9 +104,13 @@ class LogWriter:
         ``{topic: (schema name, field names)}``, in the order messages are interleaved.
     compression : str
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
+    comments : dict, optional
+        ``{topic: [comment per field]}``: put into the schemas (:func:`msgdef`),
+        e.g. each field's unit.
     """
 
-    def __init__(self, path: str | os.PathLike, topics: Mapping[str, tuple], compression: str = "zstd"):
+    def __init__(self, path: str | os.PathLike, topics: Mapping[str, tuple], compression: str = "zstd",
+                 comments: Mapping[str, Iterable[str]] | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.path, "wb")
@@ -99,7 +118,8 @@ class LogWriter:
                 "none": CompressionType.NONE}[compression]
         self._w = Ros2Writer(self._fh, compression=comp)   # profile "ros2"
         self.topics = {t: (s, tuple(f)) for t, (s, f) in topics.items()}
-        self._schemas = {topic: self._w.register_msgdef(sname, msgdef(fields))
+        comments = comments or {}
+        self._schemas = {topic: self._w.register_msgdef(sname, msgdef(fields, comments.get(topic)))
                          for topic, (sname, fields) in self.topics.items()}
         self._finished = False
 
