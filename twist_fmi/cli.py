@@ -117,6 +117,7 @@ def _build_run(a):
     result = build.build_all(out=a.out, force=a.force)
     for path in result.fmus:
         print(path)
+    print(result.stepper)
     print("up to date: nothing to do" if not result.built else f"built {len(result.fmus)} FMUs")
     return 0
 
@@ -133,16 +134,17 @@ def _cosim_args(p):
     p.add_argument("--T", type=float, default=None, help="stop time [s] (default: the file's run.T)")
     p.add_argument("--out", default="build/cosim", help="output directory (default %(default)s)")
     p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
-    p.add_argument("--engine", choices=tuple(algorithms.ENGINES), default="python",
-                   help="plan executor (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary rows as JSON instead of a table")
+    p.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs (e.g. to time a run)")
+    p.add_argument("--engine", choices=("c", "python"), default=None,
+                   help="plan executor: the compiled stepper (default, where built) or the Python reference")
 
 
 def _cosim_run(a):
     from twist_fmi import cosim, experiment, report, twisting
     exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi,
                                                                          T=a.T)
-    results = cosim.run_all(exp, a.out, engine=a.engine)
+    results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
     rows = report.write(results, a.out)
     if a.json:
         print(json.dumps(rows, indent=2))
