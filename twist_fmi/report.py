@@ -1,4 +1,4 @@
-"""Reports of co-simulation runs: summary.json, the printed table, Fig. 2 and Fig. 3.
+"""Reports of co-simulation runs: summary.json, the printed table, Fig. 1, Fig. 2 and Fig. 3.
 
 Summary entry of one run (``summary.json`` holds a list of these)
 ------------------------------------------------------------------
@@ -217,7 +217,11 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     # the zoom: four times the largest steady band
     az.set_xlim(-(z1 or R / mu2), z1 or R / mu2)
     az.set_ylim(-(z2 or math.sqrt(2 * R)), z2 or math.sqrt(2 * R))
+    from matplotlib.ticker import MaxNLocator
     for a, title in ((ax, "phase portrait and $G_R$"), (az, "near the origin (4x the steady band)")):
+        # few ticks, and small values as mantissas times a common power of ten, so labels never collide
+        a.xaxis.set_major_locator(MaxNLocator(nbins=5, symmetric=True))
+        a.ticklabel_format(style="sci", scilimits=(-2, 3), useMathText=True)
         a.set_xlabel("$x_1$ [rad]")
         a.set_ylabel("$x_2$ [rad/s]")
         a.set_title(title, fontsize=9)
@@ -231,14 +235,29 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     return p
 
 
+def fig1(results: Sequence, path: str | os.PathLike) -> Path:
+    """Fig. 1: the sets G_R, B_r1, B_r2, B_delta and the point O4 of the proof, for the controller's
+    R, rho, delta and the mu2 in use (:mod:`analysis.proof_sets`)."""
+    from analysis import proof_sets
+    plt = _plt()
+    _exp, p, _mu1, mu2 = _params(results)
+    ax, _ = proof_sets.proof_sets(p["R"], p["rho"], p["delta"], mu2).plot()
+    p = Path(path)
+    ax.figure.savefig(p, dpi=130)
+    plt.close(ax.figure)
+    return p
+
+
 def write(results: Sequence, out_dir: str | os.PathLike) -> list[dict]:
-    """summary.json, fig2.png, fig3.png and foxglove_layout.json in ``out_dir``; returns the rows."""
+    """summary.json, fig1.png, fig2.png, fig3.png and foxglove_layout.json in ``out_dir``; returns the rows."""
     from twist_fmi import mcap_log
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = [summarize(r) for r in results]
     (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
     ctrl = twisting.controller_of(results[0].experiment.system) if results else None
+    if ctrl:
+        fig1(results, out / "fig1.png")
     plotted = [r for r in results if len(r.t) > 1]
     if plotted and ctrl:
         fig2(plotted, out / "fig2.png")
