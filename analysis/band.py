@@ -119,9 +119,10 @@ from analysis import paper
 #: Signs (s1, s2) of the 9 possible held inputs v = -mu2 s1 - mu1 s2; index 3 (s1 + 1) + (s2 + 1).
 S1 = np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1], float)
 S2 = np.array([-1, 0, 1] * 3, float)
-#: Default cells across the band (each of x1 and x2) and samples per jump, full and --quick.
-RESOLUTION, JUMP = 1600, 4
-QUICK_RESOLUTION, QUICK_JUMP = 200, 6
+#: Cells across the band (each of x1 and x2; the band the worst-disturbance search finds), full and --quick.
+RESOLUTION, QUICK_RESOLUTION = 800, 200
+#: Samples per exact jump, for d = 0 and d = 1.
+JUMP = {0: 4, 1: 8}
 
 
 def check_inputs(mu1: float, mu2: float, N: float, d: int) -> tuple[float, float, float, int]:
@@ -409,7 +410,7 @@ def _law(x1, x2, mu1, mu2):
     return -mu2 * np.sign(x1) - mu1 * np.sign(x2)
 
 
-def _run(step_e, mu1, mu2, N, d, n, steps, tail, x0=(1.0, 0.0), keep=None):
+def _run(step_e, mu1, mu2, N, d, n, steps, tail, x0=(1.0, 0.0), keep=None, v0=None):
     """Vectorised exact runs at h = 1 of n disturbances; step_e(k, x1, x2, u) -> (e1, e2, e1max_t) per run.
 
     Returns max |x1| (between samples too, exactly for w constant over a step) and max |x2| over the
@@ -417,7 +418,7 @@ def _run(step_e, mu1, mu2, N, d, n, steps, tail, x0=(1.0, 0.0), keep=None):
     """
     x0 = np.asarray(x0, float)
     x1, x2 = (np.broadcast_to(x0[..., 0], (n,)).copy(), np.broadcast_to(x0[..., 1], (n,)).copy())
-    v = _law(x1, x2, mu1, mu2)
+    v = _law(x1, x2, mu1, mu2) if v0 is None else np.broadcast_to(np.asarray(v0, float), (n,)).copy()
     m1, m2 = np.zeros(n), np.zeros(n)
     traj = []
     for k in range(steps):
@@ -461,15 +462,51 @@ def _feedback(a, b, c, N):
     return step_e
 
 
+def periodic_orbits(mu1: float, mu2: float, d: int, n_max: int = 200) -> list[tuple]:
+    """Odd-symmetric periodic orbits of the loop with w = 0 at h = 1, delay d (as :mod:`analysis.sampled`).
+
+    Square-wave sign patterns of half-period n, x2's leading x1's by m samples; the held input is the
+    law at the sample d steps before. Returns (2n, m, peak |x1| at the samples, x0, v0) sorted by
+    decreasing peak, where v0 is the input held over the first step. n grows until 20 consecutive n
+    give no orbit (or ``n_max``).
+    """
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    B = np.array([0.5, 1.0])
+    out, n, last = [], 1, 2
+    while n < min(n_max, last + 20):
+        n += 1
+        for m in range(n + 1):
+            s1 = np.r_[np.ones(n), -np.ones(n)]
+            s2 = np.roll(s1, -m)
+            u = -mu2 * np.roll(s1, d) - mu1 * np.roll(s2, d)
+            f = np.zeros(2)
+            for k in range(n):
+                f = A @ f + B * u[k]
+            x0 = np.linalg.solve(np.linalg.matrix_power(A, n) + np.eye(2), -f)
+            x, ok, peak = x0.copy(), True, abs(x0[0])
+            for k in range(2 * n):
+                if np.sign(x[0]) != s1[k] or np.sign(x[1]) != s2[k]:
+                    ok = False
+                    break
+                x = A @ x + B * u[k]
+                peak = max(peak, abs(x[0]))
+            if ok:
+                out.append((2 * n, m, float(peak), (float(x0[0]), float(x0[1])), float(u[0])))
+                last = n
+    return sorted(out, key=lambda o: -o[2])
+
+
 def _large_starts(mu1, mu2, N, d, quick):
-    """Initial states far out: the largest w = 0 periodic orbits (d = 0) and crossings (0, y), y <= y_cap."""
-    from analysis import sampled
+    """Initial states far out: the largest w = 0 periodic orbits and crossings (0, y), y <= y_cap.
+
+    Returns (x0 array (n, 2), v0 array (n,)), v0 the input held over the first step."""
     ys = np.linspace(0.3, 1.0, 6 if quick else 15) * y_cap(mu1, mu2, N, d)
-    out = [(0.0, y) for y in ys]
-    if d == 0:
-        orbits = sorted(sampled.symmetric_orbits(mu1, mu2, 1.0, classify=False), key=lambda o: -o.peak_x1)
-        out += [o.x0 for o in orbits[:3 if quick else 6]]
-    return np.array(out, float)
+    x0 = [(0.0, y) for y in ys]
+    v0 = [float(_law(0.0, y, mu1, mu2)) for y in ys]
+    for o in periodic_orbits(mu1, mu2, d)[:3 if quick else 6]:
+        x0.append(o[3])
+        v0.append(o[4])
+    return np.array(x0, float), np.array(v0, float)
 
 
 def _blocks(signs, block, N):
@@ -563,9 +600,10 @@ def worst_found(mu1: float, mu2: float, N: float, d: int, steps: int = 6000, qui
     fams["optimised sequence"] = cur_v
     # large starts: the w = 0 loop has neutral and unstable periodic orbits far above the band that
     # small starts settle in; from them (or from crossings at speeds up to y_cap), w = 0, +-N or slow sines
-    starts = _large_starts(mu1, mu2, N, d, quick)
+    starts, v0s = _large_starts(mu1, mu2, N, d, quick)
     om2 = np.r_[np.geomspace(1e-3, 3e-2, 4 if quick else 8)]
     X0 = np.repeat(starts, om2.size * 2 + 3, axis=0)
+    V0 = np.repeat(v0s, om2.size * 2 + 3)
     kind = np.tile(np.arange(om2.size * 2 + 3), len(starts))
     Ow = np.where(kind < 2 * om2.size, np.r_[om2, om2][np.minimum(kind, 2 * om2.size - 1)], 1.0)
     Pw = np.where(kind < om2.size, 0.0, math.pi)
@@ -578,7 +616,7 @@ def worst_found(mu1: float, mu2: float, N: float, d: int, steps: int = 6000, qui
         e1 = np.where(const, amp / 2, amp * (np.cos(th) / Ow - (np.sin(th + Ow) - np.sin(th)) / Ow ** 2))
         return e1, e2, np.where(const, amp, np.nan)
 
-    m1, m2, _ = _run(mixed, mu1, mu2, N, d, X0.shape[0], steps, tail, x0=X0)
+    m1, m2, _ = _run(mixed, mu1, mu2, N, d, X0.shape[0], steps, tail, x0=X0, v0=V0)
     consider("large starts", m1, m2,
              lambda i: (f"from x0 = ({X0[i, 0]:.5g}, {X0[i, 1]:.5g}) h-units, "
                         + ("w = 0" if amp[i] == 0 else f"w = {amp[i]:+g}" if const[i]
@@ -589,7 +627,8 @@ def worst_found(mu1: float, mu2: float, N: float, d: int, steps: int = 6000, qui
                       lambda: (_blocks(cur[None, :], block, N), 1), 0)
     fn, n = best["c1"][2]()
     _, _, traj = _run(fn, mu1, mu2, N, d, n, steps, tail, keep=best["c1"][3],
-                      x0=X0 if n == X0.shape[0] and fams["large starts"] == best["c1"][0] else (1.0, 0.0))
+                      x0=X0 if n == X0.shape[0] and fams["large starts"] == best["c1"][0] else (1.0, 0.0),
+                      v0=V0 if n == X0.shape[0] and fams["large starts"] == best["c1"][0] else None)
     return WorstFound(best["c1"][0], best["c2"][0], best["c1"][1], best["c2"][1], fams, traj[-tail:])
 
 
@@ -725,7 +764,7 @@ def _check_h(h):
 
 def _settings(d, quick, resolution, jump):
     res = resolution or (QUICK_RESOLUTION if quick else RESOLUTION)
-    J = jump or ((4 if d == 0 else 8) if not quick else (4 if d == 0 else 8))
+    J = jump or JUMP[d]
     if int(res) != res or res < 10:
         raise ValueError(f"resolution must be an integer >= 10, got {res!r}")
     if int(J) != J or not 1 <= J <= 32:
