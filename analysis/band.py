@@ -707,19 +707,19 @@ class Band:
 
     def scaled(self, h: float) -> tuple[float, float]:
         """(c1 h^2 [rad], c2 h [rad/s]): the certified box at step h (homogeneity, module docstring)."""
-        h = _check_h(h)
+        h = check_h(h)
         return self.c1 * h * h, self.c2 * h
 
     def entry_steps(self, h: float, R: float = paper.TUNING.R) -> float:
         """Upper bound on the samples from anywhere in G_R (eq. G1def) until the band holds for good."""
-        h = _check_h(h)
+        h = check_h(h)
         if not (math.isfinite(R) and R > 0):
             raise ValueError(f"R must be finite and > 0 (eq. G1def), got {R!r}")
         return analytic_entry_steps(R / (h * h), self.mu1, self.mu2, self.N, self.d) + 1 + self.entry_jumps * self.jump
 
     def entry_time(self, h: float, R: float = paper.TUNING.R) -> float:
         """Upper bound [s] on the time from anywhere in G_R until the band holds for good (any |w| <= N)."""
-        return self.entry_steps(h, R) * _check_h(h)
+        return self.entry_steps(h, R) * check_h(h)
 
     def as_dict(self, h: float | None = None, R: float = paper.TUNING.R) -> dict:
         out = {k: v for k, v in asdict(self).items() if not k.startswith("_")}
@@ -756,7 +756,7 @@ class Band:
         return ax
 
 
-def _check_h(h):
+def check_h(h):
     if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
         raise ValueError(f"h must be finite and > 0 [s], got {h!r}")
     return float(h)

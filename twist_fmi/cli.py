@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from twist_fmi.errors import TwistFmiError
@@ -253,6 +254,9 @@ def _band_args(p):
 def _band_run(a):
     from analysis import band
     d = 1 if a.ordering == "jacobi" else 0
+    band.check_h(a.h)
+    if not (math.isfinite(a.R) and a.R > 0):
+        raise TwistFmiError(f"--R: must be finite and > 0 (eq. G1def), got {a.R!r}")
     r = band.compute(a.mu1, a.mu2, a.N, d, quick=a.quick, resolution=a.resolution, jump=a.jump,
                      cache=not a.no_cache)
     out = r.as_dict(h=a.h, R=a.R)
