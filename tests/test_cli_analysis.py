@@ -20,12 +20,14 @@ def test_analyze_prints_the_df_and_the_exact_range(capsys):
 def test_analyze_json_keys_and_consistency(capsys):
     assert main(["analyze", "--h", "1e-3", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert set(d) == {"df", "sampled", "delay_orbit", "steady_band"}
+    assert set(d) == {"df", "sampled", "delay_orbit", "steady_band", "certified_band"}
     assert d["delay_orbit"] is None
     lo, hi = d["sampled"]["peak_x1_range"]
     assert lo <= d["df"]["a1"] <= hi  # the DF amplitude lies among the exact orbits
     assert d["steady_band"]["delay_steps"] == 0
     assert d["df"]["a1"] < d["steady_band"]["x1_range"][0]  # ... but below where the loop settles
+    # the certified band (any |w| <= N) holds every w = 0 orbit and where random starts settle
+    assert d["certified_band"]["x1_max"] >= max(hi, d["steady_band"]["x1_range"][1])
 
 
 def test_analyze_jacobi_step_uses_the_delayed_exact_loop(capsys):
