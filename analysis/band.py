@@ -61,11 +61,18 @@ Rasterising once per J samples, not per sample, is what keeps the over-approxima
 at the band's scale is neutral (the w = 0 orbits form families, :mod:`analysis.sampled`), so every
 rounding acts like an extra disturbance that accumulates.
 
-The invariant set C is the closure under jumps of the cell at the origin (breadth-first, each cell
-jumped once). Every trajectory that is in a cell of C at some sample is, at every later sample
-k0 + nJ, in C, and at the samples in between and between samples inside the bounds recorded along
-the branches; c1, c2 are their maxima (x1 between samples: the parabola x1 + x2 t + (u +- N) t^2/2 at
-the extremes of the range, maximised exactly in t).
+The invariant set C is a closure under jumps (breadth-first, each cell jumped once): of the cell at
+the origin, and of the cells S_n that the region B (below) reaches after n jumps. Every trajectory
+that is in a cell of C at some sample is, at every later sample k0 + nJ, in C, and at the samples in
+between and between samples inside the bounds recorded along the branches; c1, c2 are their maxima
+(x1 between samples: the parabola x1 + x2 t + (u +- N) t^2/2 at the extremes of the range,
+maximised exactly in t). The cells met during B's first n jumps are the transient: they count in the
+entry time, not in the band.
+
+Why B and not the origin alone: the w = 0 loop has periodic orbits far above the band that random
+starts settle in (:func:`periodic_orbits`; with the paper's gains a neutral-to-unstable one of period
+38 h and peak 1465 h^2 for d = 0, and one of period 74 h and 5717 h^2 for d = 1). They lie in G_R, so
+no box smaller than them can attract every start; the closure of the origin alone misses them.
 
 Entry (the sampled counterpart of T2, eq. T2simplified). Two parts, in samples:
 
@@ -86,9 +93,10 @@ Entry (the sampled counterpart of T2, eq. T2simplified). Two parts, in samples:
    and the bound is maximised over the boundary V = R (every bound grows with |x1(0)| and |x2(0)|).
 2. Computational: one sample after such a crossing the state lies in the region B
    (-a/2 <= x1 <= max(x2, 0) + 3a/2, -a <= x2 <= max(y_cap + c_c, a L + a), any v, and its
-   mirror; :func:`b_top`). Its cells are
-   jumped, and the cells already in C dropped (a trajectory in C stays in the band), until none
-   is left: n_entry jumps. If some never enter C, they are added to C's seed (so C grows).
+   mirror; :func:`b_top`). Its cells, less those already in the closure C0 of the origin cell (a
+   trajectory there stays in C), are jumped n times, dropping cells of C0 after each jump; n stops
+   growing when the largest bound over a window of jumps (about two turns) stops falling by 0.2 %.
+   The entry time is the analytic part + 1 + n J samples (:meth:`Band.entry_steps`).
 
 What is proved, and what is assumed
 -----------------------------------
@@ -119,8 +127,9 @@ from analysis import paper
 #: Signs (s1, s2) of the 9 possible held inputs v = -mu2 s1 - mu1 s2; index 3 (s1 + 1) + (s2 + 1).
 S1 = np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1], float)
 S2 = np.array([-1, 0, 1] * 3, float)
-#: Cells across the band (each of x1 and x2; the band the worst-disturbance search finds), full and --quick.
-RESOLUTION, QUICK_RESOLUTION = 800, 200
+#: Cells across the band (each of x1 and x2; the band the worst-disturbance search finds), full and
+#: --quick (for d = 0 and d = 1).
+RESOLUTION, QUICK_RESOLUTION = 800, {0: 250, 1: 400}
 #: Samples per exact jump, for d = 0 and d = 1.
 JUMP = {0: 4, 1: 8}
 
@@ -763,7 +772,7 @@ def check_h(h):
 
 
 def _settings(d, quick, resolution, jump):
-    res = resolution or (QUICK_RESOLUTION if quick else RESOLUTION)
+    res = resolution or (QUICK_RESOLUTION[d] if quick else RESOLUTION)
     J = jump or JUMP[d]
     if int(res) != res or res < 10:
         raise ValueError(f"resolution must be an integer >= 10, got {res!r}")

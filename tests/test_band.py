@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -28,8 +29,8 @@ MU1, MU2, N = paper.MU1, paper.MU2, paper.TUNING.N
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("band-cache")
+def cache():
+    return bd.cache_dir()          # a fresh directory for the session (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")
@@ -86,10 +87,9 @@ def test_homogeneity_of_trajectories():
         assert np.allclose(y, x * np.array([h * h, h]), rtol=1e-9, atol=1e-15)
 
 
-def test_scaled_band_and_certified_band(quick, cache, monkeypatch):
+def test_scaled_band_and_certified_band(quick, cache):
     r = quick[0]
     assert r.scaled(1e-3) == pytest.approx((r.c1 * 1e-6, r.c2 * 1e-3))
-    monkeypatch.setenv("TWIST_FMI_CACHE", str(cache))
     assert bd.certified_band(MU1, MU2, N, 0, 2e-3, quick=True) == pytest.approx((r.c1 * 4e-6, r.c2 * 2e-3))
     again = bd.compute(MU1, MU2, N, 0, quick=True, cache=cache)
     assert again.cached and again.c1 == r.c1 and again.c2 == r.c2
@@ -205,8 +205,8 @@ def test_soundness_from_G_R_after_the_entry_time(quick, d):
 
 # ----------------------------------------------------------------------------------------- tightness
 @pytest.mark.parametrize("d", [0, 1])
-def test_worst_found_is_at_least_80_percent_of_the_bound(cache, d):
-    r = bd.compute(MU1, MU2, N, d, resolution=400, cache=cache)
+def test_worst_found_is_at_least_80_percent_of_the_bound(quick, d):
+    r = quick[d]                   # the coarse bound: the full one is tighter still
     assert r.worst_c1 >= 0.8 * r.c1, (r.worst_c1, r.c1)
     assert r.worst_c2 >= 0.8 * r.c2, (r.worst_c2, r.c2)
     assert r.worst_c1 <= r.c1 and r.worst_c2 <= r.c2       # a lower bound below a sound upper bound
@@ -218,8 +218,7 @@ def test_plot_draws_the_set_the_worst_run_and_the_box(quick):
 
 
 # ----------------------------------------------------------------------------------------- CLI
-def test_cli_band_json(cache, monkeypatch, capsys):
-    monkeypatch.setenv("TWIST_FMI_CACHE", str(cache))
+def test_cli_band_json(quick, capsys):
     assert main(["band", "--quick", "--json", "--h", "1e-3"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("c1", "c2", "worst_c1", "worst_c2", "entry_time", "method", "resolution", "runtime", "x1_max"):
@@ -234,6 +233,6 @@ def test_cli_band_json(cache, monkeypatch, capsys):
     (["--h", "-1", "--quick"], "h must be finite and > 0"),
 ])
 def test_cli_band_bad_input_is_one_line(args, text, cache):
-    env = {"TWIST_FMI_CACHE": str(cache), "PATH": "/usr/bin:/bin"}
+    env = {**os.environ, "TWIST_FMI_CACHE": str(cache)}
     r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", "band", *args], capture_output=True, text=True, env=env)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and text in r.stderr, r.stderr

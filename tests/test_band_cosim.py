@@ -25,10 +25,9 @@ T = 10.0
 
 
 @pytest.fixture(scope="module")
-def bands(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("band-cache")
-    exp = experiment.load(ROOT / "examples" / "paper.toml")
-    return {d: bd.compute(exp.mu1, exp.mu2, exp.tuning["N"], d, quick=True, cache=cache) for d in (0, 1)}
+def bands():
+    exp = experiment.load(ROOT / "examples" / "paper.toml")      # cached for the session (conftest.py)
+    return {d: bd.compute(exp.mu1, exp.mu2, exp.tuning["N"], d, quick=True) for d in (0, 1)}
 
 
 def _experiment(ordering):

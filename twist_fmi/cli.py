@@ -261,7 +261,7 @@ def _band_args(p):
     p.add_argument("--h", type=float, default=1e-3, help="step [s] for the band in rad and the entry time (default %(default)s)")
     p.add_argument("--R", type=float, default=paper.TUNING.R, help="size of G_R for the entry time (default %(default)s)")
     p.add_argument("--quick", action="store_true", help="coarser cells: a looser sound bound in seconds")
-    p.add_argument("--resolution", type=int, default=None, help="cells across the band (default: 800, --quick 200)")
+    p.add_argument("--resolution", type=int, default=None, help="cells across the band (default: 800; --quick: 250, jacobi 400)")
     p.add_argument("--jump", type=int, default=None, help="samples per exact jump (default: 4, jacobi 8)")
     p.add_argument("--no-cache", action="store_true", help="recompute even if a cached result exists")
     p.add_argument("--plot", default=None, metavar="PNG", help="draw the invariant set and the worst trajectory")
