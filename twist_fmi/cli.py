@@ -290,7 +290,7 @@ def _band_run(a):
     print(f"  bound (proved):  |x1| <= c1 h^2 = {r.c1:.5g} h^2,  |x2| <= c2 h = {r.c2:.5g} h  "
           f"(at h = {a.h:g} s: {out['x1_max']:.4g} rad, {out['x2_max']:.4g} rad/s); at the samples |x1| <= "
           f"{r.c1_samples:.5g} h^2")
-    print(f"  worst found (lower bound): |x1| {r.worst_c1:.5g} h^2 by {r.worst_c1_by}; |x2| {r.worst_c2:.5g} h; "
+    print(f"  worst found (lower bound): |x1| {r.worst_c1:.5g} h^2 ({r.worst_c1_by}), |x2| {r.worst_c2:.5g} h; "
           f"bound / worst = {r.ratio:.3f}")
     print(f"  entry: from anywhere in G_R (R = {a.R:g}) within {out['entry_time']:.4g} s "
           f"({r.entry_steps(a.h, a.R):.0f} samples of h = {a.h:g} s), and never leaves")
