@@ -104,9 +104,11 @@ Proved (given the code is right): the box and the entry time above, for every me
 the loop as written (exact ZOH, exact double integrator, sign(0) = 0, d whole samples of delay).
 Floating point: every range is widened by a relative margin of 1e-9 of the grid's extent, which
 exceeds the float64 error of the O(100) operations behind each bound by many orders of magnitude.
-Assumed: mu2 > mu1 + N and mu1 > N (eqs. C1-C2 imply them). The plant is the double integrator:
-for the pendulum this holds with the friction-gravity compensator of eq. tau when the compensator uses
-the same sampled (q, qd) that the law uses, and the pendulum's own disturbance obeys |b d(t)| <= N.
+Assumed: mu2 > mu1 + N and mu1 > N (eqs. C1-C2 imply them). The plant is the double integrator.
+The pendulum with the friction-gravity compensator of eq. tau is one up to a residual: tau is held
+over the step while fv q' and m g l sin q move, which adds b (fv dq' + m g l d(sin q)) to w. With
+the paper's numbers that is below 0.01 while |q'| <= 0.35 rad/s (inside the band) but reaches about
+0.03 at |q'| = 2 rad/s, so N must cover b |d(t)| plus it.
 Not claimed: that the bound is the smallest such box. :func:`worst_found` searches disturbances and
 gives a lower bound on it (``worst_c1``): the best box lies between the two.
 """
@@ -856,7 +858,6 @@ def compute(mu1: float = paper.MU1, mu2: float = paper.MU2, N: float = paper.TUN
     worst = worst_found(mu1, mu2, N, d, quick=quick)
     d1, d2 = worst.c1 / res, worst.c2 / res
     cap = y_cap(mu1, mu2, N, d)
-    a = mu1 + mu2 + N
     grow = 3
     while True:
         nI = int(grow * res)
