@@ -102,3 +102,16 @@ def fmu_instance(fmus, tmp_path):
     yield make
     for inst in made:
         inst.close()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _band_cache(tmp_path_factory):
+    """Certified-band results (analysis/band.py) go to a fresh cache, not the user's ~/.cache."""
+    import os
+    old = os.environ.get("TWIST_FMI_CACHE")
+    os.environ["TWIST_FMI_CACHE"] = str(tmp_path_factory.mktemp("twist-fmi-cache"))
+    yield
+    if old is None:
+        os.environ.pop("TWIST_FMI_CACHE", None)
+    else:
+        os.environ["TWIST_FMI_CACHE"] = old

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from twist_fmi.errors import TwistFmiError
@@ -237,6 +238,10 @@ def _analyze_args(p):
     p.add_argument("--actuator-order", type=int, default=1, help="order k of the actuator lag (default 1)")
     p.add_argument("--mu1", type=float, default=paper.MU1, help="gain mu1 (default %(default)s)")
     p.add_argument("--mu2", type=float, default=paper.MU2, help="gain mu2 (default %(default)s)")
+    p.add_argument("--N", type=float, default=paper.TUNING.N,
+                   help="disturbance bound of the certified band (default %(default)s)")
+    p.add_argument("--full-band", action="store_true",
+                   help="certified band at full resolution (as `twist-fmi band`; default: the --quick bound)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -252,17 +257,23 @@ def _analyze_run(a):
     steps = a.delay / a.h if a.h and a.delay and not a.actuator_T else None
     steps = round(steps) if steps is not None and abs(steps - round(steps)) < 1e-9 else None
     band = sampled.steady_band(a.mu1, a.mu2, a.h, delay_steps=steps or 0) if (only_h or steps) else None
+    cert = None
+    if only_h or steps == 1:
+        from analysis import band as band_mod
+        cert = band_mod.compute(a.mu1, a.mu2, a.N, steps or 0, quick=not a.full_band)
     if a.json:
         from dataclasses import asdict
         print(json.dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
-                          "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band)}, indent=2))
+                          "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band),
+                          "certified_band": cert and cert.as_dict(h=a.h)}, indent=2))
         return 0
     print(f"describing function (mu1 = {df.mu1:g}, mu2 = {df.mu2:g}, h = {df.h}, delay = {df.delay:g} s, "
           f"actuator T = {df.actuator_T:g} s order {df.actuator_order}):")
-    print(f"  a1 = {df.a1:.4g}, a2 = {df.a2:.4g}, omega = {df.omega:.5g} rad/s, period = {df.period:.4g} s")
+    print(f"  a1 = {df.a1:.4g}, a2 = {df.a2:.4g}, omega = {df.omega:.5g} rad/s, period = {df.period:.4g} s"
+          "   [an estimate: first harmonic, w = 0]")
     if exact:
         o = exact.df_orbit
-        print(f"exact sampled loop: {exact.summary}")
+        print(f"exact sampled loop (w = 0): {exact.summary}")
         print(f"  orbit nearest the DF: period {o.samples}h, peak |x1| = {o.peak_x1:.4g}, "
               f"peak |x2| = {o.peak_x2:.4g}, first harmonic a1 = {o.a1:.4g} ({o.stability})")
     elif delay:
@@ -274,7 +285,14 @@ def _analyze_run(a):
     if band:
         print(f"exact sampled loop with {band.delay_steps} sample(s) of delay, steady band from random starts: "
               f"max |x1| {band.x1_range[0]:.3g}..{band.x1_range[1]:.3g} rad, "
-              f"max |x2| {band.x2_range[0]:.3g}..{band.x2_range[1]:.3g} rad/s")
+              f"max |x2| {band.x2_range[0]:.3g}..{band.x2_range[1]:.3g} rad/s   [exact for w = 0, these starts only]")
+    if cert:
+        from analysis import paper
+        x1, x2 = cert.scaled(a.h)
+        print(f"certified band for any |w| <= N = {cert.N:g}, {cert.d} sample(s) of delay: |x1| <= {x1:.3g} rad, "
+              f"|x2| <= {x2:.3g} rad/s after {cert.entry_time(a.h):.3g} s from anywhere in G_R (R = {paper.TUNING.R:g})   "
+              f"[a bound; worst found {cert.worst_c1 * a.h * a.h:.3g} rad, {cert.worst_c2 * a.h:.3g} rad/s; "
+              f"{'full' if not cert.quick else 'quick'} cells, `twist-fmi band` for details]")
     return 0
 
 
@@ -308,6 +326,55 @@ def _worst_case_run(a):
     return 0
 
 
+# --- band -------------------------------------------------------------------------
+def _band_args(p):
+    from analysis import paper
+    p.add_argument("--mu1", type=float, default=paper.MU1, help="gain mu1 (default %(default)s)")
+    p.add_argument("--mu2", type=float, default=paper.MU2, help="gain mu2 (default %(default)s)")
+    p.add_argument("--N", type=float, default=paper.TUNING.N, help="disturbance bound |w| <= N (default %(default)s)")
+    p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
+                   help="gauss-seidel: d = 0 samples of extra delay; jacobi: d = 1 (default %(default)s)")
+    p.add_argument("--h", type=float, default=1e-3, help="step [s] for the band in rad and the entry time (default %(default)s)")
+    p.add_argument("--R", type=float, default=paper.TUNING.R, help="size of G_R for the entry time (default %(default)s)")
+    p.add_argument("--quick", action="store_true", help="coarser cells: a looser sound bound in seconds")
+    p.add_argument("--resolution", type=int, default=None, help="cells across the band (default: 800; --quick: 250, jacobi 400)")
+    p.add_argument("--jump", type=int, default=None, help="samples per exact jump (default: 4, jacobi 8)")
+    p.add_argument("--no-cache", action="store_true", help="recompute even if a cached result exists")
+    p.add_argument("--plot", default=None, metavar="PNG", help="draw the invariant set and the worst trajectory")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _band_run(a):
+    from analysis import band
+    d = 1 if a.ordering == "jacobi" else 0
+    band.check_h(a.h)
+    if not (math.isfinite(a.R) and a.R > 0):
+        raise TwistFmiError(f"--R: must be finite and > 0 (eq. G1def), got {a.R!r}")
+    r = band.compute(a.mu1, a.mu2, a.N, d, quick=a.quick, resolution=a.resolution, jump=a.jump,
+                     cache=not a.no_cache)
+    out = r.as_dict(h=a.h, R=a.R)
+    if a.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        ax = r.plot(h=a.h)
+        ax.figure.savefig(a.plot, dpi=150)
+    if a.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"certified band of the sampled twisting loop: mu1 = {r.mu1:g}, mu2 = {r.mu2:g}, any |w| <= N = {r.N:g}, "
+          f"{a.ordering} (d = {d} samples of extra delay)")
+    print(f"  bound (proved):  |x1| <= c1 h^2 = {r.c1:.5g} h^2,  |x2| <= c2 h = {r.c2:.5g} h  "
+          f"(at h = {a.h:g} s: {out['x1_max']:.4g} rad, {out['x2_max']:.4g} rad/s); at the samples |x1| <= "
+          f"{r.c1_samples:.5g} h^2")
+    print(f"  worst found (lower bound): |x1| {r.worst_c1:.5g} h^2 ({r.worst_c1_by}), |x2| {r.worst_c2:.5g} h; "
+          f"bound / worst = {r.ratio:.3f}")
+    print(f"  entry: from anywhere in G_R (R = {a.R:g}) within {out['entry_time']:.4g} s "
+          f"({r.entry_steps(a.h, a.R):.0f} samples of h = {a.h:g} s), and never leaves")
+    print(f"  method: {r.method}; resolution {r.resolution}, jump {r.jump} samples, {r.cells} cells, "
+          f"{r.runtime:.1f} s{' (cached)' if r.cached else ''}")
+    return 0
+
+
 #: (name, help, add_arguments, run). Add new sub-commands here.
 COMMANDS = [
     ("tune", "Theorem 1: gains mu1, mu2 and settling-time bound T2", _tune_args, _tune_run),
@@ -321,6 +388,8 @@ COMMANDS = [
      _analyze_args, _analyze_run),
     ("worst-case", "worst-case settling time from V = R under |w| <= N, against T2 and Ts",
      _worst_case_args, _worst_case_run),
+    ("band", "certified chattering band of the sampled loop for every |w| <= N (bound and worst found)",
+     _band_args, _band_run),
 ]
 
 
