@@ -9,6 +9,7 @@
 #include <math.h>
 
 #include "fmu.h"
+#include "rk4.h"
 
 /* The code held by `disturbance`, or -1 if it is not one of the codes. */
 static int kind_of(double code) {
@@ -111,32 +112,8 @@ void model_calculate(Instance *inst) {
     V(der_x2) = V(u) + V(omega);
 }
 
-Status model_do_step(Instance *inst, double h) {
-    const double n = fmax(1.0, ceil(h / V(max_step) - 1e-9));
-    const double dt = h / n, t0 = inst->s.time;
-    double x1 = V(x1), x2 = V(x2), i;
-    if (!(n <= MAX_SUBSTEPS)) { /* also never ends once i + 1 == i */
-        fmu_error(inst, "a step of %g s with max_step = %g needs %g RK4 substeps, more than the %g allowed: "
-                  "raise max_step or shorten the step", h, V(max_step), n, MAX_SUBSTEPS);
-        return Error;
-    }
-    for (i = 0.0; i < n; i += 1.0) { /* u and d_ext are held over the step */
-        const double t = t0 + i * dt;
-        const double k1x = x2, k1v = accel(inst, t, x1, x2);
-        const double k2x = x2 + 0.5 * dt * k1v, k2v = accel(inst, t + 0.5 * dt, x1 + 0.5 * dt * k1x, k2x);
-        const double k3x = x2 + 0.5 * dt * k2v, k3v = accel(inst, t + 0.5 * dt, x1 + 0.5 * dt * k2x, k3x);
-        const double k4x = x2 + dt * k3v, k4v = accel(inst, t + dt, x1 + dt * k3x, k4x);
-        x1 += dt / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
-        x2 += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
-    }
-    if (!isfinite(x1) || !isfinite(x2)) {
-        fmu_error(inst, "the state became non-finite (x1 = %g, x2 = %g) in the step from t = %g", x1, x2, t0);
-        return Error;
-    }
-    V(x1) = x1;
-    V(x2) = x2;
-    inst->s.data.substeps += n;
-    return OK;
+Status model_do_step(Instance *inst, double h) { /* u and d_ext are held over the step */
+    return rk4_step(inst, accel, h, V(max_step), &V(x1), &V(x2), &inst->s.data.substeps, "x1", "x2");
 }
 
 void model_get_states(const Instance *inst, double x[]) {
