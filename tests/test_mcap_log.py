@@ -127,3 +127,99 @@ def test_foxglove_layout_plots_x1_x2_u(tmp_path):
     paths = sorted(pth["value"] for cfg in lay["configById"].values() for pth in cfg["paths"])
     assert paths == ["/controller.u", "/controller.x1", "/controller.x2"]
     assert all(k.startswith("Plot!") for k in lay["configById"])
+
+
+def _records(path):
+    """(opcode, record) of every record, via mcap's own non-seeking reader (CRCs checked)."""
+    from mcap.stream_reader import StreamReader
+    with open(path, "rb") as fh:
+        return list(StreamReader(fh, emit_chunks=True, validate_crcs=True).records)
+
+
+def test_streamed_blocks_are_chunks_with_message_indexes_that_point_at_their_messages(tmp_path):
+    from mcap.records import Chunk, ChunkIndex, MessageIndex
+    from mcap.stream_reader import breakup_chunk
+    f = tmp_path / "stream.mcap"
+    plant, ctrl = _data(1000)
+    with mcap_log.LogWriter(f, chunk_rows=128) as w:
+        for a in range(0, 1000, 37):  # blocks that do not line up with chunks
+            w.write_messages(1e-3, plant[a:a + 37], ctrl[a:a + 37])
+    recs = _records(f)
+    chunks = [r for r in recs if isinstance(r, Chunk)]
+    assert len(chunks) == 8  # 7 full chunks of 128 rows and the rest
+    indexes = [r for r in recs if isinstance(r, MessageIndex)]
+    assert len(indexes) == 2 * len(chunks)
+    for i, chunk in enumerate(chunks):
+        from mcap.stream_reader import get_chunk_data_stream
+        stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+        raw = stream.read(size)
+        msgs = [m for m in breakup_chunk(chunk, validate_crc=True)]
+        for mi in indexes[2 * i:2 * i + 2]:
+            assert len(mi.records) == len(msgs) // 2
+            for t, off in mi.records:
+                # each index entry points at a Message record (opcode 5) of its channel and time
+                assert raw[off] == 0x05
+                ch, _, lt = np.frombuffer(raw, dtype="<u2", count=1, offset=off + 9)[0], None, \
+                    int(np.frombuffer(raw, dtype="<u8", count=1, offset=off + 9 + 6)[0])
+                assert ch == mi.channel_id and lt == t
+    with open(f, "rb") as fh:  # the seeking reader finds everything through the summary's chunk indexes
+        reader = make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        assert len(summary.chunk_indexes) == 8 and summary.statistics.message_count == 2000
+        assert sum(1 for _ in reader.iter_messages()) == 2000
+    log = mcap_log.read_log(f)
+    assert log.finished
+    np.testing.assert_array_equal(np.column_stack([log.plant[n] for n in mcap_log.PLANT_FIELDS]).view(np.uint64),
+                                  plant.view(np.uint64))
+    assert log.log_time_ns.tolist() == [round(k * 1e-3 * 1e9) for k in range(1000)]
+
+
+def test_an_unfinished_file_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp_path):
+    """What SIGKILL leaves: the partial file, cut at any byte; inspect says it is unfinished."""
+    f = tmp_path / "run.mcap"
+    plant, ctrl = _data(600)
+    w = mcap_log.LogWriter(f, chunk_rows=100)
+    w.add_metadata("experiment", {"json": "{}"})
+    w.write_messages(1e-3, plant, ctrl)   # 6 chunks written through, nothing staged
+    part = mcap_log.partial_path(f)
+    assert part.exists() and not f.exists()
+    whole = part.read_bytes()
+    chunk_ends = []   # where each Chunk record ends: its messages are readable from there on
+    pos = 8
+    while pos < len(whole):
+        length = int.from_bytes(whole[pos + 1:pos + 9], "little")
+        if whole[pos] == 0x06:
+            chunk_ends.append(pos + 9 + length)
+        pos += 9 + length
+    assert len(chunk_ends) == 6
+    for cut in sorted({len(whole), *chunk_ends, *range(9, len(whole), 997)}):
+        g = tmp_path / f"cut_{cut}.mcap"
+        g.write_bytes(whole[:cut])
+        log = mcap_log.read_log(g)
+        complete = sum(1 for e in chunk_ends if e <= cut)
+        assert not log.finished and len(log.t) == 100 * complete, cut
+        np.testing.assert_array_equal(log.plant["q"].view(np.uint64), plant[:100 * complete, 0].view(np.uint64))
+        text = mcap_log.inspect(g)
+        assert "UNFINISHED" in text.splitlines()[1] and "no 'result' record" in text
+    w.finish()
+    assert f.exists() and not part.exists() and mcap_log.read_log(f).finished
+
+
+def test_the_final_name_appears_only_when_the_log_is_finished_and_replaces_an_older_log(tmp_path):
+    f = tmp_path / "run.mcap"
+    plant, ctrl = _write(f, n=20)
+    before = f.read_bytes()
+    w = mcap_log.LogWriter(f, chunk_rows=4)
+    w.write_messages(1e-3, plant[:9], ctrl[:9])
+    assert f.read_bytes() == before          # the earlier good log is untouched while the new one is written
+    w.finish()
+    assert len(mcap_log.read_log(f).t) == 9
+
+
+def test_metadata_is_strict_json_with_the_reason_beside_a_non_finite_value(tmp_path):
+    f = tmp_path / "run.mcap"
+    with mcap_log.LogWriter(f) as w:
+        w.add_metadata("experiment", {"calculated": {"T2": float("inf")}, "json": "{}"})
+    meta = mcap_log.read_log(f).metadata["experiment"]
+    parsed = json.loads(meta["calculated"], parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
+    assert parsed["T2"] is None and "mu1 <= N" in parsed["T2_reason"]

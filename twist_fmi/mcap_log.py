@@ -1,4 +1,4 @@
-"""MCAP logs of co-simulation runs: one file per run, readable by Foxglove.
+"""MCAP logs of co-simulation runs: one file per run, written while the run goes, readable by Foxglove.
 
 Layout of a log
 ---------------
@@ -17,31 +17,61 @@ Layout of a log
   k has ``log_time = publish_time = round(k * h * 1e9)`` ns (computed from the
   integer k, never accumulated) and ``sequence = k``.
 * Metadata record ``experiment`` (the resolved experiment, flattened to
-  string key/values plus the whole thing as JSON under ``json``) and record
-  ``result`` (how the run ended).
+  string key/values plus the whole thing as JSON under ``json``), written
+  before the first message, and record ``result`` (how the run ended:
+  ``completed``, ``error``, ``interrupted``, ...), written last.
 * Attachments: the experiment TOML and the modelDescription.xml of each FMU.
 
-Messages are written with ``mcap_ros2.writer.Writer`` (its CDR encoder), after
-the step loop, from the run's numpy arrays. The CDR payload of a message of n
-float64 fields is the 4-byte little-endian encapsulation header ``00 01 00 00``
-followed by the n values, 8 bytes each (CDR aligns relative to the end of the
-header, so there is no padding); :func:`read_log` relies on that layout to
-decode a whole topic with one ``numpy.frombuffer``, and
-``tests/test_mcap_log.py`` checks it against mcap_ros2's encoder and decoder.
+Streaming
+---------
+:class:`LogWriter` is opened before the step loop and fed blocks of rows
+(:meth:`LogWriter.write_messages`) while the run goes. The header, the schemas
+and the channels are written first, outside any chunk; then every
+:data:`CHUNK_ROWS` communication points become one zstd chunk followed by its
+two message indexes, written to the file at once. So a file cut anywhere (a
+SIGKILL, a full disk) holds every chunk completed before the cut, readable
+with a sequential reader; :func:`read_log` and :func:`inspect` read such a
+file and say it is unfinished. :meth:`LogWriter.finish` writes the data end,
+the summary (schemas, channels, statistics, chunk / attachment / metadata
+indexes, summary offsets) and the footer, exactly as ``mcap.writer.Writer``
+lays them out.
+
+The file is written as ``<name>.partial.mcap`` beside its final path and
+renamed to the final path by :meth:`LogWriter.finish`, so a good earlier log is
+never half-overwritten and a file under its final name is always finished.
+
+CDR in bulk
+-----------
+The CDR payload of a message of n float64 fields is the 4-byte little-endian
+encapsulation header ``00 01 00 00`` followed by the n values, 8 bytes each
+(CDR aligns relative to the end of the header, so there is no padding). Each
+communication point is therefore one fixed-size pair of MCAP Message records
+(:data:`ROW_DTYPE`, 142 bytes), and a whole chunk is one numpy structured
+array filled column by column: no per-message Python. ``tests/test_mcap_log.py``
+checks the bytes against mcap_ros2's encoder and decoder, and
+``benchmarks/bench_mcap_log.py`` measures it against the per-message writers.
 """
 from __future__ import annotations
 
+import errno
 import json
+import math
 import os
+import struct
+import zlib
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import Iterable, Iterator, Mapping
 
 import numpy as np
-from mcap.reader import make_reader
+import zstandard
+from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header,
+                          Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.stream_reader import breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType
-from mcap_ros2.writer import Writer as Ros2Writer
 
 PLANT_TOPIC = "/plant"
 CONTROLLER_TOPIC = "/controller"
@@ -54,8 +84,32 @@ PLANT_SCHEMA = "twist_fmi/msg/Plant"
 CONTROLLER_SCHEMA = "twist_fmi/msg/Controller"
 TOPICS = {PLANT_TOPIC: (PLANT_SCHEMA, PLANT_FIELDS),
           CONTROLLER_TOPIC: (CONTROLLER_SCHEMA, CONTROLLER_FIELDS)}
+#: Channel ids: /plant is 1, /controller is 2 (schemas likewise).
+CHANNEL_IDS = {PLANT_TOPIC: 1, CONTROLLER_TOPIC: 2}
 
+#: Communication points per chunk: 4096 x 142 B = 568 KiB uncompressed, the
+#: largest block a writer holds (mcap's own writer default is 1 MiB).
+CHUNK_ROWS = 4096
+
+_MAGIC = b"\x89MCAP0\r\n"
 _CDR_LE = b"\x00\x01\x00\x00"
+_CDR_LE_U32 = 0x100            # the header above read as a little-endian uint32
+_MSG_FIXED = 2 + 4 + 8 + 8     # channel_id, sequence, log_time, publish_time
+
+
+def _message_fields(prefix: str, n: int) -> list:
+    return [(f"{prefix}op", "u1"), (f"{prefix}len", "<u8"), (f"{prefix}ch", "<u2"), (f"{prefix}seq", "<u4"),
+            (f"{prefix}log", "<u8"), (f"{prefix}pub", "<u8"), (f"{prefix}cdr", "<u4"), (f"{prefix}val", "<f8", (n,))]
+
+
+#: One communication point as it lies in a chunk: the /plant Message record
+#: (opcode, length, channel, sequence, log and publish time, CDR payload) then
+#: the /controller one; packed, 142 bytes.
+ROW_DTYPE = np.dtype(_message_fields("p_", len(PLANT_FIELDS)) + _message_fields("c_", len(CONTROLLER_FIELDS)))
+_P_LEN = _MSG_FIXED + 4 + 8 * len(PLANT_FIELDS)
+_C_LEN = _MSG_FIXED + 4 + 8 * len(CONTROLLER_FIELDS)
+_C_OFFSET = ROW_DTYPE.fields["c_op"][1]
+_INDEX_DTYPE = np.dtype([("t", "<u8"), ("o", "<u8")])
 
 
 def msgdef(fields: Iterable[str]) -> str:
@@ -63,91 +117,297 @@ def msgdef(fields: Iterable[str]) -> str:
     return "".join(f"float64 {f}\n" for f in fields)
 
 
-def log_times_ns(n: int, h: float) -> np.ndarray:
-    """``round(k * h * 1e9)`` for k = 0..n-1 as int64 nanoseconds.
+def log_times_ns(n: int, h: float, start: int = 0) -> np.ndarray:
+    """``round(k * h * 1e9)`` for k = start..start+n-1 as int64 nanoseconds.
 
-    ``np.arange(n) * h`` is, element by element, the same float as ``k * h``,
+    ``np.arange(...) * h`` is, element by element, the same float as ``k * h``,
     and ``np.rint`` rounds half to even like Python's ``round``.
     """
-    return np.rint(np.arange(n, dtype=np.float64) * float(h) * 1e9).astype(np.int64)
+    return np.rint(np.arange(start, start + n, dtype=np.float64) * float(h) * 1e9).astype(np.int64)
+
+
+def partial_path(path: str | os.PathLike) -> Path:
+    """Where :class:`LogWriter` writes ``path`` until it is finished: ``<stem>.partial.mcap``."""
+    p = Path(path)
+    return p.with_name(p.stem + ".partial" + (p.suffix or ".mcap"))
+
+
+def _metadata_strings(data: Mapping[str, object]) -> dict:
+    """Metadata values as strings: str as is, dicts / lists / bools / None as strict JSON, numbers by repr."""
+    from twist_fmi.jsonout import dumps
+    out = {}
+    for k, v in data.items():
+        if isinstance(v, str):
+            out[str(k)] = v
+        elif isinstance(v, (dict, list, tuple, bool)) or v is None:
+            out[str(k)] = dumps(v)
+        else:
+            out[str(k)] = repr(v)
+    return out
 
 
 class LogWriter:
-    """Write one run's MCAP file.
+    """Write one run's MCAP file while the run goes.
 
     Use as a context manager (or call :meth:`finish` in a ``finally``): the
     summary and footer are written even when the run stopped on an error or
-    on Ctrl-C, so the file is always a complete, indexed MCAP.
+    on Ctrl-C. Until then the file is ``partial_path(path)``; every
+    :data:`CHUNK_ROWS` rows a chunk is written through to it (an unbuffered
+    ``write``), so what a killed process leaves is readable up to its last
+    chunk.
 
     Parameters
     ----------
     path : path-like
-        Output file; its directory is created.
+        Final output file; its directory is created.
     compression : str
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
+    chunk_rows : int
+        Communication points per chunk (:data:`CHUNK_ROWS`).
+
+    Raises
+    ------
+    OSError
+        With ``filename`` set to the file, when it cannot be written (a full
+        disk, a file size limit). The file is then cut back to its last
+        complete record, so it stays readable (unfinished), and left under its
+        partial name.
     """
 
-    def __init__(self, path: str | os.PathLike, compression: str = "zstd"):
+    def __init__(self, path: str | os.PathLike, compression: str = "zstd", chunk_rows: int = CHUNK_ROWS):
+        if compression not in ("zstd", "lz4", "none"):
+            raise ValueError(f"compression: expected zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
+        self.partial = partial_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, "wb")
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}[compression]
-        self._w = Ros2Writer(self._fh, compression=comp)   # profile "ros2"
-        self._schemas = {topic: self._w.register_msgdef(sname, msgdef(fields))
-                         for topic, (sname, fields) in TOPICS.items()}
+        self._fh = open(self.partial, "wb", buffering=0)
+        self._pos = 0                 # bytes written so far: always a record boundary
         self._finished = False
+        self._failed = False
+        self._compression = "" if compression == "none" else compression
+        self._zstd = zstandard.ZstdCompressor(level=3) if compression == "zstd" else None
+        self._rows = max(1, int(chunk_rows))
+        self._stage = np.zeros(self._rows, dtype=ROW_DTYPE)
+        for pre, topic, n in (("p_", PLANT_TOPIC, _P_LEN), ("c_", CONTROLLER_TOPIC, _C_LEN)):
+            self._stage[pre + "op"] = Opcode.MESSAGE
+            self._stage[pre + "len"] = n
+            self._stage[pre + "ch"] = CHANNEL_IDS[topic]
+            self._stage[pre + "cdr"] = _CDR_LE_U32
+        self._m = 0                   # rows staged
+        self._k = 0                   # rows accepted (the next sequence number)
+        self._h: float | None = None
+        self._t_first: int | None = None
+        self._t_last = 0
+        self._chunk_count = 0
+        self._chunk_index = bytearray()   # serialized ChunkIndex records (about 90 B per chunk)
+        self._attachment_index: list = []
+        self._metadata_index: list = []
+        self._schemas = [Schema(id=CHANNEL_IDS[t], name=s, encoding=SchemaEncoding.ROS2, data=msgdef(f).encode())
+                         for t, (s, f) in TOPICS.items()]
+        self._channels = [Channel(id=CHANNEL_IDS[t], topic=t, message_encoding=MessageEncoding.CDR,
+                                  schema_id=CHANNEL_IDS[t], metadata={}) for t in TOPICS]
+        from twist_fmi import __version__
+        b = RecordBuilder()
+        Header(profile="ros2", library=f"twist-fmi {__version__} (numpy CDR chunks)").write(b)
+        for rec in (*self._schemas, *self._channels):
+            rec.write(b)
+        self._write(_MAGIC, b.end())
 
+    # --- low level --------------------------------------------------------------
+    def _write(self, *parts) -> None:
+        """Write whole records; on an OSError cut the file back to the last record boundary."""
+        if self._failed or self._finished:
+            raise ValueError(f"{self.partial}: the log is closed")
+        good = self._pos
+        try:
+            for data in parts:
+                view = memoryview(data).cast("B")
+                while view:
+                    n = self._fh.write(view)
+                    if n is None or n <= 0:  # pragma: no cover - a raw file write never returns 0 for data
+                        raise OSError(errno.EIO, "short write")
+                    view = view[n:]
+                    self._pos += n
+        except OSError as exc:
+            self._failed = True
+            try:
+                self._fh.truncate(good)
+            except OSError:  # pragma: no cover
+                pass
+            self._pos = good
+            self._fh.close()
+            raise OSError(exc.errno, exc.strerror or str(exc), str(self.partial)) from None
+
+    def _record(self, rec) -> tuple[int, int]:
+        b = RecordBuilder()
+        rec.write(b)
+        data = b.end()
+        start = self._pos
+        self._write(data)
+        return start, len(data)
+
+    # --- records ----------------------------------------------------------------
     def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
-        self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
+        start, length = self._record(Attachment(create_time=0, log_time=0, name=name, media_type=media_type,
+                                                data=data))
+        self._attachment_index.append(AttachmentIndex(offset=start, length=length, log_time=0, create_time=0,
+                                                      data_size=len(data), name=name, media_type=media_type))
 
     def add_metadata(self, name: str, data: Mapping[str, object]) -> None:
-        """A metadata record; values are converted with ``str`` (JSON for dicts and lists)."""
-        out = {}
-        for k, v in data.items():
-            out[str(k)] = v if isinstance(v, str) else json.dumps(v) if isinstance(v, (dict, list, tuple, bool)) or v is None else repr(v)
-        self._w.add_metadata(name, out)
+        """A metadata record; values are strings (strict JSON for dicts, lists, bools and None)."""
+        start, length = self._record(Metadata(name=name, metadata=_metadata_strings(data)))
+        self._metadata_index.append(MetadataIndex(offset=start, length=length, name=name))
 
     def write_messages(self, h: float, plant: np.ndarray, controller: np.ndarray) -> int:
-        """Write the first ``len(plant)`` communication points, interleaved by time.
+        """Append communication points k, k+1, ... (k = the rows written so far).
 
         Parameters
         ----------
         h : float
-            Communication step [s]; message k gets log_time ``round(k h 1e9)`` ns.
-        plant : ndarray, shape (n, 4)
+            Communication step [s], the same on every call; row k gets
+            log_time ``round(k h 1e9)`` ns and sequence k.
+        plant : ndarray, shape (m, 4)
             Columns :data:`PLANT_FIELDS`.
-        controller : ndarray, shape (n, 5)
+        controller : ndarray, shape (m, 5)
             Columns :data:`CONTROLLER_FIELDS`.
 
         Returns
         -------
         int
-            Number of communication points written.
+            Communication points written so far (staged or in chunks).
         """
-        n = len(plant)
-        if len(controller) != n:
+        m = len(plant)
+        if len(controller) != m:
             raise ValueError("plant and controller must have the same number of rows")
-        t = log_times_ns(n, h).tolist()
-        prow = np.asarray(plant, dtype=np.float64).tolist()
-        crow = np.asarray(controller, dtype=np.float64).tolist()
-        sp, sc = self._schemas[PLANT_TOPIC], self._schemas[CONTROLLER_TOPIC]
-        write = self._w.write_message
-        for k in range(n):
-            tk = t[k]
-            write(PLANT_TOPIC, sp, dict(zip(PLANT_FIELDS, prow[k])), log_time=tk, publish_time=tk, sequence=k)
-            write(CONTROLLER_TOPIC, sc, dict(zip(CONTROLLER_FIELDS, crow[k])), log_time=tk, publish_time=tk,
-                  sequence=k)
-        return n
+        if self._h is None:
+            self._h = float(h)
+        elif float(h) != self._h:
+            raise ValueError(f"h: expected the log's step {self._h!r}, got {h!r}")
+        i = 0
+        while i < m:
+            take = min(m - i, self._rows - self._m)
+            s = self._stage[self._m:self._m + take]
+            k0 = self._k
+            t = log_times_ns(take, self._h, k0)
+            s["p_seq"] = s["c_seq"] = np.arange(k0, k0 + take, dtype=np.uint32)
+            s["p_log"] = s["p_pub"] = s["c_log"] = s["c_pub"] = t
+            s["p_val"] = plant[i:i + take]
+            s["c_val"] = controller[i:i + take]
+            if self._t_first is None:
+                self._t_first = int(t[0])
+            self._t_last = int(t[-1])
+            self._m += take
+            self._k += take
+            i += take
+            if self._m == self._rows:
+                self._emit_chunk()
+        return self._k
+
+    @property
+    def rows(self) -> int:
+        """Communication points written so far."""
+        return self._k
+
+    def _emit_chunk(self) -> None:
+        m = self._m
+        if m == 0:
+            return
+        s = self._stage[:m]
+        data = s.tobytes()
+        if self._zstd is not None:
+            comp = self._zstd.compress(data)
+        elif self._compression == "lz4":
+            import lz4.frame
+            comp = lz4.frame.compress(data)
+        else:
+            comp = data
+        t0, t1 = int(s["p_log"][0]), int(s["p_log"][m - 1])
+        cname = self._compression.encode()
+        body = 8 + 8 + 8 + 4 + 4 + len(cname) + 8 + len(comp)
+        head = struct.pack("<BQQQQI", Opcode.CHUNK, body, t0, t1, len(data), zlib.crc32(data)) + \
+            struct.pack("<I", len(cname)) + cname + struct.pack("<Q", len(comp))
+        chunk_start = self._pos
+        chunk_len = len(head) + len(comp)
+        # the message indexes: (log_time, offset in the uncompressed chunk) per channel
+        idx = np.empty(m, dtype=_INDEX_DTYPE)
+        idx["t"] = s["p_log"]
+        offsets, parts, pos = {}, [], chunk_start + chunk_len
+        for topic, off in ((PLANT_TOPIC, 0), (CONTROLLER_TOPIC, _C_OFFSET)):
+            idx["o"] = np.arange(m, dtype=np.uint64) * ROW_DTYPE.itemsize + off
+            cid = CHANNEL_IDS[topic]
+            rec = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 2 + 4 + 16 * m, cid, 16 * m) + idx.tobytes()
+            offsets[cid] = pos
+            pos += len(rec)
+            parts.append(rec)
+        self._write(head, comp, *parts)
+        b = RecordBuilder()
+        ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=chunk_start,
+                   chunk_length=chunk_len, message_index_offsets=offsets,
+                   message_index_length=pos - chunk_start - chunk_len, compression=self._compression,
+                   compressed_size=len(comp), uncompressed_size=len(data)).write(b)
+        self._chunk_index += b.end()
+        self._chunk_count += 1
+        self._m = 0
+
+    def flush(self) -> None:
+        """Write the rows staged so far as a (short) chunk."""
+        self._emit_chunk()
 
     def finish(self) -> None:
-        """Write the summary and footer and close the file (idempotent)."""
-        if self._finished:
+        """Write the last chunk, the summary and the footer, close the file and give it its final name.
+
+        Idempotent. If the file cannot be written, it is left cut back to its
+        last complete record under :func:`partial_path`, and OSError is raised.
+        """
+        if self._finished or self._failed:
             return
+        self._emit_chunk()
+        b = RecordBuilder()
+        DataEnd(0).write(b)
+        data_end = b.end()
+        summary_start = self._pos + len(data_end)
+        s = RecordBuilder()
+        groups = []
+
+        def group(opcode, write):
+            start = s.count
+            write()
+            groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                        group_length=s.count - start))
+
+        group(Opcode.SCHEMA, lambda: [r.write(s) for r in self._schemas])
+        group(Opcode.CHANNEL, lambda: [r.write(s) for r in self._channels])
+        n = self._k
+        Stat = Statistics(message_count=2 * n, schema_count=len(self._schemas), channel_count=len(self._channels),
+                          attachment_count=len(self._attachment_index), metadata_count=len(self._metadata_index),
+                          chunk_count=self._chunk_count, message_start_time=self._t_first or 0,
+                          message_end_time=self._t_last,
+                          channel_message_counts={cid: n for cid in CHANNEL_IDS.values()} if n else {})
+        group(Opcode.STATISTICS, lambda: Stat.write(s))
+        group(Opcode.CHUNK_INDEX, lambda: s.write(bytes(self._chunk_index)))
+        group(Opcode.ATTACHMENT_INDEX, lambda: [r.write(s) for r in self._attachment_index])
+        group(Opcode.METADATA_INDEX, lambda: [r.write(s) for r in self._metadata_index])
+        offset_start = summary_start + s.count
+        for g in groups:
+            g.write(s)
+        summary = s.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, offset_start),
+                         zlib.crc32(summary))
+        f = RecordBuilder()
+        Footer(summary_start=summary_start, summary_offset_start=offset_start, summary_crc=crc).write(f)
+        self._write(data_end, summary, f.end(), _MAGIC)
         self._finished = True
+        self._fh.close()
+        os.replace(self.partial, self.path)
+
+    def close_unfinished(self) -> None:
+        """Write the staged rows and close the file without a summary (it stays at :func:`partial_path`)."""
+        if self._finished or self._failed:
+            return
         try:
-            self._w.finish()
+            self._emit_chunk()
         finally:
+            self._failed = True
             self._fh.close()
 
     def __enter__(self):
@@ -173,6 +433,10 @@ class Log:
     metadata : dict of str -> dict of str -> str
         Metadata records by name.
     attachments : dict of str -> bytes
+    finished : bool
+        Whether the file has its footer (the writer finished it). An
+        unfinished file (a killed run) gives every message of its complete
+        chunks.
     """
 
     path: Path
@@ -182,6 +446,7 @@ class Log:
     controller: dict
     metadata: dict = field(default_factory=dict)
     attachments: dict = field(default_factory=dict)
+    finished: bool = True
 
     @property
     def experiment(self) -> dict:
@@ -208,91 +473,205 @@ def _fields_of(schema_data: bytes) -> list[str]:
     return names
 
 
+@dataclass
+class _Scan:
+    header: Header | None = None
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    values: dict = field(default_factory=dict)    # channel id -> list of (m, nf) float64 arrays
+    times: dict = field(default_factory=dict)     # channel id -> list of int64 arrays
+    metadata: dict = field(default_factory=dict)
+    attachments: list = field(default_factory=list)
+    chunks: int = 0
+    finished: bool = False
+    trailing: int = 0                              # bytes after the last complete record
+
+
+def _raw_records(fh) -> Iterator[tuple[int, bytes]]:
+    """(opcode, body) of each complete record after the magic; stops at a cut record."""
+    while True:
+        head = fh.read(9)
+        if len(head) < 9:
+            if head:
+                raise _Cut(len(head))
+            return
+        op, length = struct.unpack("<BQ", head)
+        if length > 4 * 2 ** 30:
+            raise ValueError(f"record with opcode {op} has length {length}: not a twist-fmi MCAP")
+        body = fh.read(length)
+        if len(body) < length:
+            raise _Cut(9 + len(body))
+        yield op, body
+
+
+class _Cut(Exception):
+    def __init__(self, n: int):
+        self.n = n
+
+
+def _chunk_rows(scan: _Scan, chunk: Chunk, validate: bool) -> None:
+    """Decode one chunk: a numpy view for twist-fmi's fixed rows, mcap's parser otherwise."""
+    from mcap.stream_reader import get_chunk_data_stream
+    stream, size = get_chunk_data_stream(chunk, validate_crc=validate)
+    data = stream.read(size) if size else b""
+    rows = None
+    if size and size % ROW_DTYPE.itemsize == 0:
+        r = np.frombuffer(data, dtype=ROW_DTYPE)
+        pid, cid = CHANNEL_IDS[PLANT_TOPIC], CHANNEL_IDS[CONTROLLER_TOPIC]
+        if (scan.channels.get(pid, (None,))[0] == PLANT_TOPIC and scan.channels.get(cid, (None,))[0] == CONTROLLER_TOPIC
+                and np.all(r["p_op"] == Opcode.MESSAGE) and np.all(r["c_op"] == Opcode.MESSAGE)
+                and np.all(r["p_len"] == _P_LEN) and np.all(r["c_len"] == _C_LEN)
+                and np.all(r["p_ch"] == pid) and np.all(r["c_ch"] == cid)
+                and np.all(r["p_cdr"] == _CDR_LE_U32) and np.all(r["c_cdr"] == _CDR_LE_U32)):
+            rows = r
+    if rows is not None:
+        for pre, ch in (("p_", pid), ("c_", cid)):
+            scan.values.setdefault(ch, []).append(np.array(rows[pre + "val"], dtype=np.float64))
+            scan.times.setdefault(ch, []).append(rows[pre + "log"].astype(np.int64))
+        return
+    for rec in breakup_chunk(chunk, validate_crc=validate):
+        _generic_record(scan, rec)
+
+
+def _generic_record(scan: _Scan, rec) -> None:
+    from mcap.records import Message
+    if isinstance(rec, Schema):
+        scan.schemas[rec.id] = rec
+    elif isinstance(rec, Channel):
+        scan.channels[rec.id] = (rec.topic, rec.schema_id, rec.message_encoding)
+    elif isinstance(rec, Message):
+        d = rec.data
+        ch = scan.channels.get(rec.channel_id)
+        if ch is None or ch[0] not in TOPICS:
+            return
+        nf = len(TOPICS[ch[0]][1])
+        if len(d) != 4 + 8 * nf or d[:2] != b"\x00\x01":
+            raise ValueError(f"{ch[0]}: expected little-endian CDR messages of {nf} float64 fields")
+        scan.values.setdefault(rec.channel_id, []).append(np.frombuffer(d, dtype="<f8", offset=4).reshape(1, nf))
+        scan.times.setdefault(rec.channel_id, []).append(np.array([rec.log_time], dtype=np.int64))
+
+
+def _scan(path: Path, validate: bool = True) -> _Scan:
+    """Read every complete record of a file in order, finished or not."""
+    from mcap.exceptions import InvalidMagic
+    from mcap.records import Message
+    readers = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.CHUNK: Chunk,
+               Opcode.MESSAGE: Message, Opcode.METADATA: Metadata, Opcode.ATTACHMENT: Attachment,
+               Opcode.FOOTER: Footer}
+    scan = _Scan()
+    with open(path, "rb") as fh:
+        magic = fh.read(8)
+        if magic != _MAGIC:
+            raise InvalidMagic(tuple(magic))
+        try:
+            for op, body in _raw_records(fh):
+                cls = readers.get(op)
+                if cls is None:
+                    continue
+                stream = ReadDataStream(BytesIO(body))
+                rec = cls.read(stream, len(body)) if cls is Message else cls.read(stream)
+                if isinstance(rec, Header):
+                    scan.header = rec
+                elif isinstance(rec, Chunk):
+                    scan.chunks += 1
+                    _chunk_rows(scan, rec, validate)
+                elif isinstance(rec, Metadata):
+                    scan.metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Attachment):
+                    scan.attachments.append(rec)
+                elif isinstance(rec, Footer):
+                    scan.finished = fh.read(8) == _MAGIC
+                    break
+                else:
+                    _generic_record(scan, rec)
+        except _Cut as cut:
+            scan.trailing = cut.n
+        else:
+            scan.trailing = len(fh.read()) if not scan.finished else 0
+    return scan
+
+
 def read_log(path: str | os.PathLike) -> Log:
-    """Read a twist-fmi MCAP log into numpy arrays (values bit-exact).
+    """Read a twist-fmi MCAP log into numpy arrays (values bit-exact), finished or not.
+
+    A file that a killed run left behind (no summary, possibly a record cut
+    short) gives every message of its complete chunks and ``finished=False``.
 
     Raises
     ------
     ValueError
         If a topic is missing or a message is not a flat float64 CDR message.
+    mcap.exceptions.McapError
+        If the file is not MCAP.
     """
     path = Path(path)
-    chunks: dict[str, list[bytes]] = {t: [] for t in TOPICS}
-    times: dict[str, list[int]] = {t: [] for t in TOPICS}
-    fields: dict[str, list[str]] = {}
-    with open(path, "rb") as fh:
-        reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            topic = channel.topic
-            if topic not in chunks:
-                continue
-            if topic not in fields:
-                fields[topic] = _fields_of(schema.data)
-            chunks[topic].append(message.data)
-            times[topic].append(message.log_time)
-        summary = reader.get_summary()
-        if summary is not None:  # topics without messages still have their schema
-            for ch in summary.channels.values():
-                sch = summary.schemas.get(ch.schema_id)
-                if ch.topic in chunks and ch.topic not in fields and sch is not None:
-                    fields[ch.topic] = _fields_of(sch.data)
-        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        attachments = {a.name: a.data for a in reader.iter_attachments()}
-    arrays = {}
-    for topic in TOPICS:
-        if topic not in fields:
-            if chunks[topic]:
-                raise ValueError(f"{path}: {topic} has messages but no schema")
-            fields[topic] = list(TOPICS[topic][1])  # a run that stopped before its first message
-        nf = len(fields[topic])
-        size = 4 + 8 * nf
-        data = chunks[topic]
-        if any(len(d) != size or d[:2] != b"\x00\x01" for d in data):
-            raise ValueError(f"{path}: {topic}: expected little-endian CDR messages of {nf} float64 fields")
-        raw = np.frombuffer(b"".join(data), dtype=np.uint8).reshape(len(data), size)[:, 4:]
-        if not data:
-            raw = np.zeros((0, 8 * nf), dtype=np.uint8)
-        vals = np.ascontiguousarray(raw).view("<f8").reshape(len(data), nf)
-        arrays[topic] = {f: vals[:, i].astype(np.float64) for i, f in enumerate(fields[topic])}
-    tp = np.array(times[PLANT_TOPIC], dtype=np.int64)
-    tc = np.array(times[CONTROLLER_TOPIC], dtype=np.int64)
+    scan = _scan(path)
+    arrays, times = {}, {}
+    for topic, (_, default_fields) in TOPICS.items():
+        cid = next((i for i, c in scan.channels.items() if c[0] == topic), None)
+        if cid is not None and scan.channels[cid][1] in scan.schemas:
+            names = _fields_of(scan.schemas[scan.channels[cid][1]].data)
+        else:
+            names = list(default_fields)
+        vals = scan.values.get(cid, [])
+        v = np.concatenate(vals) if vals else np.zeros((0, len(names)))
+        if v.shape[1] != len(names):
+            raise ValueError(f"{path}: {topic}: expected little-endian CDR messages of {len(names)} float64 fields")
+        t = np.concatenate(scan.times[cid]) if vals else np.zeros(0, dtype=np.int64)
+        order = np.argsort(t, kind="stable")
+        if not np.all(order == np.arange(len(t))):
+            v, t = v[order], t[order]
+        arrays[topic] = {f: np.ascontiguousarray(v[:, i]) for i, f in enumerate(names)}
+        times[topic] = t
+    tp, tc = times[PLANT_TOPIC], times[CONTROLLER_TOPIC]
     if not np.array_equal(tp, tc):
         raise ValueError(f"{path}: /plant and /controller log times differ")
     return Log(path=path, log_time_ns=tp, t=tp * 1e-9, plant=arrays[PLANT_TOPIC],
-               controller=arrays[CONTROLLER_TOPIC], metadata=metadata, attachments=attachments)
+               controller=arrays[CONTROLLER_TOPIC], metadata=scan.metadata,
+               attachments={a.name: a.data for a in scan.attachments}, finished=scan.finished)
 
 
 def inspect(path: str | os.PathLike) -> str:
-    """A human-readable description of an MCAP file: topics, counts, time range, metadata."""
+    """A human-readable description of an MCAP file: topics, counts, time range, metadata.
+
+    The whole file is read in order, so an unfinished file (no summary: a
+    killed run) is described from its complete chunks, and its first line
+    says that it is unfinished.
+    """
     path = Path(path)
+    scan = _scan(path)
     lines = [f"{path}"]
-    with open(path, "rb") as fh:
-        reader = make_reader(fh)
-        header = reader.get_header()
-        summary = reader.get_summary()
-        lines.append(f"  profile: {header.profile}   library: {header.library}")
-        if summary is None:
-            lines.append("  (no summary section: the file was not finished)")
-            return "\n".join(lines)
-        st = summary.statistics
-        if st is not None:
-            t0, t1 = st.message_start_time, st.message_end_time
-            lines.append(f"  messages: {st.message_count}   time range: {t0 * 1e-9:.9g} s .. {t1 * 1e-9:.9g} s"
-                         f"  ({t0} .. {t1} ns)")
-        lines.append("  topics:")
-        for cid, ch in sorted(summary.channels.items()):
-            sch = summary.schemas.get(ch.schema_id)
-            count = st.channel_message_counts.get(cid, 0) if st is not None else "?"
-            fields = ", ".join(_fields_of(sch.data)) if sch is not None and sch.encoding == SchemaEncoding.ROS2 else ""
-            lines.append(f"    {ch.topic:<12} {count:>8} msgs  {sch.name if sch else '?'} [{ch.message_encoding}]  ({fields})")
-        atts = list(reader.iter_attachments())
-        lines.append("  attachments: " + (", ".join(f"{a.name} ({len(a.data)} B)" for a in atts) or "none"))
-        for m in reader.iter_metadata():
-            lines.append(f"  metadata '{m.name}':")
-            for k, v in m.metadata.items():
-                if k == "json":
-                    continue
-                lines.append(f"    {k} = {v}")
+    res = scan.metadata.get("result")
+    if not scan.finished:
+        lines.append(f"  UNFINISHED: no summary or footer (the run was killed, or is still running); "
+                     f"read {scan.chunks} complete chunk(s)"
+                     + (f", ignored {scan.trailing} bytes of a cut record" if scan.trailing else "")
+                     + ("; no 'result' record" if res is None else ""))
+    elif res is not None and res.get("status") not in (None, "completed"):
+        lines.append(f"  run ended: {res.get('status')}: {res.get('reason', '')}")
+    if scan.header is not None:
+        lines.append(f"  profile: {scan.header.profile}   library: {scan.header.library}")
+    counts = {cid: sum(len(t) for t in ts) for cid, ts in scan.times.items()}
+    total = sum(counts.values())
+    if total:
+        t0 = min(int(t.min()) for ts in scan.times.values() for t in ts)
+        t1 = max(int(t.max()) for ts in scan.times.values() for t in ts)
+        lines.append(f"  messages: {total}   time range: {t0 * 1e-9:.9g} s .. {t1 * 1e-9:.9g} s"
+                     f"  ({t0} .. {t1} ns)")
+    else:
+        lines.append("  messages: 0")
+    lines.append("  topics:")
+    for cid, (topic, sid, enc) in sorted(scan.channels.items()):
+        sch = scan.schemas.get(sid)
+        fields = ", ".join(_fields_of(sch.data)) if sch is not None and sch.encoding == SchemaEncoding.ROS2 else ""
+        lines.append(f"    {topic:<12} {counts.get(cid, 0):>8} msgs  {sch.name if sch else '?'} [{enc}]  ({fields})")
+    lines.append("  attachments: " + (", ".join(f"{a.name} ({len(a.data)} B)" for a in scan.attachments) or "none"))
+    for name, meta in scan.metadata.items():
+        lines.append(f"  metadata '{name}':")
+        for k, v in meta.items():
+            if k == "json":
+                continue
+            lines.append(f"    {k} = {v}")
     return "\n".join(lines)
 
 
