@@ -29,6 +29,7 @@ test: fmus
 
 bench: fmus
 	$(BIN)/python benchmarks/bench_step_loop.py
+	$(BIN)/python benchmarks/bench_mcap_log.py
 
 clean:
 	rm -rf build
