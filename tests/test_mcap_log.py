@@ -198,7 +198,8 @@ def test_an_unfinished_file_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp
         log = mcap_log.read_log(g)
         complete = sum(1 for e in chunk_ends if e <= cut)
         assert not log.finished and len(log.t) == 100 * complete, cut
-        np.testing.assert_array_equal(log.plant["q"].view(np.uint64), plant[:100 * complete, 0].view(np.uint64))
+        q = log.topics["/plant"]["q"] if "/plant" in log.topics else np.zeros(0)  # cut inside the header: no topics
+        np.testing.assert_array_equal(q.view(np.uint64), plant[:100 * complete, 0].view(np.uint64))
         text = mcap_log.inspect(g)
         assert "UNFINISHED" in text.splitlines()[1] and "no 'result' record" in text
     w.finish()
@@ -223,3 +224,27 @@ def test_metadata_is_strict_json_with_the_reason_beside_a_non_finite_value(tmp_p
     meta = mcap_log.read_log(f).metadata["experiment"]
     parsed = json.loads(meta["calculated"], parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
     assert parsed["T2"] is None and "mu1 <= N" in parsed["T2_reason"]
+
+
+def test_any_set_of_topics_round_trips_exactly_and_decodes_with_mcap_ros2(tmp_path):
+    f = tmp_path / "three.mcap"
+    topics = mcap_log.topics_for({"a": ["x"], "bb": ["V", "y", "z"], "c": ["p", "q"]})
+    assert topics["/bb"] == ("twist_fmi/msg/Bb", ("v", "y", "z"))
+    rng = np.random.default_rng(3)
+    data = {t: rng.standard_normal((70, len(fl))) for t, (_, fl) in topics.items()}
+    with mcap_log.LogWriter(f, topics, chunk_rows=16) as w:
+        for a in range(0, 70, 9):
+            w.write_messages(0.01, {t: v[a:a + 9] for t, v in data.items()})
+    log = mcap_log.read_log(f)
+    for t, (_, fl) in topics.items():
+        for i, name in enumerate(fl):
+            np.testing.assert_array_equal(log.topics[t][name].view(np.uint64), data[t][:, i].view(np.uint64))
+    with open(f, "rb") as fh:
+        got = {t: [] for t in topics}
+        for _, channel, _, decoded in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            got[channel.topic].append([getattr(decoded, n) for n in topics[channel.topic][1]])
+    for t in topics:
+        np.testing.assert_array_equal(np.array(got[t]), data[t])
+    with pytest.raises(ValueError, match="/c: expected a block of shape"):
+        with mcap_log.LogWriter(tmp_path / "bad.mcap", topics) as w:
+            w.write_messages(0.01, {"/a": np.zeros((2, 1)), "/bb": np.zeros((2, 3)), "/c": np.zeros((2, 3))})

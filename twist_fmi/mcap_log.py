@@ -84,8 +84,6 @@ PLANT_SCHEMA = "twist_fmi/msg/Plant"
 CONTROLLER_SCHEMA = "twist_fmi/msg/Controller"
 TOPICS = {PLANT_TOPIC: (PLANT_SCHEMA, PLANT_FIELDS),
           CONTROLLER_TOPIC: (CONTROLLER_SCHEMA, CONTROLLER_FIELDS)}
-#: Channel ids: /plant is 1, /controller is 2 (schemas likewise).
-CHANNEL_IDS = {PLANT_TOPIC: 1, CONTROLLER_TOPIC: 2}
 
 #: Communication points per chunk: 4096 x 142 B = 568 KiB uncompressed, the
 #: largest block a writer holds (mcap's own writer default is 1 MiB).
@@ -97,19 +95,49 @@ _CDR_LE_U32 = 0x100            # the header above read as a little-endian uint32
 _MSG_FIXED = 2 + 4 + 8 + 8     # channel_id, sequence, log_time, publish_time
 
 
-def _message_fields(prefix: str, n: int) -> list:
-    return [(f"{prefix}op", "u1"), (f"{prefix}len", "<u8"), (f"{prefix}ch", "<u2"), (f"{prefix}seq", "<u4"),
-            (f"{prefix}log", "<u8"), (f"{prefix}pub", "<u8"), (f"{prefix}cdr", "<u4"), (f"{prefix}val", "<f8", (n,))]
-
-
-#: One communication point as it lies in a chunk: the /plant Message record
-#: (opcode, length, channel, sequence, log and publish time, CDR payload) then
-#: the /controller one; packed, 142 bytes.
-ROW_DTYPE = np.dtype(_message_fields("p_", len(PLANT_FIELDS)) + _message_fields("c_", len(CONTROLLER_FIELDS)))
-_P_LEN = _MSG_FIXED + 4 + 8 * len(PLANT_FIELDS)
-_C_LEN = _MSG_FIXED + 4 + 8 * len(CONTROLLER_FIELDS)
-_C_OFFSET = ROW_DTYPE.fields["c_op"][1]
 _INDEX_DTYPE = np.dtype([("t", "<u8"), ("o", "<u8")])
+
+
+def row_dtype(n_fields: Iterable[int]) -> np.dtype:
+    """One communication point as it lies in a chunk: a packed Message record per topic.
+
+    Topic i (channel id i + 1) contributes the fields ``m<i>_op`` (opcode 5),
+    ``_len`` (record length), ``_ch`` (channel id), ``_seq``, ``_log``,
+    ``_pub`` (log and publish time [ns]), ``_cdr`` (the CDR header as a
+    little-endian uint32) and ``_val`` (its float64 fields). For the paper's two
+    topics (4 and 5 fields) a row is 142 bytes.
+    """
+    out = []
+    for i, n in enumerate(n_fields):
+        p = f"m{i}_"
+        out += [(p + "op", "u1"), (p + "len", "<u8"), (p + "ch", "<u2"), (p + "seq", "<u4"), (p + "log", "<u8"),
+                (p + "pub", "<u8"), (p + "cdr", "<u4"), (p + "val", "<f8", (n,))]
+    return np.dtype(out)
+
+
+def _message_length(n: int) -> int:
+    return _MSG_FIXED + 4 + 8 * n
+
+
+#: The row of the paper's two topics (:data:`TOPICS`).
+ROW_DTYPE = row_dtype(len(f) for _, f in TOPICS.values())
+
+
+def field_name(variable: str) -> str:
+    """The ROS 2 field name of an FMU variable: lower case, ``[a-z][a-z0-9_]*`` (``V`` -> ``v``)."""
+    import re
+    f = re.sub(r"[^a-z0-9_]", "_", variable.lower())
+    return f if re.match(r"^[a-z]", f) else "f_" + f
+
+
+def schema_name(component: str) -> str:
+    """``twist_fmi/msg/<Component>``: the component's name with its first letter upper case."""
+    return f"twist_fmi/msg/{component[:1].upper()}{component[1:]}"
+
+
+def topics_for(log: dict) -> dict:
+    """{topic: (schema name, fields)} for ``{component: [variable, ...]}``."""
+    return {f"/{comp}": (schema_name(comp), tuple(field_name(v) for v in names)) for comp, names in log.items()}
 
 
 def msgdef(fields: Iterable[str]) -> str:
@@ -160,6 +188,10 @@ class LogWriter:
     ----------
     path : path-like
         Final output file; its directory is created.
+    topics : dict, optional
+        ``{topic: (schema name, field names)}``, in the order messages are
+        interleaved; channel (and schema) ids 1, 2, ... in that order.
+        Default: :data:`TOPICS`.
     compression : str
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
     chunk_rows : int
@@ -174,7 +206,8 @@ class LogWriter:
         partial name.
     """
 
-    def __init__(self, path: str | os.PathLike, compression: str = "zstd", chunk_rows: int = CHUNK_ROWS):
+    def __init__(self, path: str | os.PathLike, topics: Mapping[str, tuple] | None = None,
+                 compression: str = "zstd", chunk_rows: int = CHUNK_ROWS):
         if compression not in ("zstd", "lz4", "none"):
             raise ValueError(f"compression: expected zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
@@ -187,12 +220,16 @@ class LogWriter:
         self._compression = "" if compression == "none" else compression
         self._zstd = zstandard.ZstdCompressor(level=3) if compression == "zstd" else None
         self._rows = max(1, int(chunk_rows))
-        self._stage = np.zeros(self._rows, dtype=ROW_DTYPE)
-        for pre, topic, n in (("p_", PLANT_TOPIC, _P_LEN), ("c_", CONTROLLER_TOPIC, _C_LEN)):
-            self._stage[pre + "op"] = Opcode.MESSAGE
-            self._stage[pre + "len"] = n
-            self._stage[pre + "ch"] = CHANNEL_IDS[topic]
-            self._stage[pre + "cdr"] = _CDR_LE_U32
+        self.topics = {t: (str(sn), tuple(f)) for t, (sn, f) in (TOPICS if topics is None else topics).items()}
+        if not self.topics:
+            raise ValueError("topics: expected at least one topic")
+        self._dtype = row_dtype(len(f) for _, f in self.topics.values())
+        self._stage = np.zeros(self._rows, dtype=self._dtype)
+        for i, (_, f) in enumerate(self.topics.values()):
+            self._stage[f"m{i}_op"] = Opcode.MESSAGE
+            self._stage[f"m{i}_len"] = _message_length(len(f))
+            self._stage[f"m{i}_ch"] = i + 1
+            self._stage[f"m{i}_cdr"] = _CDR_LE_U32
         self._m = 0                   # rows staged
         self._k = 0                   # rows accepted (the next sequence number)
         self._h: float | None = None
@@ -202,10 +239,10 @@ class LogWriter:
         self._chunk_index = bytearray()   # serialized ChunkIndex records (about 90 B per chunk)
         self._attachment_index: list = []
         self._metadata_index: list = []
-        self._schemas = [Schema(id=CHANNEL_IDS[t], name=s, encoding=SchemaEncoding.ROS2, data=msgdef(f).encode())
-                         for t, (s, f) in TOPICS.items()]
-        self._channels = [Channel(id=CHANNEL_IDS[t], topic=t, message_encoding=MessageEncoding.CDR,
-                                  schema_id=CHANNEL_IDS[t], metadata={}) for t in TOPICS]
+        self._schemas = [Schema(id=i + 1, name=sn, encoding=SchemaEncoding.ROS2, data=msgdef(f).encode())
+                         for i, (sn, f) in enumerate(self.topics.values())]
+        self._channels = [Channel(id=i + 1, topic=t, message_encoding=MessageEncoding.CDR, schema_id=i + 1,
+                                  metadata={}) for i, t in enumerate(self.topics)]
         from twist_fmi import __version__
         b = RecordBuilder()
         Header(profile="ros2", library=f"twist-fmi {__version__} (numpy CDR chunks)").write(b)
@@ -258,7 +295,7 @@ class LogWriter:
         start, length = self._record(Metadata(name=name, metadata=_metadata_strings(data)))
         self._metadata_index.append(MetadataIndex(offset=start, length=length, name=name))
 
-    def write_messages(self, h: float, plant: np.ndarray, controller: np.ndarray) -> int:
+    def write_messages(self, h: float, data, controller: np.ndarray | None = None) -> int:
         """Append communication points k, k+1, ... (k = the rows written so far).
 
         Parameters
@@ -266,19 +303,30 @@ class LogWriter:
         h : float
             Communication step [s], the same on every call; row k gets
             log_time ``round(k h 1e9)`` ns and sequence k.
-        plant : ndarray, shape (m, 4)
-            Columns :data:`PLANT_FIELDS`.
-        controller : ndarray, shape (m, 5)
-            Columns :data:`CONTROLLER_FIELDS`.
+        data : {topic: ndarray, shape (m, n_fields)}
+            One block per topic of :attr:`topics`, columns in its field order,
+            all with the same number of rows m. For the default topics,
+            ``write_messages(h, plant, controller)`` with two arrays also works.
 
         Returns
         -------
         int
             Communication points written so far (staged or in chunks).
         """
-        m = len(plant)
-        if len(controller) != m:
-            raise ValueError("plant and controller must have the same number of rows")
+        if controller is not None:
+            data = dict(zip(self.topics, (data, controller)))
+        blocks = []
+        for i, (topic, (_, f)) in enumerate(self.topics.items()):
+            try:
+                b = np.asarray(data[topic], dtype=np.float64)
+            except KeyError:
+                raise ValueError(f"{topic}: no block given (expected one per topic: {', '.join(self.topics)})") from None
+            if b.ndim != 2 or b.shape[1] != len(f):
+                raise ValueError(f"{topic}: expected a block of shape (m, {len(f)}), got {b.shape}")
+            blocks.append(b)
+        m = len(blocks[0])
+        if any(len(b) != m for b in blocks):
+            raise ValueError("every topic must have the same number of rows")
         if self._h is None:
             self._h = float(h)
         elif float(h) != self._h:
@@ -289,10 +337,12 @@ class LogWriter:
             s = self._stage[self._m:self._m + take]
             k0 = self._k
             t = log_times_ns(take, self._h, k0)
-            s["p_seq"] = s["c_seq"] = np.arange(k0, k0 + take, dtype=np.uint32)
-            s["p_log"] = s["p_pub"] = s["c_log"] = s["c_pub"] = t
-            s["p_val"] = plant[i:i + take]
-            s["c_val"] = controller[i:i + take]
+            seq = np.arange(k0, k0 + take, dtype=np.uint32)
+            for j, b in enumerate(blocks):
+                s[f"m{j}_seq"] = seq
+                s[f"m{j}_log"] = t
+                s[f"m{j}_pub"] = t
+                s[f"m{j}_val"] = b[i:i + take]
             if self._t_first is None:
                 self._t_first = int(t[0])
             self._t_last = int(t[-1])
@@ -321,7 +371,7 @@ class LogWriter:
             comp = lz4.frame.compress(data)
         else:
             comp = data
-        t0, t1 = int(s["p_log"][0]), int(s["p_log"][m - 1])
+        t0, t1 = int(s["m0_log"][0]), int(s["m0_log"][m - 1])
         cname = self._compression.encode()
         body = 8 + 8 + 8 + 4 + 4 + len(cname) + 8 + len(comp)
         head = struct.pack("<BQQQQI", Opcode.CHUNK, body, t0, t1, len(data), zlib.crc32(data)) + \
@@ -330,11 +380,11 @@ class LogWriter:
         chunk_len = len(head) + len(comp)
         # the message indexes: (log_time, offset in the uncompressed chunk) per channel
         idx = np.empty(m, dtype=_INDEX_DTYPE)
-        idx["t"] = s["p_log"]
+        idx["t"] = s["m0_log"]
         offsets, parts, pos = {}, [], chunk_start + chunk_len
-        for topic, off in ((PLANT_TOPIC, 0), (CONTROLLER_TOPIC, _C_OFFSET)):
-            idx["o"] = np.arange(m, dtype=np.uint64) * ROW_DTYPE.itemsize + off
-            cid = CHANNEL_IDS[topic]
+        for j in range(len(self.topics)):
+            idx["o"] = np.arange(m, dtype=np.uint64) * self._dtype.itemsize + self._dtype.fields[f"m{j}_op"][1]
+            cid = j + 1
             rec = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 2 + 4 + 16 * m, cid, 16 * m) + idx.tobytes()
             offsets[cid] = pos
             pos += len(rec)
@@ -378,11 +428,11 @@ class LogWriter:
         group(Opcode.SCHEMA, lambda: [r.write(s) for r in self._schemas])
         group(Opcode.CHANNEL, lambda: [r.write(s) for r in self._channels])
         n = self._k
-        Stat = Statistics(message_count=2 * n, schema_count=len(self._schemas), channel_count=len(self._channels),
+        Stat = Statistics(message_count=len(self._channels) * n, schema_count=len(self._schemas), channel_count=len(self._channels),
                           attachment_count=len(self._attachment_index), metadata_count=len(self._metadata_index),
                           chunk_count=self._chunk_count, message_start_time=self._t_first or 0,
                           message_end_time=self._t_last,
-                          channel_message_counts={cid: n for cid in CHANNEL_IDS.values()} if n else {})
+                          channel_message_counts={c.id: n for c in self._channels} if n else {})
         group(Opcode.STATISTICS, lambda: Stat.write(s))
         group(Opcode.CHUNK_INDEX, lambda: s.write(bytes(self._chunk_index)))
         group(Opcode.ATTACHMENT_INDEX, lambda: [r.write(s) for r in self._attachment_index])
@@ -428,8 +478,9 @@ class Log:
         Message log times [ns] (the same on both topics).
     t : ndarray
         ``log_time_ns * 1e-9`` [s].
-    plant, controller : dict of str -> ndarray
-        One float64 array per field.
+    topics : dict of str -> dict of str -> ndarray
+        ``{topic: {field: values}}``, one float64 array per field;
+        ``log["plant"]`` is ``log.topics["/plant"]``.
     metadata : dict of str -> dict of str -> str
         Metadata records by name.
     attachments : dict of str -> bytes
@@ -442,11 +493,23 @@ class Log:
     path: Path
     log_time_ns: np.ndarray
     t: np.ndarray
-    plant: dict
-    controller: dict
+    topics: dict
     metadata: dict = field(default_factory=dict)
     attachments: dict = field(default_factory=dict)
     finished: bool = True
+
+    def __getitem__(self, component: str) -> dict:
+        return self.topics[f"/{component}"]
+
+    @property
+    def plant(self) -> dict:
+        """``{field: values}`` of ``/plant``."""
+        return self.topics[PLANT_TOPIC]
+
+    @property
+    def controller(self) -> dict:
+        """``{field: values}`` of ``/controller``."""
+        return self.topics[CONTROLLER_TOPIC]
 
     @property
     def experiment(self) -> dict:
@@ -514,21 +577,20 @@ def _chunk_rows(scan: _Scan, chunk: Chunk, validate: bool) -> None:
     from mcap.stream_reader import get_chunk_data_stream
     stream, size = get_chunk_data_stream(chunk, validate_crc=validate)
     data = stream.read(size) if size else b""
-    rows = None
-    if size and size % ROW_DTYPE.itemsize == 0:
-        r = np.frombuffer(data, dtype=ROW_DTYPE)
-        pid, cid = CHANNEL_IDS[PLANT_TOPIC], CHANNEL_IDS[CONTROLLER_TOPIC]
-        if (scan.channels.get(pid, (None,))[0] == PLANT_TOPIC and scan.channels.get(cid, (None,))[0] == CONTROLLER_TOPIC
-                and np.all(r["p_op"] == Opcode.MESSAGE) and np.all(r["c_op"] == Opcode.MESSAGE)
-                and np.all(r["p_len"] == _P_LEN) and np.all(r["c_len"] == _C_LEN)
-                and np.all(r["p_ch"] == pid) and np.all(r["c_ch"] == cid)
-                and np.all(r["p_cdr"] == _CDR_LE_U32) and np.all(r["c_cdr"] == _CDR_LE_U32)):
-            rows = r
-    if rows is not None:
-        for pre, ch in (("p_", pid), ("c_", cid)):
-            scan.values.setdefault(ch, []).append(np.array(rows[pre + "val"], dtype=np.float64))
-            scan.times.setdefault(ch, []).append(rows[pre + "log"].astype(np.int64))
-        return
+    ids = sorted(scan.channels)
+    nfs = [len(_fields_of(scan.schemas[scan.channels[c][1]].data)) if scan.channels[c][1] in scan.schemas else -1
+           for c in ids]
+    if ids == list(range(1, len(ids) + 1)) and min(nfs, default=-1) >= 0 and size:
+        dt = row_dtype(nfs)
+        if size % dt.itemsize == 0:
+            r = np.frombuffer(data, dtype=dt)
+            if all(np.all(r[f"m{j}_op"] == Opcode.MESSAGE) and np.all(r[f"m{j}_len"] == _message_length(nf))
+                   and np.all(r[f"m{j}_ch"] == j + 1) and np.all(r[f"m{j}_cdr"] == _CDR_LE_U32)
+                   for j, nf in enumerate(nfs)):
+                for j, cid in enumerate(ids):
+                    scan.values.setdefault(cid, []).append(np.array(r[f"m{j}_val"], dtype=np.float64))
+                    scan.times.setdefault(cid, []).append(r[f"m{j}_log"].astype(np.int64))
+                return
     for rec in breakup_chunk(chunk, validate_crc=validate):
         _generic_record(scan, rec)
 
@@ -542,9 +604,9 @@ def _generic_record(scan: _Scan, rec) -> None:
     elif isinstance(rec, Message):
         d = rec.data
         ch = scan.channels.get(rec.channel_id)
-        if ch is None or ch[0] not in TOPICS:
-            return
-        nf = len(TOPICS[ch[0]][1])
+        if ch is None or ch[1] not in scan.schemas:
+            raise ValueError(f"a message on channel {rec.channel_id} has no channel or schema before it")
+        nf = len(_fields_of(scan.schemas[ch[1]].data))
         if len(d) != 4 + 8 * nf or d[:2] != b"\x00\x01":
             raise ValueError(f"{ch[0]}: expected little-endian CDR messages of {nf} float64 fields")
         scan.values.setdefault(rec.channel_id, []).append(np.frombuffer(d, dtype="<f8", offset=4).reshape(1, nf))
@@ -607,27 +669,23 @@ def read_log(path: str | os.PathLike) -> Log:
     path = Path(path)
     scan = _scan(path)
     arrays, times = {}, {}
-    for topic, (_, default_fields) in TOPICS.items():
-        cid = next((i for i, c in scan.channels.items() if c[0] == topic), None)
-        if cid is not None and scan.channels[cid][1] in scan.schemas:
-            names = _fields_of(scan.schemas[scan.channels[cid][1]].data)
-        else:
-            names = list(default_fields)
+    for cid, (topic, sid, _) in sorted(scan.channels.items()):
+        if sid not in scan.schemas:
+            raise ValueError(f"{path}: {topic} has no schema")
+        names = _fields_of(scan.schemas[sid].data)
         vals = scan.values.get(cid, [])
         v = np.concatenate(vals) if vals else np.zeros((0, len(names)))
-        if v.shape[1] != len(names):
-            raise ValueError(f"{path}: {topic}: expected little-endian CDR messages of {len(names)} float64 fields")
         t = np.concatenate(scan.times[cid]) if vals else np.zeros(0, dtype=np.int64)
         order = np.argsort(t, kind="stable")
-        if not np.all(order == np.arange(len(t))):
+        if not np.array_equal(order, np.arange(len(t))):
             v, t = v[order], t[order]
         arrays[topic] = {f: np.ascontiguousarray(v[:, i]) for i, f in enumerate(names)}
         times[topic] = t
-    tp, tc = times[PLANT_TOPIC], times[CONTROLLER_TOPIC]
-    if not np.array_equal(tp, tc):
-        raise ValueError(f"{path}: /plant and /controller log times differ")
-    return Log(path=path, log_time_ns=tp, t=tp * 1e-9, plant=arrays[PLANT_TOPIC],
-               controller=arrays[CONTROLLER_TOPIC], metadata=scan.metadata,
+    ts = list(times.values())
+    t0 = ts[0] if ts else np.zeros(0, dtype=np.int64)
+    if any(not np.array_equal(t0, x) for x in ts):
+        raise ValueError(f"{path}: the topics' log times differ")
+    return Log(path=path, log_time_ns=t0, t=t0 * 1e-9, topics=arrays, metadata=scan.metadata,
                attachments={a.name: a.data for a in scan.attachments}, finished=scan.finished)
 
 
