@@ -58,6 +58,10 @@ import numpy as np
 from analysis import paper
 
 
+#: Smallest amplitude [rad] the prediction may reach: far above the smallest normal float (2.2e-308).
+_TINY = 1e-290
+
+
 def _gains(mu1: float, mu2: float) -> tuple[float, float]:
     mu1, mu2 = float(mu1), float(mu2)
     if not (math.isfinite(mu1) and mu1 > 0):
@@ -295,6 +299,13 @@ def predict(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float | None = No
     if lag <= 0:
         raise ValueError("need h > 0, delay > 0 or actuator_T > 0: without lag the "
                          "twisting loop converges and there is no chattering to predict")
+    # The amplitude scales as M lag^2 and the frequency as 1/lag: both must stay normal floats.
+    lag_min = math.sqrt(_TINY / math.hypot(mu1, mu2))
+    if not lag >= lag_min or not math.isfinite(math.hypot(mu1, mu2) * lag ** 2):
+        given = ", ".join(n for n, v in (("h", h), ("delay", delay), ("actuator_T", actuator_T)) if v)
+        raise ValueError(f"{given}: expected a lag h/2 + delay + order*actuator_T of at least {lag_min:.3g} s "
+                         f"and at most one whose amplitude sqrt(mu1^2 + mu2^2) lag^2 is finite, so that the "
+                         f"chattering amplitude is a normal float; got lag = {lag!r} s")
     theta = math.atan2(mu1, mu2)            # in (0, pi/4) since 0 < mu1 < mu2
     w_c = theta / lag                       # exact for ZOH and delay, close for a lag
     omega = np.geomspace(w_c / 10.0, _omega_max(theta, w_c, h, delay, actuator_T, actuator_order),

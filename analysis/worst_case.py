@@ -58,6 +58,10 @@ def _constants(mu1, mu2, N):
         # q = sqrt(c_c/c_a) >= 1: the disturbance can stop the twisting from shrinking
         raise ValueError(f"need mu1 > N (else |w| <= N can keep the twisting from converging), "
                          f"got mu1={mu1!r}, N={N!r}")
+    prod = c_a * c_b
+    if not (prod >= 1e-290 and math.isfinite(prod) and c_a * c_c < math.inf):
+        raise ValueError(f"mu1, mu2: expected gains whose products (mu2 + mu1 - N)(mu2 -/+ mu1 - N) are normal "
+                         f"floats (between 1e-290 and 1e308), got mu1={mu1!r}, mu2={mu2!r}, N={N!r}")
     return c_a, c_b, c_c
 
 

@@ -251,7 +251,7 @@ def test_cli_cosim_writes_logs_figures_summary_and_table(fmu_dir, tmp_path, caps
                    "--h", "2e-3", "--out", str(out), "--fmu-dir", str(fmu_dir)])
     text = capsys.readouterr().out
     assert rc == 0
-    assert {p.name for p in out.iterdir()} == {"paper_0.mcap", "paper_1.mcap", "fig2.png", "fig3.png",
+    assert {p.name for p in out.iterdir() if p.name != ".twist-fmi.lock"} == {"paper_0.mcap", "paper_1.mcap", "fig2.png", "fig3.png",
                                                "summary.json", "foxglove_layout.json"}
     rows = json.loads((out / "summary.json").read_text())
     assert len(rows) == 2

@@ -6,10 +6,16 @@ Bad input exits with status 2 and one line ``twist-fmi: error: ...``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from twist_fmi.errors import TwistFmiError
+from twist_fmi.jsonout import dumps
+
+#: Exit status of a command that ran but whose result is negative: Theorem 1 does not hold
+#: (``tune``), or a run stopped early (``cosim``, ``sweep``). Bad input is 2.
+EXIT_FAILED = 1
+#: Exit status after SIGINT (Ctrl-C) or SIGTERM: 128 + the signal number, as a shell reports it.
+EXIT_SIGNAL_BASE = 128
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,8 +53,16 @@ def _tune_run(a):
         margin = tuning.DEFAULT_MARGIN if a.margin is None else a.margin
         res = tuning.tune(a.R, a.beta, a.rho, a.N, a.Ts, delta=a.delta, margin=margin)
     if a.json:
-        print(json.dumps(res.as_dict(), indent=2))
-        return 0
+        print(dumps(res.as_dict(), indent=2))
+    else:
+        _tune_print(res)
+    if not res.satisfied:
+        print(f"twist-fmi: Theorem 1 does not hold: {'; '.join(res.violations)}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def _tune_print(res):
     print(f"Theorem 1 with R={res.R:g} beta={res.beta:g} rho={res.rho:g} delta={res.delta:.6g} N={res.N:g} Ts={res.Ts:g} s")
     print(f"  delta > {res.delta_min:.6g}   (eq. Rbeta)")
     print(f"  mu1   > {res.mu1_min:.6g}   (eq. C1)")
@@ -60,7 +74,6 @@ def _tune_run(a):
         print(f"  Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s")
     else:
         print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
-    return 0 if res.satisfied else 1
 
 
 # --- build --------------------------------------------------------------------
@@ -92,11 +105,13 @@ def _cosim_args(p):
 
 def _cosim_run(a):
     from twist_fmi import cosim, experiment, report
+    from twist_fmi.output import OutputLock
     exp = experiment.load(a.experiment).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi)
-    results = cosim.run_all(exp, a.out, fmu_dir=a.fmu_dir)
-    rows = report.write(results, a.out)
+    with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
+        results = cosim.run_all(exp, a.out, fmu_dir=a.fmu_dir)
+        rows = report.write(results, a.out)
     if a.json:
-        print(json.dumps(rows, indent=2))
+        print(dumps(rows, indent=2))
     else:
         print(f"{exp.name}: FMI {exp.fmi}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s, "
               f"mu1 = {exp.mu1:g}, mu2 = {exp.mu2:g}, Ts = {exp.tuning['Ts']:g} s -> {a.out}/")
@@ -105,7 +120,7 @@ def _cosim_run(a):
     for r in failed:
         print(f"twist-fmi: run {r.index} stopped ({r.status}) after {len(r.t)} of {r.n_steps + 1} points: {r.reason}",
               file=sys.stderr)
-    return 1 if failed else 0
+    return EXIT_FAILED if failed else 0
 
 
 def _inspect_args(p):
@@ -138,10 +153,12 @@ def _sweep_args(p):
 
 def _sweep_run(a):
     from twist_fmi import sweep
+    from twist_fmi.output import OutputLock
     spec = sweep.load(a.sweep)
-    res = sweep.run(spec, a.out, fmu_dir=a.fmu_dir, mcap=not a.no_mcap)
+    with OutputLock(a.out):
+        res = sweep.run(spec, a.out, fmu_dir=a.fmu_dir, mcap=not a.no_mcap)
     if a.json:
-        print(json.dumps(res.as_dict(), indent=2, default=sweep._json_default))
+        print(dumps(res.as_dict(), indent=2, default=sweep._json_default))
     else:
         print(f"{spec.experiment.name}: FMI {spec.fmi}, mu1 = {spec.experiment.mu1:g}, mu2 = {spec.experiment.mu2:g}, "
               f"Ts = {spec.experiment.tuning['Ts']:g} s, T = {spec.experiment.T:g} s -> {a.out}/")
@@ -149,7 +166,7 @@ def _sweep_run(a):
     failed = [r for r in res.rows if r["status"] != "completed"]
     for r in failed:
         print(f"twist-fmi: {r['ordering']} h = {r['h']:g} run {r['run']}: {r['status']}: {r['reason']}", file=sys.stderr)
-    return 1 if failed else 0
+    return EXIT_FAILED if failed else 0
 
 
 # --- analyze / worst-case -------------------------------------------------------
@@ -178,8 +195,8 @@ def _analyze_run(a):
     band = sampled.steady_band(a.mu1, a.mu2, a.h, delay_steps=steps or 0) if (only_h or steps) else None
     if a.json:
         from dataclasses import asdict
-        print(json.dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
-                          "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band)}, indent=2))
+        print(dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
+                     "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band)}, indent=2))
         return 0
     print(f"describing function (mu1 = {df.mu1:g}, mu2 = {df.mu2:g}, h = {df.h}, delay = {df.delay:g} s, "
           f"actuator T = {df.actuator_T:g} s order {df.actuator_order}):")
@@ -218,7 +235,7 @@ def _worst_case_run(a):
     from analysis import worst_case
     r = worst_case.search(a.mu1, a.mu2, a.R, a.N, a.delta, a.Ts)
     if a.json:
-        print(json.dumps(r.as_dict(), indent=2))
+        print(dumps(r.as_dict(), indent=2))
         return 0
     print(f"worst-case settling from V = R = {r.R:g} with |w| <= N = {r.N:g} (mu1 = {r.mu1:g}, mu2 = {r.mu2:g}), "
           f"{r.evaluations} exact runs:")
@@ -257,27 +274,41 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _broken_pipe() -> int:
+    """The reader of stdout left (``twist-fmi ... | head``): not an error; silence the final flush."""
+    import os
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except OSError:  # pragma: no cover
+        pass
+    return 0
+
+
 def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        code = int(args._run(args) or 0)
+        sys.stdout.flush()   # a closed pipe shows up here, inside the handlers below
+        return code
+    except BrokenPipeError:  # before OSError, of which it is a subclass
+        return _broken_pipe()
     except (TwistFmiError, ValueError) as exc:
         print(f"twist-fmi: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # an output or input path that cannot be used
+    except OSError as exc:  # an output or input path that cannot be used (a full disk, a missing folder)
         where = exc.filename if exc.filename is not None else ""
         print(f"twist-fmi: error: {where}{': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except (OverflowError, ZeroDivisionError, FloatingPointError) as exc:  # a numeric case no check caught
+        print(f"twist-fmi: error: {args.command}: expected inputs whose results are finite floats "
+              f"({type(exc).__name__}: {exc})", file=sys.stderr)
         return 2
     except MemoryError:
         print("twist-fmi: error: out of memory (shorten run.T or enlarge run.h)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("twist-fmi: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # e.g. `twist-fmi inspect LOG | head`: the reader left, not an error
-        import os
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        return EXIT_SIGNAL_BASE + 2
 
 
 if __name__ == "__main__":

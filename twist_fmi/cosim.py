@@ -70,6 +70,7 @@ import numpy as np
 
 from twist_fmi.errors import TwistFmiError
 from twist_fmi.experiment import Experiment, InitialState
+from twist_fmi.jsonout import dumps
 
 CONTROLLER = "TwistingController"
 PLANT = "Pendulum"
@@ -167,14 +168,17 @@ def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
-    md = read_model_description(str(p))
-    if md.coSimulation is None:
-        raise TwistFmiError(f"{path}: not a Co-Simulation FMU")
-    fmi = int(md.fmiVersion.split(".")[0])
+    xml = _check_zip(p, path)
+    try:
+        md = read_model_description(str(p))
+    except Exception as exc:  # fmpy raises many kinds (lxml, KeyError, Exception) for a broken description
+        raise TwistFmiError(f"{path}: expected an FMU with a valid modelDescription.xml "
+                            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    fmi = int(md.fmiVersion.split(".")[0]) if md.fmiVersion and md.fmiVersion[0].isdigit() else 0
     if fmi not in (2, 3):
-        raise TwistFmiError(f"{path}: FMI {md.fmiVersion} is not supported (expected 2.0 or 3.0)")
-    with zipfile.ZipFile(p) as z:
-        xml = z.read("modelDescription.xml")
+        raise TwistFmiError(f"{path}: expected an FMI 2.0 or 3.0 FMU, got fmiVersion {md.fmiVersion!r}")
+    if md.coSimulation is None:
+        raise TwistFmiError(f"{path}: expected a Co-Simulation FMU (it has no <CoSimulation> element)")
     unzipdir = extract(str(p))
     _TMPDIRS.append(str(unzipdir))
     ident = md.coSimulation.modelIdentifier
@@ -194,6 +198,37 @@ def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     _install_logger(fmu)
     _CACHE[key] = fmu
     return fmu
+
+
+def _check_zip(p: Path, shown) -> bytes:
+    """The modelDescription.xml of an FMU file, after checking that it is a zip safe to extract.
+
+    Raises
+    ------
+    TwistFmiError
+        Not a zip (or truncated), a member whose path leaves the extraction
+        folder (absolute or with ``..``), or no modelDescription.xml.
+    """
+    try:
+        with zipfile.ZipFile(p) as z:
+            for name in z.namelist():
+                parts = name.replace("\\", "/").split("/")
+                if name.startswith(("/", "\\")) or ".." in parts or (len(name) > 1 and name[1] == ":"):
+                    raise TwistFmiError(f"{shown}: expected archive members inside the FMU, got {name!r} "
+                                        f"(path traversal)")
+            if "modelDescription.xml" not in z.namelist():
+                raise TwistFmiError(f"{shown}: expected a modelDescription.xml at the root of the FMU")
+            bad = z.testzip()
+            if bad is not None:
+                raise TwistFmiError(f"{shown}: expected an intact FMU, member {bad!r} is corrupt (CRC)")
+            return z.read("modelDescription.xml")
+    except (zipfile.BadZipFile, EOFError, zipfile.LargeZipFile) as exc:
+        raise TwistFmiError(f"{shown}: expected an FMU (a zip archive), got a file that is not one or is "
+                            f"truncated ({exc})") from None
+    except (OSError, ValueError) as exc:  # e.g. a bad compression method in a member header
+        if isinstance(exc, TwistFmiError):
+            raise
+        raise TwistFmiError(f"{shown}: expected an FMU (a zip archive), cannot read it ({exc})") from None
 
 
 #: instance name -> message list of the FMU instantiated under that name
@@ -707,7 +742,7 @@ def run(exp: Experiment, index: int = 0, *, fmu_dir: str | os.PathLike = "build/
                 writer.add_metadata("experiment", experiment_metadata(exp, index, cf, pf, calculated))
                 writer.add_metadata("result", {"status": status, "reason": reason or "",
                                                "points": rec, "n_steps": n,
-                                               "json": json.dumps({"status": status, "reason": reason,
+                                               "json": dumps({"status": status, "reason": reason,
                                                                    "points": int(rec), "n_steps": n,
                                                                    "warnings": warnings})})
             finally:
@@ -751,7 +786,7 @@ def experiment_metadata(exp: Experiment, index: int, cf: LoadedFMU, pf: LoadedFM
     for f in (cf, pf):
         flat[f"{f.name}.fmiVersion"] = f.model_description.fmiVersion
         flat[f"{f.name}.{'guid' if f.fmi == 2 else 'instantiationToken'}"] = f.token
-    flat["json"] = json.dumps(full, default=str)
+    flat["json"] = dumps(full)
     return flat
 
 

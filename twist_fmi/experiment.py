@@ -151,6 +151,8 @@ class Experiment:
             h = _number("--h", h, lo=0.0, lo_open=True)
             new = replace(new, h=h)
             _check_multiple(new.T, h, "run.T", "--h")
+            _check_scale(new.mu1, new.mu2, new.tuning["N"], h, new.initial_states, new.controller["r"],
+                         "--h", "--h")
         if ordering is not None:
             new = replace(new, ordering=_choice("--ordering", ordering, ORDERINGS))
         if fmi is not None:
@@ -286,6 +288,27 @@ def _check_multiple(T: float, h: float, tkey: str, hkey: str) -> None:
     if n > MAX_STEPS:
         raise TwistFmiError(f"{tkey}: expected at most {MAX_STEPS:.0e} steps of {hkey} = {h!r}, got {T!r} "
                             f"({n:.3g} steps)")
+    if n < MIN_STEPS:
+        raise TwistFmiError(f"{tkey}: expected at least {MIN_STEPS} steps of {hkey} = {h!r} (the band is measured "
+                            f"over the last quarter of the run, which must hold two samples), got {T!r} ({n} steps)")
+
+
+#: Fewest communication steps in one run: the last quarter (the band window) must hold two points.
+MIN_STEPS = 4
+
+
+def _check_scale(mu1: float, mu2: float, N: float, h: float, states, r: float, gain_key: str, hkey: str) -> None:
+    """The run's values must stay finite floats: V(x0) (eq. LyapTwisting) and x2^2 after one step of the law."""
+    step = (mu1 + mu2 + N) * h          # most |x2| changes over one step [rad/s]
+    if not math.isfinite(step * step):
+        raise TwistFmiError(f"{gain_key}: expected gains with ((mu1 + mu2 + N) {hkey})^2 finite, so that x2^2 "
+                            f"stays a float over a step; got mu1 = {mu1:.6g}, mu2 = {mu2:.6g}, {hkey} = {h!r}")
+    for i, st in enumerate(states):
+        V0 = mu2 * abs(st.q0 - r) + st.qd0 * st.qd0 / 2 if math.isfinite(st.qd0 * st.qd0) else math.inf
+        if not math.isfinite(V0) or not math.isfinite((abs(st.qd0) + step) ** 2):
+            which = "qd0" if not math.isfinite(st.qd0 * st.qd0 + step * step) else "q0"
+            raise TwistFmiError(f"initial_states[{i}].{which}: expected V(x0) = mu2 |q0 - r| + qd0^2/2 "
+                                f"(eq. LyapTwisting) to be finite, got q0 = {st.q0!r}, qd0 = {st.qd0!r}")
 
 
 def parse(data: dict, *, name: str = "experiment", source: str | None = None,
@@ -348,6 +371,8 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None,
             if k not in got:
                 raise TwistFmiError(f"{key}.{k}: required (expected a number)")
         init.append(InitialState(got["q0"], got["qd0"]))
+    _check_scale(mu1, mu2, tun["N"], run["h"], init, ctrl["r"],
+                 "tuning.Ts" if ctrl["tune"] else "controller.mu2", "run.h")
 
     return Experiment(
         name=name, h=run["h"], T=run["T"], ordering=run["ordering"], fmi=run["fmi"],
@@ -369,9 +394,14 @@ def load(path: str | os.PathLike) -> Experiment:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise TwistFmiError(f"{p}: cannot read experiment file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise TwistFmiError(f"{p}: expected a UTF-8 text file (TOML), got byte 0x{raw[exc.start]:02x} at "
+                            f"offset {exc.start}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

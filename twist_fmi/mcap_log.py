@@ -753,7 +753,8 @@ def foxglove_layout() -> dict:
 
 def write_foxglove_layout(path: str | os.PathLike) -> Path:
     """Write :func:`foxglove_layout` as JSON to ``path``."""
+    from twist_fmi.jsonout import dumps
+    from twist_fmi.output import write_text_atomic
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(foxglove_layout(), indent=2) + "\n")
-    return p
+    return write_text_atomic(p, dumps(foxglove_layout(), indent=2) + "\n")

@@ -62,10 +62,11 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
                     "max_V": None, "stayed_in_G_R": None})
         return row
     t, x1, x2, u = res.t, res.x1, res.x2, res.u
-    c = chattering.analyze(t, x1, x2, u, mu2=exp.mu2, R=R, window=WINDOW, k=K_BAND)
-    V_band = (exp.mu2 * c.band.x1 + c.band.x2 ** 2 / 2) / R
+    with np.errstate(over="ignore", invalid="ignore"):   # a run that blew up gives inf, never OverflowError
+        c = chattering.analyze(t, x1, x2, u, mu2=exp.mu2, R=R, window=WINDOW, k=K_BAND)
+        V_band = (np.float64(exp.mu2) * c.band.x1 + np.float64(c.band.x2) ** 2 / 2) / R
+        tv = chattering.level_settling_time(t, x1, x2, exp.mu2, V_target * R)
     ts = c.settling_time if V_band < 1.0 else math.inf  # a band as large as G_R settles nowhere
-    tv = chattering.level_settling_time(t, x1, x2, exp.mu2, V_target * R)
     row.update({
         "band_x1": c.band.x1, "band_x2": c.band.x2, "band_window": [c.band.t_start, c.band.t_end],
         "V_band_over_R": float(V_band),
@@ -135,8 +136,10 @@ def fig2(results: Sequence, path: str | os.PathLike) -> Path:
     fig.suptitle(f"Twisting controller on the pendulum ({exp.ordering}, FMI {exp.fmi}, h = {exp.h:g} s): "
                  f"$\\mu_1$ = {exp.mu1:g}, $\\mu_2$ = {exp.mu2:g}", fontsize=9)
     fig.tight_layout()
+    from twist_fmi.output import replacing
     p = Path(path)
-    fig.savefig(p, dpi=130)
+    with replacing(p) as tmp:
+        fig.savefig(tmp, dpi=130, format="png")
     plt.close(fig)
     return p
 
@@ -171,8 +174,10 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     ax.legend(fontsize=8, loc="upper right")
     fig.suptitle(f"R = {R:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
+    from twist_fmi.output import replacing
     p = Path(path)
-    fig.savefig(p, dpi=130)
+    with replacing(p) as tmp:
+        fig.savefig(tmp, dpi=130, format="png")
     plt.close(fig)
     return p
 
@@ -183,7 +188,9 @@ def write(results: Sequence, out_dir: str | os.PathLike) -> list[dict]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = [summarize(r) for r in results]
-    (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+    from twist_fmi.jsonout import dumps
+    from twist_fmi.output import write_text_atomic
+    write_text_atomic(out / "summary.json", dumps(rows, indent=2) + "\n")
     plotted = [r for r in results if len(r.t) > 1]
     if plotted:
         fig2(plotted, out / "fig2.png")

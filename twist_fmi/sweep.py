@@ -247,7 +247,9 @@ class SweepResult:
         fig.suptitle("Chattering band against the sampling step")
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path, dpi=120)
+            from twist_fmi.output import replacing
+            with replacing(path) as tmp:
+                fig.savefig(tmp, dpi=120, format="png")
             plt.close(fig)
         return fig
 
@@ -300,7 +302,9 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *, fmu_dir="b
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "sweep.json").write_text(json.dumps(res.as_dict(), indent=2, default=_json_default))
+        from twist_fmi.jsonout import dumps
+        from twist_fmi.output import write_text_atomic
+        write_text_atomic(out / "sweep.json", dumps(res.as_dict(), indent=2, default=_json_default) + "\n")
         res.plot(out / "band_vs_h.png")
     return res
 
