@@ -169,6 +169,13 @@ def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     if hit is not None:
         return hit
     xml = _check_zip(p, path)
+    import xml.etree.ElementTree as ET
+    try:
+        declared = ET.fromstring(xml).get("fmiVersion", "")
+    except ET.ParseError as exc:
+        raise TwistFmiError(f"{path}: expected an FMU with a well-formed modelDescription.xml ({exc})") from None
+    if not declared.startswith(("2.", "3.")):
+        raise TwistFmiError(f"{path}: expected an FMI 2.0 or 3.0 FMU, got fmiVersion {declared!r}")
     try:
         md = read_model_description(str(p))
     except Exception as exc:  # fmpy raises many kinds (lxml, KeyError, Exception) for a broken description
