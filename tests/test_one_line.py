@@ -91,7 +91,7 @@ CASES = [
                                         _fmu_dir(d, f, make=_fmi1)],
      2, ["TwistingController.fmu", "expected an FMI 2.0 or 3.0 FMU", "'1.0'"]),
     ("missing FMUs", lambda d, f: ["cosim", str(PAPER), "--out", str(d / "o"), "--fmu-dir", str(d / "none")],
-     2, ["TwistingController.fmu", "FMU not found"]),
+     2, ["paper.toml", "components[0].fmu", "run `twist-fmi build` first"]),
     ("missing experiment file", lambda d, f: ["cosim", str(d / "nope.toml"), "--fmu-dir", str(f)],
      2, ["nope.toml", "cannot read experiment file"]),
     ("missing MCAP for inspect", lambda d, f: ["inspect", str(d / "nope.mcap")], 2, ["nope.mcap", "no such file"]),
@@ -100,13 +100,13 @@ CASES = [
      2, ["nan.toml", "plant.m", "expected a finite number"]),
     ("NaN parameter on the command line", lambda d, f: ["tune", "--R", "nan"], 2, ["R must be finite"]),
     ("NaN step on the command line", lambda d, f: ["cosim", str(PAPER), "--h", "nan"], 2, ["--h", "finite"]),
-    ("qd0 = 1e300", lambda d, f: ["cosim", _toml(d, "qd.toml", {"qd0 = 1.6": "qd0 = 1e300"}), "--fmu-dir", str(f),
+    ("qd0 = 1e300", lambda d, f: ["cosim", _toml(d, "qd.toml", {"plant.qd0 = 1.6": "plant.qd0 = 1e300"}), "--fmu-dir", str(f),
                                   "--out", str(d / "o")],
-     2, ["qd.toml", "initial_states[0].qd0", "expected V(x0)"]),
+     2, ["qd.toml", "initial_states[0].plant.qd0", "expected V(x0)"]),
     ("tune = true with Ts = 1e-300", lambda d, f: ["cosim", _toml(d, "ts.toml", {
         "tune = false": "tune = true", "mu1 = 6.63": "", "mu2 = 33.24": "", "Ts = 1.0 ": "Ts = 1e-300 "}),
         "--fmu-dir", str(f), "--out", str(d / "o")],
-     2, ["ts.toml", "tuning.Ts", "expected gains"]),
+     2, ["ts.toml", "controller.Ts", "expected gains"]),
     ("worst-case with subnormal products", lambda d, f: ["worst-case", "--mu1", "1e-300", "--mu2", "1e-299",
                                                          "--N", "0"],
      2, ["mu1, mu2: expected gains"]),
@@ -152,14 +152,15 @@ def test_cosim_with_mu1_below_N_writes_strict_json_everywhere(tmp_path, fmu_dir,
     rc = cli.main(["cosim", exp, "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir), "--json"])
     assert rc == 0
     rows = strict(capsys.readouterr().out)
-    assert rows[0]["T2"] is None and "infinite" in rows[0]["T2_reason"]
+    assert rows[0]["T2"] is None and "mu1 <= N" in rows[0]["T2_reason"]
     assert strict((tmp_path / "o" / "summary.json").read_text()) == rows
     strict((tmp_path / "o" / "foxglove_layout.json").read_text())
     meta = mcap_log.read_log(tmp_path / "o" / "paper_0.mcap").metadata
     for name, rec in meta.items():
         exp_json = strict(rec["json"])
         if name == "experiment":
-            assert exp_json["calculated"]["T2"] is None and exp_json["calculated"]["T2_reason"]
+            calc = exp_json["calculated"]["controller"]
+            assert calc["T2"] is None and "mu1 <= N" in calc["T2_reason"]
 
 
 def _cli(*args, **kw):

@@ -17,8 +17,8 @@ import numpy as np
 
 #: Why a quantity is not finite, by key; used as the ``<key>_reason`` text.
 REASONS = {
-    "T2": "infinite: eq. T2simplified has no finite value for mu1 <= N (or overflows)",
-    "T2_simple": "infinite: eq. ineqT2 has no finite value for mu1 <= N (or overflows)",
+    "T2": "eq. T2simplified has no finite value for mu1 <= N (or overflows)",
+    "T2_simple": "eq. ineqT2 has no finite value for mu1 <= N (or overflows)",
     "eta": "not finite: eq. tau1param needs mu1 > N",
     "settling_time": "never settled",
     "settling_time_V": "never settled",

@@ -733,16 +733,16 @@ def inspect(path: str | os.PathLike) -> str:
     return "\n".join(lines)
 
 
-def foxglove_layout() -> dict:
-    """A Foxglove layout with three stacked Plot panels: x1, x2 and u against time."""
+def foxglove_layout(topic: str = CONTROLLER_TOPIC) -> dict:
+    """A Foxglove layout with three stacked Plot panels: x1, x2 and u of ``topic`` against time."""
     def plot(title, path):
         return {"title": title, "paths": [{"value": path, "enabled": True, "timestampMethod": "receiveTime"}],
                 "showXAxisLabels": True, "showYAxisLabels": True, "showLegend": True,
                 "legendDisplay": "floating", "showPlotValuesInLegend": False, "isSynced": True,
                 "xAxisVal": "timestamp", "sidebarDimension": 240}
-    ids = {"Plot!x1": plot("x1 = q - r [rad]", f"{CONTROLLER_TOPIC}.x1"),
-           "Plot!x2": plot("x2 = dq/dt [rad/s]", f"{CONTROLLER_TOPIC}.x2"),
-           "Plot!u": plot("u (twisting law)", f"{CONTROLLER_TOPIC}.u")}
+    ids = {"Plot!x1": plot("x1 = q - r [rad]", f"{topic}.x1"),
+           "Plot!x2": plot("x2 = dq/dt [rad/s]", f"{topic}.x2"),
+           "Plot!u": plot("u (twisting law)", f"{topic}.u")}
     return {"configById": ids, "globalVariables": {}, "userNodes": {}, "linkedGlobalVariables": [],
             "playbackConfig": {"speed": 1, "messageOrder": "receiveTime"},
             "layout": {"direction": "column", "first": "Plot!x1",
@@ -751,10 +751,10 @@ def foxglove_layout() -> dict:
                        "splitPercentage": 33.3}}
 
 
-def write_foxglove_layout(path: str | os.PathLike) -> Path:
-    """Write :func:`foxglove_layout` as JSON to ``path``."""
+def write_foxglove_layout(path: str | os.PathLike, topic: str = CONTROLLER_TOPIC) -> Path:
+    """Write :func:`foxglove_layout` of ``topic`` as JSON to ``path``."""
     from twist_fmi.jsonout import dumps
     from twist_fmi.output import write_text_atomic
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    return write_text_atomic(p, dumps(foxglove_layout(), indent=2) + "\n")
+    return write_text_atomic(p, dumps(foxglove_layout(topic), indent=2) + "\n")
