@@ -127,7 +127,7 @@ def _cosim_run(a):
         print(report.format_table(rows, exp))
     failed = [r for r in results if not r.ok]
     for r in failed:
-        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {len(r.t)} of {r.n_steps + 1} points: {r.reason}",
+        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {r.points} of {r.n_steps + 1} points: {r.reason}",
               file=sys.stderr)
     return EXIT_FAILED if failed else 0
 
@@ -296,10 +296,12 @@ def _broken_pipe() -> int:
 
 
 def main(argv=None) -> int:
+    from twist_fmi import signals
     args = make_parser().parse_args(argv)
     try:
-        code = int(args._run(args) or 0)
-        sys.stdout.flush()   # a closed pipe shows up here, inside the handlers below
+        with signals.handled():   # SIGINT and SIGTERM stop a run cleanly (its log says "interrupted")
+            code = int(args._run(args) or 0)
+            sys.stdout.flush()   # a closed pipe shows up here, inside the handlers below
         return code
     except BrokenPipeError:  # before OSError, of which it is a subclass
         return _broken_pipe()
@@ -317,9 +319,10 @@ def main(argv=None) -> int:
     except MemoryError:
         print("twist-fmi: error: out of memory (shorten run.T or enlarge run.h)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("twist-fmi: interrupted", file=sys.stderr)
-        return EXIT_SIGNAL_BASE + 2
+    except KeyboardInterrupt as exc:   # SIGINT (Ctrl-C) or SIGTERM (signals.Interrupted)
+        print(f"twist-fmi: interrupted by {signals.name_of(exc)}: the run's log is finished with result "
+              f"'interrupted'", file=sys.stderr)
+        return EXIT_SIGNAL_BASE + signals.signum_of(exc)
 
 
 if __name__ == "__main__":

@@ -27,11 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from twist_fmi import algorithms, fmi
+from twist_fmi import algorithms, fmi, signals
 from twist_fmi.errors import TwistFmiError
 from twist_fmi.jsonout import dumps
 from twist_fmi.experiment import Experiment
 from twist_fmi.fmi import load_fmu  # noqa: F401  (the loader, re-exported for callers)
+from twist_fmi.buffer import BLOCK_ROWS, KEEP_ROWS, Kept, RowBuffer
 from twist_fmi.observers import McapObserver, Recording
 
 
@@ -57,7 +58,9 @@ class RunResult:
     n_steps : int
         Planned steps; ``n_steps + 1`` communication points.
     t : ndarray, shape (m,)
-        Recorded communication points [s], m <= n_steps + 1.
+        Recorded communication points [s] kept in memory: every point (m <=
+        n_steps + 1) or, for a run longer than ``keep_rows``, every
+        ``stride``-th and the last.
     recording : Recording
         The recorded values by ``"component.variable"``; ``result["plant.q"]``.
     calculated : dict
@@ -66,6 +69,10 @@ class RunResult:
     mcap : Path or None
     wall_time : float
         Seconds spent in the step loop.
+    stride : int
+        1, or the spacing of the kept points of a long run (the MCAP log has all).
+    points : int
+        Communication points recorded (and logged), ``<= n_steps + 1``.
     """
 
     index: int
@@ -84,6 +91,8 @@ class RunResult:
     mcap: Path | None
     wall_time: float
     experiment: Experiment | None = None
+    stride: int = 1
+    points: int | None = None
 
     @property
     def ok(self) -> bool:
@@ -121,15 +130,23 @@ def record_set(exp: Experiment) -> dict:
     return want
 
 
-def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
-    """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``)."""
+def _execute(plan, rec, n, h, insts, warnings, progress, engine, feed=None, prefill=None) -> int:
+    """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``).
+
+    The steps go in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS`: before a
+    block, ``prefill(k0, k1)`` writes rows k0..k1 of the external inputs;
+    after it, ``feed(k1)`` hands rows up to k1 (excluded) to the observers.
+    """
     ex = algorithms.executor(plan, rec, h, engine)
+    feed = feed or (lambda upto: None)
+    prefill = prefill or (lambda k0, k1: None)
 
     def fail(ops, i, st, k):
         op = ops[i]
         insts[op.comp].fail(st, op.describe(insts[op.comp].fmi), k * h, warnings)
 
     i = 0
+    prefill(0, 0)
     while True:   # init, at row 0
         i, st = ex.run_from("init", 0, i)
         if not st:
@@ -141,11 +158,12 @@ def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
             raise
         i += 1
     bar = _progress(n + 1, progress)
-    chunk = max(1, n // 200)
+    chunk = BLOCK_ROWS
     done = 0
     try:
         for k0 in range(0, n, chunk):
             k1 = min(k0 + chunk, n)
+            prefill(k0, k1)
             k, i = k0, 0
             while True:
                 k, i, st = ex(k, k1, i)
@@ -155,9 +173,11 @@ def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
                 fail(plan.ops, i, st, k)
                 i += 1
             done = k1
+            feed(k1)
             if bar is not None:
                 bar.update(k1 - k0)
         i = 0
+        prefill(n, n)
         while True:   # t_n: the exchange without the steps
             i, st = ex.run_from("final", n, i)
             if not st:
@@ -166,6 +186,7 @@ def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
             fail(plan.final, i, st, n)
             i += 1
         done = n + 1
+        feed(n + 1)
         if bar is not None:
             bar.update(1)
     except (fmi.Stop, KeyboardInterrupt) as exc:
@@ -179,7 +200,7 @@ def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
 
 def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = None,
         inputs: dict | None = None, extra_parameters: dict | None = None, observers: list | None = None,
-        progress: bool | None = None, engine: str = "python") -> RunResult:
+        progress: bool | None = None, engine: str = "python", keep_rows: int = KEEP_ROWS) -> RunResult:
     """Co-simulate one run (initial state) of an experiment.
 
     Parameters
@@ -203,19 +224,25 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         only after the run has lasted 2 s).
     engine : str
         The plan executor (:data:`twist_fmi.algorithms.ENGINES`).
+    keep_rows : int
+        Most rows the result keeps (:data:`twist_fmi.buffer.KEEP_ROWS`); a
+        longer run keeps every s-th row (``RunResult.stride``), while the
+        observers (the MCAP log) get every row, block by block, and memory
+        stays bounded (:mod:`twist_fmi.buffer`).
 
     Returns
     -------
     RunResult
         ``status`` says whether the run completed; it is never raised as an
-        exception except Ctrl-C, which is re-raised after the log is written.
+        exception except Ctrl-C or SIGTERM (:class:`twist_fmi.signals.Interrupted`),
+        which is re-raised after the log is finished with ``result`` "interrupted".
     """
     if not 0 <= index < len(exp.initial_states):
         raise TwistFmiError(f"initial state index {index} out of range (the experiment has {len(exp.initial_states)})")
     system = exp.system
     n, h = exp.n_steps, exp.h
     external = []
-    signals = []
+    given = []
     for name, values in (inputs or {}).items():
         comp, var = name.split(".", 1) if "." in name else (name, "")
         c = system.component(comp, "inputs: ")
@@ -226,11 +253,29 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         if arr.shape != (n + 1,):
             raise TwistFmiError(f"inputs: {name}: expected shape ({n + 1},), got {arr.shape}")
         external.append((comp, var))
-        signals.append(arr)
+        given.append(arr)
     wiring, columns = system.wiring(record_set(exp), external)
-    rec = np.zeros((n + 1, wiring.width))
-    for (comp, var), arr in zip(external, signals):
-        rec[:, columns[f"{comp}.{var}"]] = arr
+    buf = RowBuffer(n + 1, wiring.width)
+    rec = buf.rec
+    ext_cols = [(columns[f"{comp}.{var}"], arr) for (comp, var), arr in zip(external, given)]
+    kept = Kept(n + 1, wiring.width, keep_rows) if n + 1 > keep_rows else None
+    fed = 0
+
+    def prefill(k0, k1):
+        for col, arr in ext_cols:
+            rec[k0:k1 + 1, col] = arr[k0:k1 + 1]
+
+    def feed(upto):
+        nonlocal fed
+        if upto <= fed:
+            return
+        block = rec[fed:upto]
+        for o in streaming:
+            o.rows(ctx, fed, block)
+        if kept is not None:
+            kept.take(fed, block)
+            buf.release(upto - 1)   # the last fed row stays: the next block's first op may follow it
+        fed = upto
     warnings: list[str] = []
     calculated: dict = {}
     status, reason, recorded = "completed", None, 0
@@ -239,8 +284,10 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     obs = list(observers or [])
     if mcap is not None:
         obs.insert(0, McapObserver(mcap, exp.log))
+    streaming = [o for o in obs if hasattr(o, "rows")]
     t0 = time.perf_counter()
     interrupted = None
+    meta = None
     try:
         try:
             for o in obs:
@@ -262,32 +309,55 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 exp.ordering, wiring,
                 [algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name)
                  for i in ctx.instances])
+            meta = experiment_metadata(exp, index, calculated)
+            for o in obs:
+                if hasattr(o, "begin"):
+                    o.begin(ctx, columns, meta)
             t0 = time.perf_counter()
-            recorded = _execute(plan, rec, n, h, ctx.instances, warnings, progress, engine)
+            recorded = _execute(plan, rec, n, h, ctx.instances, warnings, progress, engine, feed, prefill)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
         except KeyboardInterrupt as exc:
-            status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
+            status, reason = "interrupted", f"interrupted by {signals.name_of(exc)}"
             recorded = getattr(exc, "recorded", 0)
             interrupted = exc
-        except Exception as exc:  # e.g. a missing variable: log it as an error, then re-raise
+        except Exception as exc:  # e.g. a missing variable or a full disk: log it as an error, then re-raise
             status, reason = "error", f"{type(exc).__name__}: {exc}"
+            recorded = getattr(exc, "recorded", fed)
             interrupted = exc
-        wall = time.perf_counter() - t0
-        result = RunResult(index=index, state=exp.state(index), h=h, T=exp.T, ordering=exp.ordering, fmi=exp.fmi,
-                           status=status, reason=reason, n_steps=n, t=np.arange(recorded) * h,
-                           recording=Recording(rec[:recorded], columns), calculated=calculated,
-                           warnings=warnings, mcap=Path(mcap) if mcap is not None else None,
-                           wall_time=wall, experiment=exp)
     finally:
-        for inst in ctx.instances:
-            inst.close(terminate=True)
-        meta = None
-        for o in obs:
+        # A second Ctrl-C or a SIGTERM now waits until every log is finished (signals.deferred).
+        with signals.deferred():
+            wall = time.perf_counter() - t0
+            try:
+                feed(recorded)      # the rows of the last, partial block
+            except OSError as exc:  # the log cannot take them (a full disk): the run ends in error
+                status, reason = "error", f"{type(exc).__name__}: {exc}"
+                interrupted = interrupted or exc
+            recorded = min(recorded, fed)
+            if kept is not None:
+                kk, rows = kept.view()
+                t, recording, stride = kk * h, Recording(rows, columns), kept.stride
+            else:
+                t, recording, stride = np.arange(recorded) * h, Recording(rec[:recorded], columns), 1
+            result = RunResult(index=index, state=exp.state(index), h=h, T=exp.T, ordering=exp.ordering,
+                               fmi=exp.fmi, status=status, reason=reason, n_steps=n, t=t, recording=recording,
+                               calculated=calculated, warnings=warnings,
+                               mcap=Path(mcap) if mcap is not None else None, wall_time=wall, experiment=exp,
+                               stride=stride, points=recorded)
+            for inst in ctx.instances:
+                inst.close(terminate=True)
             if meta is None:
                 meta = experiment_metadata(exp, index, calculated)
-            o.finish(ctx, result, meta)
+            errors = []
+            for o in obs:
+                try:
+                    o.finish(ctx, result, meta)
+                except OSError as exc:   # one log that cannot be finished does not stop the others
+                    errors.append(exc)
+            if errors and interrupted is None:
+                interrupted = errors[0]
     if interrupted is not None:
         raise interrupted
     return result

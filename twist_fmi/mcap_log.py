@@ -358,6 +358,11 @@ class LogWriter:
         """Communication points written so far."""
         return self._k
 
+    @property
+    def failed(self) -> bool:
+        """Whether a write failed (the file is left cut back to its last record, unfinished)."""
+        return self._failed
+
     def _emit_chunk(self) -> None:
         m = self._m
         if m == 0:

@@ -51,17 +51,34 @@ class Recording:
 
 
 class Observer:
-    """What an observer implements (both methods optional)."""
+    """What an observer implements (every method optional).
+
+    The run calls :meth:`start` before instantiation, :meth:`begin` after
+    initialization (the calculated parameters are known), :meth:`rows` after
+    every block of steps while the run goes (so an observer never needs the
+    whole trajectory), and :meth:`finish` at the end, whatever the outcome.
+    """
 
     def start(self, run) -> None:
         """Before instantiation; ``run`` has ``experiment``, ``index`` and ``components``."""
+
+    def begin(self, run, columns: dict, metadata: dict) -> None:
+        """Before the first step: ``columns`` maps ``"comp.var"`` to the buffer's columns."""
+
+    def rows(self, run, k0: int, block: np.ndarray) -> None:
+        """Rows k0 .. k0 + len(block) - 1 of the buffer (a view, valid during the call only)."""
 
     def finish(self, run, result, metadata: dict) -> None:
         """After the run, whatever its outcome; ``result`` is the :class:`~twist_fmi.cosim.RunResult`."""
 
 
 class McapObserver(Observer):
-    """Writes the run's MCAP log (one topic per logged component; see :mod:`twist_fmi.mcap_log`).
+    """Streams the run's MCAP log (one topic per logged component; see :mod:`twist_fmi.mcap_log`).
+
+    The ``experiment`` metadata is written before the first step, each block
+    of rows as it is computed (a chunk every :data:`~twist_fmi.mcap_log.CHUNK_ROWS`
+    points), and the ``result`` record (completed, error, interrupted, ...)
+    and the summary at the end. The file is ``<name>.partial.mcap`` until then.
 
     Parameters
     ----------
@@ -75,6 +92,8 @@ class McapObserver(Observer):
         self.path = Path(path)
         self.log = {c: list(v) for c, v in log.items()}
         self.writer = mcap_log.LogWriter(self.path, mcap_log.topics_for(self.log))
+        self._cols: dict | None = None
+        self._begun = False
 
     def start(self, run) -> None:
         exp = run.experiment
@@ -83,16 +102,29 @@ class McapObserver(Observer):
         for c in run.components:
             self.writer.add_attachment(f"{c.name}/modelDescription.xml", c.fmu.xml, "application/xml")
 
+    def begin(self, run, columns: dict, metadata: dict) -> None:
+        self._cols = {f"/{comp}": np.array([columns[f"{comp}.{v}"] for v in names], dtype=np.intp)
+                      for comp, names in self.log.items()}
+        self.writer.add_metadata("experiment", metadata)
+        self._begun = True
+
+    def rows(self, run, k0: int, block: np.ndarray) -> None:
+        if self.writer.failed or self._cols is None:
+            return
+        if k0 != self.writer.rows:
+            raise ValueError(f"{self.path}: rows from {k0} after {self.writer.rows} written")
+        self.writer.write_messages(run.experiment.h, {t: block[:, c] for t, c in self._cols.items()})
+
     def finish(self, run, result, metadata: dict) -> None:
+        if self.writer.failed:
+            return
         try:
-            rec = result.recording
-            data = {f"/{comp}": rec.block([f"{comp}.{v}" for v in names]) for comp, names in self.log.items()}
-            self.writer.write_messages(result.h, data)
-            self.writer.add_metadata("experiment", metadata)
-            m = len(result.t)
+            if not self._begun:
+                self.writer.add_metadata("experiment", metadata)
+            m = self.writer.rows
             self.writer.add_metadata("result", {
                 "status": result.status, "reason": result.reason or "", "points": m, "n_steps": result.n_steps,
                 "json": dumps({"status": result.status, "reason": result.reason, "points": int(m),
-                                    "n_steps": result.n_steps, "warnings": result.warnings})})
+                               "n_steps": result.n_steps, "warnings": result.warnings})})
         finally:
             self.writer.finish()
