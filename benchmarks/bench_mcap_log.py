@@ -20,6 +20,8 @@ best of ``--repeats``:
 
 Every file is read back and must be bit-exact. Prints µs per communication
 point and the ratio to the step loop (the target: <= 25 % at h = 1e-3 s).
+Last, end to end: ``cosim.run`` with the streaming MCAP observer against the
+same run without a log (the loop's wall time, interleaved repeats).
 Timings are for this machine and moment: read the ratios.
 
     .venv/bin/python benchmarks/bench_mcap_log.py [--repeats 5] [--T 10] [--block 256]
@@ -151,16 +153,16 @@ def main() -> None:
     ap.add_argument("--block", type=int, default=256, help="rows per block fed to the writer")
     a = ap.parse_args()
     fmu_dir = build.build_all().fmus[0].parent.parent
-    from dataclasses import replace
-    exp = replace(experiment.load(ROOT / "examples" / "paper.toml"), T=a.T).with_overrides(h=1e-3)
+    exp = experiment.load(ROOT / "examples" / "paper.toml", fmu_dir=fmu_dir).with_overrides(h=1e-3, T=a.T)
     loops = []
     for _ in range(a.repeats):
-        res = cosim.run(exp, 0, fmu_dir=fmu_dir, progress=False)
+        res = cosim.run(exp, 0, progress=False)
         assert res.ok, res.reason
         loops.append(res.wall_time)
     n = len(res.t)
     loop_us = min(loops) / n * 1e6
-    P, C = res.plant, res.controller
+    P = np.column_stack([res[f"plant.{v}"] for v in exp.log["plant"]])
+    C = np.column_stack([res[f"controller.{v}"] for v in exp.log["controller"]])
     writers = [("mcap_ros2 Writer, per message", w_ros2), ("mcap Writer, pre-packed bytes", w_raw)]
     try:
         import foxglove  # noqa: F401
@@ -188,6 +190,17 @@ def main() -> None:
             us = min(best) / n * 1e6
             print(f"  {name + ':':<37} {us:7.2f} us/point  = {us / loop_us:6.1%} of the step loop  "
                   f"{path.stat().st_size / n:6.1f} B/point  {'bit-exact' if exact else 'NOT EXACT'}")
+        # end to end: the step loop with the streaming observer, against the same loop without a log
+        bare, logged = [], []
+        for r in range(a.repeats):
+            bare.append(cosim.run(exp, 0, progress=False).wall_time)
+            res_l = cosim.run(exp, 0, mcap=Path(d) / f"run_{r}.mcap", progress=False)
+            logged.append(res_l.wall_time)
+        log = mcap_log.read_log(Path(d) / f"run_{a.repeats - 1}.mcap")
+        exact = np.array_equal(log["controller"]["u"].view(np.uint64), res["controller.u"].view(np.uint64))
+        b, l = min(bare), min(logged)
+        print(f"  cosim.run, streaming log vs no log:   {(l - b) / n * 1e6:7.2f} us/point  = {(l - b) / b:6.1%} "
+              f"of the step loop  ({b * 1e3:.1f} ms -> {l * 1e3:.1f} ms)  {'bit-exact' if exact else 'NOT EXACT'}")
 
 
 if __name__ == "__main__":
