@@ -30,6 +30,7 @@ test: fmus
 bench: fmus
 	$(BIN)/python benchmarks/bench_step_loop.py
 	$(BIN)/python benchmarks/bench_mcap_log.py
+	$(BIN)/python benchmarks/bench_memory.py
 
 clean:
 	rm -rf build
