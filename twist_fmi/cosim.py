@@ -122,22 +122,22 @@ def _progress(n: int, enabled: bool | None):
 
 
 def record_set(exp: Experiment) -> dict:
-    """``{component: outputs}`` read every step: what the log and the analysis need."""
-    from twist_fmi import twisting
+    """``{component: outputs}`` read every step: what the log and the components' kinds need."""
+    from twist_fmi.system import model_outputs
     want = {c: set(v) for c, v in exp.log.items()}
-    for c, names in twisting.required_outputs(exp.system).items():
-        want.setdefault(c, set()).update(names)
+    for c in exp.system.components:
+        want.setdefault(c.name, set()).update(model_outputs(c))
     return want
 
 
-def _execute(plan, rec, n, h, insts, warnings, progress, engine, feed=None, prefill=None) -> int:
+def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None) -> int:
     """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``).
 
     The steps go in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS`: before a
     block, ``prefill(k0, k1)`` writes rows k0..k1 of the external inputs;
-    after it, ``feed(k1)`` hands rows up to k1 (excluded) to the observers.
+    after it, ``feed(k1)`` hands rows up to k1 (excluded) to the observers
+    (the streaming MCAP log), so no observer needs the whole run in memory.
     """
-    ex = algorithms.executor(plan, rec, h, engine)
     feed = feed or (lambda upto: None)
     prefill = prefill or (lambda k0, k1: None)
 
@@ -146,27 +146,28 @@ def _execute(plan, rec, n, h, insts, warnings, progress, engine, feed=None, pref
         insts[op.comp].fail(st, op.describe(insts[op.comp].fmi), k * h, warnings)
 
     i = 0
-    prefill(0, 0)
-    while True:   # init, at row 0
-        i, st = ex.run_from("init", 0, i)
-        if not st:
-            break
-        try:
-            fail(plan.init, i, st, 0)
-        except fmi.Stop as exc:
-            exc.recorded = 0
-            raise
-        i += 1
-    bar = _progress(n + 1, progress)
-    chunk = BLOCK_ROWS
     done = 0
+    bar = _progress(n + 1, progress)
+    # blocks of BLOCK_ROWS steps (one MCAP chunk each): the executor's per-call cost is paid n / 4096 times
+    chunk = BLOCK_ROWS
     try:
+        prefill(0, min(n, chunk))
+        while True:   # init, at row 0
+            i, st = ex.run_from("init", 0, i)
+            if not st:
+                break
+            fail(plan.init, i, st, 0)
+            i += 1
         for k0 in range(0, n, chunk):
             k1 = min(k0 + chunk, n)
             prefill(k0, k1)
             k, i = k0, 0
             while True:
-                k, i, st = ex(k, k1, i)
+                try:
+                    k, i, st = ex(k, k1, i)
+                except KeyboardInterrupt as exc:
+                    done = getattr(exc, "step", k)
+                    raise
                 if not st:
                     break
                 done = k + 1 if i >= plan.first_step else k
@@ -309,12 +310,14 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 exp.ordering, wiring,
                 [algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name)
                  for i in ctx.instances])
+            ex = algorithms.executor(plan, rec, h, engine)
+            ex.singles("init"), ex.singles("final")   # bound before the clock starts, like the loop
             meta = experiment_metadata(exp, index, calculated)
             for o in obs:
                 if hasattr(o, "begin"):
                     o.begin(ctx, columns, meta)
             t0 = time.perf_counter()
-            recorded = _execute(plan, rec, n, h, ctx.instances, warnings, progress, engine, feed, prefill)
+            recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress, feed, prefill)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
