@@ -694,15 +694,43 @@ def read_log(path: str | os.PathLike) -> Log:
                attachments={a.name: a.data for a in scan.attachments}, finished=scan.finished)
 
 
+def _from_summary(path: Path):
+    """(scan without messages, counts by channel, (t0, t1)) from a finished file's summary, or None."""
+    from mcap.reader import make_reader
+    try:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            header = reader.get_header()
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                return None
+            scan = _Scan(header=header, finished=True, chunks=summary.statistics.chunk_count)
+            scan.schemas = dict(summary.schemas)
+            scan.channels = {cid: (c.topic, c.schema_id, c.message_encoding) for cid, c in summary.channels.items()}
+            scan.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            scan.attachments = list(reader.iter_attachments())
+            st = summary.statistics
+            return scan, dict(st.channel_message_counts), (st.message_start_time, st.message_end_time)
+    except Exception:   # no footer, a cut file: read it in order instead
+        return None
+
+
 def inspect(path: str | os.PathLike) -> str:
     """A human-readable description of an MCAP file: topics, counts, time range, metadata.
 
-    The whole file is read in order, so an unfinished file (no summary: a
-    killed run) is described from its complete chunks, and its first line
-    says that it is unfinished.
+    A finished file is described from its summary (no chunk is read). An
+    unfinished one (no summary: a killed run) is read in order and described
+    from its complete chunks, and its second line says that it is unfinished.
     """
     path = Path(path)
-    scan = _scan(path)
+    quick = _from_summary(path)
+    if quick is not None:
+        scan, counts, (t0, t1) = quick
+    else:
+        scan = _scan(path)
+        counts = {cid: sum(len(t) for t in ts) for cid, ts in scan.times.items()}
+        ts = [t for tl in scan.times.values() for t in tl if len(t)]
+        t0, t1 = (min(int(t.min()) for t in ts), max(int(t.max()) for t in ts)) if ts else (0, 0)
     lines = [f"{path}"]
     res = scan.metadata.get("result")
     if not scan.finished:
@@ -714,11 +742,8 @@ def inspect(path: str | os.PathLike) -> str:
         lines.append(f"  run ended: {res.get('status')}: {res.get('reason', '')}")
     if scan.header is not None:
         lines.append(f"  profile: {scan.header.profile}   library: {scan.header.library}")
-    counts = {cid: sum(len(t) for t in ts) for cid, ts in scan.times.items()}
     total = sum(counts.values())
     if total:
-        t0 = min(int(t.min()) for ts in scan.times.values() for t in ts)
-        t1 = max(int(t.max()) for ts in scan.times.values() for t in ts)
         lines.append(f"  messages: {total}   time range: {t0 * 1e-9:.9g} s .. {t1 * 1e-9:.9g} s"
                      f"  ({t0} .. {t1} ns)")
     else:
