@@ -52,7 +52,8 @@ else:  # pragma: no cover - exercised on 3.10 only
 from twist_fmi.errors import TwistFmiError
 
 FMI_VERSIONS = (2, 3)
-#: Most communication steps in one run.
+#: Most communication steps in one run (a cap on run time: memory is bounded whatever the length,
+#: see twist_fmi.buffer).
 MAX_STEPS = 10**8
 DEFAULT_FMU_DIR = "build/fmus"
 

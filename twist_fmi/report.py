@@ -9,6 +9,11 @@ Summary entry of one run (``summary.json`` holds a list of these)
     variable name (``q0``) when that is unambiguous.
 ``h``, ``T``, ``ordering``, ``fmi``, ``status``, ``reason``
     What was run and how it ended.
+``points``, ``stride``
+    Communication points recorded (all in the MCAP log), and the spacing of
+    those the metrics below are computed on: 1, or for a run longer than
+    :data:`twist_fmi.buffer.KEEP_ROWS` points every ``stride``-th point (the
+    bounded memory of a long run; :mod:`twist_fmi.buffer`).
 ``band_x1`` [rad], ``band_x2`` [rad/s]
     Steady chattering band: max |x1| and max |x2| over the last quarter of the
     run, ``t >= 0.75 T`` (:func:`analysis.chattering.steady_band`).
@@ -66,7 +71,8 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
     exp = res.experiment
     row = {"run": res.index, "mcap": res.mcap.name if res.mcap else None, "state": dict(res.state),
            **_short_names(res.state), "h": res.h, "T": res.T,
-           "ordering": res.ordering, "fmi": res.fmi, "status": res.status, "reason": res.reason}
+           "ordering": res.ordering, "fmi": res.fmi, "status": res.status, "reason": res.reason,
+           "points": res.points if res.points is not None else len(res.t), "stride": res.stride}
     ctrl = twisting.controller_of(exp.system)
     if ctrl is None:
         return row
