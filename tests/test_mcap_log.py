@@ -148,7 +148,7 @@ def _records(path):
 
 
 def test_streamed_blocks_are_chunks_with_message_indexes_that_point_at_their_messages(tmp_path):
-    from mcap.records import Chunk, ChunkIndex, MessageIndex
+    from mcap.records import Chunk, MessageIndex
     from mcap.stream_reader import breakup_chunk
     f = tmp_path / "stream.mcap"
     plant, ctrl = _data(1000)
@@ -259,3 +259,22 @@ def test_any_set_of_topics_round_trips_exactly_and_decodes_with_mcap_ros2(tmp_pa
     with pytest.raises(ValueError, match="/c: expected a block of shape"):
         with mcap_log.LogWriter(tmp_path / "bad.mcap", topics) as w:
             w.write_messages(0.01, {"/a": np.zeros((2, 1)), "/bb": np.zeros((2, 3)), "/c": np.zeros((2, 3))})
+
+
+def test_logs_written_message_by_message_by_mcap_ros2_still_read_exactly(tmp_path):
+    """Earlier logs (mcap_ros2's writer: schemas and channels inside the chunks) read through the generic path."""
+    from mcap_ros2.writer import Writer
+    f = tmp_path / "old.mcap"
+    plant, ctrl = _data(40)
+    with open(f, "wb") as fh:
+        w = Writer(fh, chunk_size=1024)
+        sch = {t: w.register_msgdef(s, mcap_log.msgdef(fl)) for t, (s, fl) in mcap_log.TOPICS.items()}
+        for k in range(40):
+            for t, data in (("/plant", plant), ("/controller", ctrl)):
+                w.write_message(t, sch[t], dict(zip(mcap_log.TOPICS[t][1], data[k].tolist())),
+                                log_time=k * 1000, publish_time=k * 1000, sequence=k)
+        w.finish()
+    log = mcap_log.read_log(f)
+    assert log.finished and log.log_time_ns.tolist() == [k * 1000 for k in range(40)]
+    np.testing.assert_array_equal(log.controller["v"].view(np.uint64), ctrl[:, 4].view(np.uint64))
+    assert "40 msgs" in mcap_log.inspect(f)

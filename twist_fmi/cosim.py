@@ -18,7 +18,6 @@ cache. Ctrl-C stops the run, the log is written, and the interrupt re-raised.
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time

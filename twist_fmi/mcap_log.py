@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import errno
 import json
-import math
 import os
 import struct
 import zlib

@@ -9,7 +9,6 @@ class with these two methods and passing it to :func:`twist_fmi.cosim.run`.
 """
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path

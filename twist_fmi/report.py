@@ -44,7 +44,6 @@ only.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path

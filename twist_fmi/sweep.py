@@ -39,7 +39,6 @@ others still run.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
