@@ -7,6 +7,11 @@ ordering into a plan (:mod:`twist_fmi.algorithms`) over the system's wiring
 the observers (:mod:`twist_fmi.observers`: the MCAP log). Communication
 points ``t_k = k h``, k = 0..n, ``n = round(T / h)`` (never accumulated).
 
+The steps run in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS`; each block is
+handed to the observers as soon as it is done (the log streams it to disk) and
+its memory given back, so a run's memory is bounded whatever T/h is
+(:mod:`twist_fmi.buffer`).
+
 Status handling
 ---------------
 OK goes on; a Warning is recorded with the FMU's log message and the run goes
@@ -14,7 +19,9 @@ on from the next operation; Discard / Error / Fatal / Pending (or an FMI 3
 terminate request) stop the run cleanly with a reason. The rows recorded
 before the failing call are kept and logged. After Error the instance is only
 freed; after Fatal nothing more is called and the library is dropped from the
-cache. Ctrl-C stops the run, the log is written, and the interrupt re-raised.
+cache. Ctrl-C or SIGTERM (:mod:`twist_fmi.signals`) stops the run between two
+FMI calls; the log is finished with ``result`` "interrupted", and the interrupt
+re-raised.
 """
 from __future__ import annotations
 

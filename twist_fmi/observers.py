@@ -3,9 +3,13 @@
 The step loop writes every recorded value into one buffer (see
 :mod:`twist_fmi.algorithms`); :class:`Recording` names its columns. An
 observer is told when a run starts (:meth:`Observer.start`, before any FMU is
-instantiated) and when it ends (:meth:`Observer.finish`, always, also after an
-error or Ctrl-C, with the rows recorded so far). Add an observer by writing a
-class with these two methods and passing it to :func:`twist_fmi.cosim.run`.
+instantiated), when the first step is about to run (:meth:`Observer.begin`),
+after every block of steps (:meth:`Observer.rows`, the rows just computed) and
+when it ends (:meth:`Observer.finish`, always, also after an error, Ctrl-C or
+SIGTERM). Add an observer by writing a class with any of these methods and
+passing it to :func:`twist_fmi.cosim.run`. An observer that keeps what it needs
+from :meth:`Observer.rows` never holds the whole run: the buffer's rows are
+given back to the system once every observer has had them.
 """
 from __future__ import annotations
 
