@@ -168,9 +168,10 @@ def _cli(*args, **kw):
                           cwd=ROOT, timeout=120, **kw)
 
 
-def test_json_into_a_closed_pipe_is_silent_and_exits_0(fmu_dir):
-    """`twist-fmi tune --json | head -0`: the reader left before the output; no 'Broken pipe' line."""
-    p = subprocess.Popen([sys.executable, "-m", "twist_fmi.cli", "analyze", "--h", "1e-3", "--json"],
+def test_json_into_a_closed_pipe_is_silent_and_exits_0(tmp_path, fmu_dir):
+    """`twist-fmi cosim ... --json | head -0`: the reader left before the output; no 'Broken pipe' line."""
+    p = subprocess.Popen([sys.executable, "-m", "twist_fmi.cli", "cosim", str(PAPER), "--json", "--out",
+                          str(tmp_path / "o"), "--fmu-dir", str(fmu_dir)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
     p.stdout.close()   # the reader is gone before anything is written
     err = p.stderr.read().decode()
