@@ -80,7 +80,7 @@ def _truncated(target: Path, good: Path) -> None:
 CASES = [
     ("corrupt FMU in --fmu-dir", lambda d, f: ["cosim", str(PAPER), "--out", str(d / "o"), "--fmu-dir",
                                                _fmu_dir(d, f, b"this is no zip")],
-     2, ["TwistingController.fmu", "expected an FMU (a zip archive)"]),
+     2, ["TwistingController.fmu", "not a readable FMU: expected a zip archive"]),
     ("truncated FMU", lambda d, f: ["cosim", str(PAPER), "--out", str(d / "o"), "--fmu-dir",
                                     _fmu_dir(d, f, make=_truncated)],
      2, ["TwistingController.fmu", "truncated"]),

@@ -142,12 +142,10 @@ def _check_zip(p: Path, shown) -> bytes:
                 raise TwistFmiError(f"{shown}: expected an intact FMU, member {bad!r} is corrupt (CRC)")
             return z.read("modelDescription.xml")
     except (zipfile.BadZipFile, EOFError, zipfile.LargeZipFile) as exc:
-        raise TwistFmiError(f"{shown}: expected an FMU (a zip archive), got a file that is not one or is "
+        raise TwistFmiError(f"{shown}: not a readable FMU: expected a zip archive, got a file that is not one or is "
                             f"truncated ({exc})") from None
-    except (OSError, ValueError) as exc:  # e.g. a bad compression method in a member header
-        if isinstance(exc, TwistFmiError):
-            raise
-        raise TwistFmiError(f"{shown}: expected an FMU (a zip archive), cannot read it ({exc})") from None
+    except (OSError, ValueError, NotImplementedError) as exc:  # e.g. an unknown compression method
+        raise TwistFmiError(f"{shown}: not a readable FMU: expected a zip archive, cannot read it ({exc})") from None
 
 
 def load_fmu(path: str | os.PathLike) -> LoadedFMU:
