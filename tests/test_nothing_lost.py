@@ -138,3 +138,22 @@ def test_memory_stays_bounded_over_a_million_steps_and_the_log_has_every_point(t
     assert log.finished and len(log.t) == 1_000_001
     assert log["plant"]["q"][-1] == m["last_q"]            # the kept last row is the logged last row
     assert np.array_equal(log.log_time_ns[[0, 1, 999_999, 1_000_000]], [0, 100_000, 99_999_900_000, 100_000_000_000])
+
+
+def test_a_signal_inside_a_deferred_block_waits_for_its_end():
+    """What keeps a signal from cutting a chunk or the summary in half (twist_fmi.signals)."""
+    import os
+    from twist_fmi import signals
+    before = signal.getsignal(signal.SIGTERM)
+    with signals.handled():
+        assert signal.getsignal(signal.SIGTERM) is not before
+        with pytest.raises(signals.Interrupted) as info:
+            with signals.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)            # the handler has run by now, and only noted the signal
+                done = True
+        assert done and info.value.signum == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):   # outside a deferred block it stops at once
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+    assert signal.getsignal(signal.SIGTERM) is before   # the command's handlers are gone after it

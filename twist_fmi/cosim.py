@@ -277,12 +277,15 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         if upto <= fed:
             return
         block = rec[fed:upto]
-        for o in streaming:
-            o.rows(ctx, fed, block)
-        if kept is not None:
-            kept.take(fed, block)
-            buf.release(upto - 1)   # the last fed row stays: the next block's first op may follow it
-        fed = upto
+        with signals.deferred():   # a signal never cuts a chunk in half: it is raised after the block
+            try:
+                for o in streaming:
+                    o.rows(ctx, fed, block)
+            finally:   # after a full disk too: the rows are kept, the log stopped at its last record
+                if kept is not None:
+                    kept.take(fed, block)
+                    buf.release(upto - 1)   # the last fed row stays: the next block's first op may follow it
+                fed = upto
     warnings: list[str] = []
     calculated: dict = {}
     status, reason, recorded = "completed", None, 0
@@ -297,8 +300,9 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     meta = None
     try:
         try:
-            for o in obs:
-                o.start(ctx)
+            with signals.deferred():
+                for o in obs:
+                    o.start(ctx)
             for c in system.components:
                 ctx.instances.append(fmi.Instance(c.fmu, c.name))
             for c, inst in zip(system.components, ctx.instances):
@@ -319,9 +323,10 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             ex = algorithms.executor(plan, rec, h, engine)
             ex.singles("init"), ex.singles("final")   # bound before the clock starts, like the loop
             meta = experiment_metadata(exp, index, calculated)
-            for o in obs:
-                if hasattr(o, "begin"):
-                    o.begin(ctx, columns, meta)
+            with signals.deferred():
+                for o in obs:
+                    if hasattr(o, "begin"):
+                        o.begin(ctx, columns, meta)
             t0 = time.perf_counter()
             recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress, feed, prefill)
         except fmi.Stop as exc:
