@@ -224,3 +224,14 @@ def test_a_full_disk_gives_one_line_naming_the_file_and_leaves_no_unreadable_mca
         assert np.all(np.diff(log.t) > 0)
         assert "UNFINISHED" in mcap_log.inspect(f)
     assert not list(out.glob(".*.tmp"))
+
+
+def test_a_run_too_long_for_the_address_space_limit_gives_one_line_naming_run_T(tmp_path, fmu_dir):
+    """Under `ulimit -v`, a buffer whose address space does not fit is refused up front (it is never resident)."""
+    def pre():
+        resource.setrlimit(resource.RLIMIT_AS, (1_500_000 * 1024, 1_500_000 * 1024))
+    r = _cli("cosim", str(PAPER), "--h", "1e-7", "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir),
+             preexec_fn=pre)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert lines[0].startswith("twist-fmi: error: run.T: expected a run whose buffer") and "ulimit -v" in lines[0]

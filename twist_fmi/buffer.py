@@ -12,8 +12,11 @@ What the run's result keeps is :class:`Kept`: every row when the run has at
 most ``keep_rows`` points (:data:`KEEP_ROWS`), otherwise every s-th row with
 s = ceil((n + 1) / keep_rows), plus the last. The MCAP log has every row.
 
-Memory bound per run (beyond the process's baseline), for a buffer of width w
-columns: ``KEEP_ROWS * w * 8`` (the kept rows, 24 MiB for the paper's w = 12)
+The mapping reserves address space for every row ((n + 1) w 8 bytes: 7.5 GiB
+at the 1e8-step limit for w = 8), never resident memory; under an address-space
+limit (``ulimit -v``) too small for it the run is refused with one line naming
+``run.T``. Resident memory bound per run (beyond the process's baseline), for a
+buffer of width w columns: ``KEEP_ROWS * w * 8`` (the kept rows, 24 MiB for the paper's w = 12)
 + about ``2 * BLOCK_ROWS * w * 8`` (the live rows, under 1 MiB) + the MCAP
 writer's one chunk (:data:`twist_fmi.mcap_log.CHUNK_ROWS` x 8 B per field plus
 22 B per topic: 0.6 MiB for the paper's log) + its chunk index (about 90 B per
@@ -48,7 +51,13 @@ class RowBuffer:
         self.n_rows, self.width = int(n_rows), max(1, int(width))
         size = max(1, self.n_rows * self.width * 8)
         flags = mmap.MAP_PRIVATE | getattr(mmap, "MAP_ANONYMOUS", 0x20) | getattr(mmap, "MAP_NORESERVE", 0)
-        self._mm = mmap.mmap(-1, size, flags=flags)
+        try:
+            self._mm = mmap.mmap(-1, size, flags=flags)
+        except (OSError, OverflowError) as exc:   # e.g. an address-space limit (ulimit -v) below the size
+            from twist_fmi.errors import TwistFmiError
+            raise TwistFmiError(f"run.T: expected a run whose buffer ({self.n_rows} rows of {self.width} values: "
+                                f"{size / 2**30:.2f} GiB of address space, of which only a few blocks are ever "
+                                f"resident) fits this process's address-space limit (ulimit -v): {exc}") from None
         self.rec = np.frombuffer(self._mm, dtype=np.float64, count=self.n_rows * self.width).reshape(
             self.n_rows, self.width)
         self._row_bytes = self.width * 8
