@@ -230,7 +230,7 @@ def test_a_run_too_long_for_the_address_space_limit_gives_one_line_naming_run_T(
     """Under `ulimit -v`, a buffer whose address space does not fit is refused up front (it is never resident)."""
     def pre():
         resource.setrlimit(resource.RLIMIT_AS, (1_500_000 * 1024, 1_500_000 * 1024))
-    r = _cli("cosim", str(PAPER), "--h", "1e-7", "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir),
+    r = _cli("cosim", str(PAPER), "--h", "2e-8", "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir),
              preexec_fn=pre)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, r.stderr
