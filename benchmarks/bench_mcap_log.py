@@ -21,7 +21,8 @@ best of ``--repeats``:
 Every file is read back and must be bit-exact. Prints µs per communication
 point and the ratio to the step loop (the target: <= 25 % at h = 1e-3 s).
 Last, end to end: ``cosim.run`` with the streaming MCAP observer against the
-same run without a log (the loop's wall time, interleaved repeats).
+same run without a log (the loop's wall time; the median ratio of back-to-back
+pairs).
 Timings are for this machine and moment: read the ratios.
 
     .venv/bin/python benchmarks/bench_mcap_log.py [--repeats 5] [--T 10] [--block 256]
@@ -198,9 +199,11 @@ def main() -> None:
             logged.append(res_l.wall_time)
         log = mcap_log.read_log(Path(d) / f"run_{a.repeats - 1}.mcap")
         exact = np.array_equal(log["controller"]["u"].view(np.uint64), res["controller.u"].view(np.uint64))
-        b, l = min(bare), min(logged)
-        print(f"  cosim.run, streaming log vs no log:   {(l - b) / n * 1e6:7.2f} us/point  = {(l - b) / b:6.1%} "
-              f"of the step loop  ({b * 1e3:.1f} ms -> {l * 1e3:.1f} ms)  {'bit-exact' if exact else 'NOT EXACT'}")
+        # the median of back-to-back pair ratios: robust to the load spikes of a shared machine
+        ratio = float(np.median(np.array(logged) / np.array(bare))) - 1.0
+        b = float(np.median(bare))
+        print(f"  cosim.run, streaming log vs no log:   {ratio * b / n * 1e6:7.2f} us/point  = {ratio:6.1%} "
+              f"of the step loop  (median of {a.repeats} back-to-back pairs)  {'bit-exact' if exact else 'NOT EXACT'}")
 
 
 if __name__ == "__main__":
