@@ -25,7 +25,8 @@ exp = experiment.load(sys.argv[1], fmu_dir=sys.argv[2])
 short = experiment.load(sys.argv[3], fmu_dir=sys.argv[2])
 cosim.run(short, 0, mcap=sys.argv[4] + "/short.mcap", progress=False)
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-res = cosim.run(exp, 0, mcap=sys.argv[4] + "/long.mcap", progress=False, keep_rows=int(sys.argv[5]))
+res = cosim.run(exp, 0, mcap=sys.argv[4] + "/long.mcap", progress=False, keep_rows=int(sys.argv[5]),
+                engine=sys.argv[6])
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps({"grew": after - before, "width": res.recording.rec.shape[1], "points": res.points,
                   "stride": res.stride}))
@@ -52,13 +53,15 @@ def main() -> None:
         d = Path(tmp)
         long, short = _experiment(d / "long", a.steps * 1e-4), _experiment(d / "short", 0.1)
         print(f"paper.toml, {a.steps:,} steps of h = 1e-4 s with the streaming MCAP log (peak RSS growth):")
-        for keep in (4096, KEEP_ROWS):
-            r = subprocess.run([sys.executable, "-c", _CHILD, str(long), str(fmu_dir), str(short), tmp, str(keep)],
-                               capture_output=True, text=True, cwd=ROOT, check=True)
-            m = json.loads(r.stdout)
-            full = m["points"] * m["width"] * 8
-            print(f"  keep_rows = {keep:>7,}: grew {m['grew'] / 2**20:6.1f} MiB (kept every {m['stride']} rows); "
-                  f"an (n + 1)-row buffer alone: {full / 2**20:6.1f} MiB ({full / max(m['grew'], 1):.0f}x)")
+        from twist_fmi import stepper
+        for engine in (["c"] if stepper.available() else []) + ["python"]:
+            for keep in (4096, KEEP_ROWS):
+                r = subprocess.run([sys.executable, "-c", _CHILD, str(long), str(fmu_dir), str(short), tmp, str(keep),
+                                    engine], capture_output=True, text=True, cwd=ROOT, check=True)
+                m = json.loads(r.stdout)
+                full = m["points"] * m["width"] * 8
+                print(f"  engine {engine:<6} keep_rows = {keep:>7,}: grew {m['grew'] / 2**20:6.1f} MiB (kept every "
+                      f"{m['stride']} rows); an (n + 1)-row buffer alone: {full / 2**20:6.1f} MiB")
 
 
 if __name__ == "__main__":

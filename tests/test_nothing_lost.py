@@ -108,7 +108,8 @@ exp = experiment.load(sys.argv[1], fmu_dir=sys.argv[2])
 short = experiment.load(sys.argv[3], fmu_dir=sys.argv[2])
 cosim.run(short, 0, mcap=sys.argv[4] + "/short.mcap", progress=False)       # imports, FMUs, caches
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-res = cosim.run(exp, 0, mcap=sys.argv[4] + "/long.mcap", progress=False, keep_rows=int(sys.argv[5]))
+res = cosim.run(exp, 0, mcap=sys.argv[4] + "/long.mcap", progress=False, keep_rows=int(sys.argv[5]),
+                engine=sys.argv[6])
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps({"grew": after - before, "width": res.recording.rec.shape[1], "kept": len(res.t),
                   "stride": res.stride, "points": res.points, "status": res.status,
@@ -116,7 +117,8 @@ print(json.dumps({"grew": after - before, "width": res.recording.rec.shape[1], "
 """
 
 
-def test_memory_stays_bounded_over_a_million_steps_and_the_log_has_every_point(tmp_path, fmu_dir):
+@pytest.mark.parametrize("engine", ["c", "python"])
+def test_memory_stays_bounded_over_a_million_steps_and_the_log_has_every_point(tmp_path, fmu_dir, engine):
     """1e6 steps: an (n + 1)-row buffer alone would take n * width * 8 B (about 100 MB); the run takes
     the bound of twist_fmi.buffer instead, and the MCAP log still holds all 1,000,001 points."""
     long = _long_experiment(tmp_path)
@@ -125,14 +127,14 @@ def test_memory_stays_bounded_over_a_million_steps_and_the_log_has_every_point(t
     short = _long_experiment(d2, T="0.1")
     keep = 4096
     r = subprocess.run([sys.executable, "-c", _MEMORY, str(long), str(fmu_dir), str(short), str(tmp_path),
-                        str(keep)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+                        str(keep), engine], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
     assert m["status"] == "completed" and m["points"] == 1_000_001
     w = m["width"]
     unbounded = 1_000_001 * w * 8
-    bound = keep * w * 8 + 2 * buffer.BLOCK_ROWS * w * 8 + mcap_log.CHUNK_ROWS * 200 + 8 * 2 ** 20
-    assert m["grew"] <= bound < unbounded / 4, m
+    bound = keep * w * 8 + 2 * buffer.MAX_BLOCK_ROWS * w * 8 + mcap_log.CHUNK_ROWS * 200 + 8 * 2 ** 20
+    assert m["grew"] <= bound < unbounded / 3, m
     assert m["stride"] == -(-1_000_001 // keep) and m["kept"] <= keep + 1
     log = mcap_log.read_log(tmp_path / "long.mcap")
     assert log.finished and len(log.t) == 1_000_001

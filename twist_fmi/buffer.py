@@ -5,8 +5,9 @@ float64 buffer at ``base + k * stride``. :class:`RowBuffer` gives it that
 buffer as an anonymous memory mapping of all n + 1 rows: address space only.
 Memory is taken page by page as rows are written, and :meth:`RowBuffer.release`
 gives back (``madvise(MADV_DONTNEED)``) every page whose rows the observers
-have already been fed. So at most about two blocks of :data:`BLOCK_ROWS` rows
-are resident, and the executors (Python or compiled) need no change.
+have already been fed. So at most about two blocks are resident (of
+:data:`BLOCK_ROWS` rows with the Python executor, at most :data:`MAX_BLOCK_ROWS`
+with the compiled one), and the executors need no change.
 
 What the run's result keeps is :class:`Kept`: every row when the run has at
 most ``keep_rows`` points (:data:`KEEP_ROWS`), otherwise every s-th row with
@@ -17,7 +18,8 @@ at the 1e8-step limit for w = 8), never resident memory; under an address-space
 limit (``ulimit -v``) too small for it the run is refused with one line naming
 ``run.T``. Resident memory bound per run (beyond the process's baseline), for a
 buffer of width w columns: ``KEEP_ROWS * w * 8`` (the kept rows, 24 MiB for the paper's w = 12)
-+ about ``2 * BLOCK_ROWS * w * 8`` (the live rows, under 1 MiB) + the MCAP
++ about ``2 * MAX_BLOCK_ROWS * w * 8`` at most (the live rows: 8 MiB for w = 8 with the compiled
+stepper, 0.5 MiB with the Python executor) + the MCAP
 writer's one chunk (:data:`twist_fmi.mcap_log.CHUNK_ROWS` x 8 B per field plus
 22 B per topic: 0.6 MiB for the paper's log) + its chunk index (about 90 B per
 chunk: 2.2 MiB at the 1e8-step limit). ``tests/test_nothing_lost.py`` checks
@@ -30,8 +32,10 @@ import mmap
 
 import numpy as np
 
-#: Rows the step loop runs between two feeds of the observers (one MCAP chunk).
+#: Rows the step loop runs between two feeds of the observers (one MCAP chunk) with the Python executor.
 BLOCK_ROWS = 4096
+#: Most rows between two feeds with an executor that picks its own blocks (the compiled stepper's ~50 ms).
+MAX_BLOCK_ROWS = 65536
 #: Most rows a run's result keeps in memory; longer runs keep every s-th row.
 KEEP_ROWS = 2 ** 18
 

@@ -38,7 +38,7 @@ from twist_fmi.errors import TwistFmiError
 from twist_fmi.jsonout import dumps
 from twist_fmi.experiment import Experiment
 from twist_fmi.fmi import load_fmu  # noqa: F401  (the loader, re-exported for callers)
-from twist_fmi.buffer import BLOCK_ROWS, KEEP_ROWS, Kept, RowBuffer
+from twist_fmi.buffer import BLOCK_ROWS, KEEP_ROWS, MAX_BLOCK_ROWS, Kept, RowBuffer
 from twist_fmi.observers import McapObserver, Recording
 
 
@@ -79,6 +79,11 @@ class RunResult:
         1, or the spacing of the kept points of a long run (the MCAP log has all).
     points : int
         Communication points recorded (and logged), ``<= n_steps + 1``.
+    engine : str
+        The plan executor that ran it (``"c"``: the compiled stepper; ``"python"``).
+    cpu_time : float
+        CPU seconds of this process in the step loop (what other processes on a
+        shared machine do not change; for benchmarks).
     """
 
     index: int
@@ -99,6 +104,8 @@ class RunResult:
     experiment: Experiment | None = None
     stride: int = 1
     points: int | None = None
+    engine: str = "python"
+    cpu_time: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -136,10 +143,24 @@ def record_set(exp: Experiment) -> dict:
     return want
 
 
+def resolve_engine(engine: str | None) -> str:
+    """``"c"`` where the compiled stepper is built, else ``"python"``; or check the one asked for."""
+    from twist_fmi import stepper   # registers algorithms.ENGINES["c"]
+    if engine is None:
+        return "c" if stepper.available() else "python"
+    if engine not in algorithms.ENGINES:
+        raise TwistFmiError(f"engine: expected one of {', '.join(sorted(algorithms.ENGINES))}, got {engine!r}")
+    if engine == "c" and not stepper.available():
+        raise TwistFmiError(f"engine c: the compiled stepper {stepper.default_path()} is not built "
+                            "(run `twist-fmi build`, or use --engine python)")
+    return engine
+
+
 def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None) -> int:
     """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``).
 
-    The steps go in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS`: before a
+    The steps go in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS` (or the
+    compiled executor's ~50 ms, at most :data:`twist_fmi.buffer.MAX_BLOCK_ROWS`): before a
     block, ``prefill(k0, k1)`` writes rows k0..k1 of the external inputs;
     after it, ``feed(k1)`` hands rows up to k1 (excluded) to the observers
     (the streaming MCAP log), so no observer needs the whole run in memory.
@@ -154,8 +175,11 @@ def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None)
     i = 0
     done = 0
     bar = _progress(n + 1, progress)
-    # blocks of BLOCK_ROWS steps (one MCAP chunk each): the executor's per-call cost is paid n / 4096 times
+    # blocks of BLOCK_ROWS steps for the Python executor (one MCAP chunk each); an executor that runs
+    # outside Python (the compiled one: block_steps) gets blocks of ~50 ms of its measured speed, at most
+    # MAX_BLOCK_ROWS, since signal handlers, the bar and the observers only run between its calls
     chunk = BLOCK_ROWS
+    block_steps = getattr(ex, "block_steps", None)
     try:
         prefill(0, min(n, chunk))
         while True:   # init, at row 0
@@ -164,7 +188,11 @@ def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None)
                 break
             fail(plan.init, i, st, 0)
             i += 1
-        for k0 in range(0, n, chunk):
+        k1 = 0
+        while k1 < n:
+            k0 = k1
+            if block_steps is not None:
+                chunk = max(1, min(int(block_steps()), MAX_BLOCK_ROWS))
             k1 = min(k0 + chunk, n)
             prefill(k0, k1)
             k, i = k0, 0
@@ -207,7 +235,7 @@ def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None)
 
 def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = None,
         inputs: dict | None = None, extra_parameters: dict | None = None, observers: list | None = None,
-        progress: bool | None = None, engine: str = "python", keep_rows: int = KEEP_ROWS) -> RunResult:
+        progress: bool | None = None, engine: str | None = None, keep_rows: int = KEEP_ROWS) -> RunResult:
     """Co-simulate one run (initial state) of an experiment.
 
     Parameters
@@ -229,8 +257,10 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     progress : bool, optional
         Progress bar on stderr; default: only when stderr is a TTY (and then
         only after the run has lasted 2 s).
-    engine : str
-        The plan executor (:data:`twist_fmi.algorithms.ENGINES`).
+    engine : {"c", "python"}, optional
+        The plan executor (:data:`twist_fmi.algorithms.ENGINES`): the compiled
+        stepper (:mod:`twist_fmi.stepper`; the default wherever ``twist-fmi
+        build`` built it) or the Python reference. Both give bit-identical results.
     keep_rows : int
         Most rows the result keeps (:data:`twist_fmi.buffer.KEEP_ROWS`); a
         longer run keeps every s-th row (``RunResult.stride``), while the
@@ -246,6 +276,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     """
     if not 0 <= index < len(exp.initial_states):
         raise TwistFmiError(f"initial state index {index} out of range (the experiment has {len(exp.initial_states)})")
+    engine = resolve_engine(engine)
     system = exp.system
     n, h = exp.n_steps, exp.h
     external = []
@@ -295,7 +326,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     if mcap is not None:
         obs.insert(0, McapObserver(mcap, exp.log))
     streaming = [o for o in obs if hasattr(o, "rows")]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     interrupted = None
     meta = None
     try:
@@ -329,7 +360,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 for o in obs:
                     if hasattr(o, "begin"):
                         o.begin(ctx, columns, meta)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress, feed, prefill)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
@@ -345,7 +376,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     finally:
         # A second Ctrl-C or a SIGTERM now waits until every log is finished (signals.deferred).
         with signals.deferred():
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             try:
                 feed(recorded)      # the rows of the last, partial block
             except OSError as exc:  # the log cannot take them (a full disk): the run ends in error
@@ -361,7 +392,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                                fmi=exp.fmi, status=status, reason=reason, n_steps=n, t=t, recording=recording,
                                calculated=calculated, warnings=warnings,
                                mcap=Path(mcap) if mcap is not None else None, wall_time=wall, experiment=exp,
-                               stride=stride, points=recorded)
+                               stride=stride, points=recorded, engine=engine, cpu_time=cpu)
             for inst in ctx.instances:
                 inst.close(terminate=True)
             if meta is None:
@@ -416,10 +447,10 @@ def experiment_metadata(exp: Experiment, index: int, calculated: dict) -> dict:
 
 
 def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, progress: bool | None = None,
-            engine: str = "python") -> list[RunResult]:
-    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None)."""
+            engine: str | None = None, mcap: bool = True) -> list[RunResult]:
+    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None or not mcap)."""
     results = []
     for i in range(len(exp.initial_states)):
-        mc = None if out_dir is None else Path(out_dir) / f"{exp.name}_{i}.mcap"
+        mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{i}.mcap"
         results.append(run(exp, i, mcap=mc, progress=progress, engine=engine))
     return results
