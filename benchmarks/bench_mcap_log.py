@@ -12,17 +12,22 @@ best of ``--repeats``:
   message's CDR bytes (packed once with numpy), one ``add_message`` per message;
 * ``foxglove-sdk, pre-packed bytes`` - foxglove's Rust MCAP writer, one
   ``Channel.log`` per message (only if ``foxglove-sdk`` is installed);
-* ``twist-fmi LogWriter (numpy chunks)`` - :class:`twist_fmi.mcap_log.LogWriter`:
-  whole chunks as one structured array, no per-message Python;
-* ``LogWriter in a writer thread`` - the same, fed through a queue to a
-  thread (what the main thread pays is the enqueue; the wall time is until
-  the file is finished).
+* ``LogWriter, numpy chunks, one thread`` - :class:`twist_fmi.mcap_log.LogWriter`
+  with ``threaded=False``: whole chunks as one structured array, no
+  per-message Python, compressed and written by the caller;
+* ``LogWriter, chunks written by its thread`` - the default: the caller packs
+  the rows, the writer's thread compresses and writes each chunk (zstandard,
+  zlib and write release the GIL);
+* ``LogWriter behind a queue (whole thread)`` - the synchronous writer fed
+  through a queue to a thread (packing included in the thread).
+
+Each time is until the file is finished.
 
 Every file is read back and must be bit-exact. Prints µs per communication
 point and the ratio to the step loop (the target: <= 25 % at h = 1e-3 s).
-Last, end to end: ``cosim.run`` with the streaming MCAP observer against the
-same run without a log (the loop's wall time; the median ratio of back-to-back
-pairs).
+Last, end to end, for each engine: ``cosim.run`` with the streaming MCAP
+observer against the same run without a log (the loop's wall time; the median
+ratio of back-to-back pairs).
 Timings are for this machine and moment: read the ratios.
 
     .venv/bin/python benchmarks/bench_mcap_log.py [--repeats 5] [--T 10] [--block 256]
@@ -113,7 +118,13 @@ def w_foxglove(path, h, P, C, block):
 
 
 def w_twist(path, h, P, C, block):
-    with mcap_log.LogWriter(path) as w:
+    with mcap_log.LogWriter(path, threaded=False) as w:
+        for p, c in _blocks(P, C, block):
+            w.write_messages(h, p, c)
+
+
+def w_twist_thread(path, h, P, C, block):
+    with mcap_log.LogWriter(path) as w:   # the default: chunks compressed and written in its thread
         for p, c in _blocks(P, C, block):
             w.write_messages(h, p, c)
 
@@ -123,7 +134,7 @@ class _Threaded:
 
     def __init__(self, path):
         self.q = queue.Queue(maxsize=64)
-        self.w = mcap_log.LogWriter(path)
+        self.w = mcap_log.LogWriter(path, threaded=False)
         self.t = threading.Thread(target=self._run, daemon=True)
         self.t.start()
 
@@ -170,7 +181,9 @@ def main() -> None:
         writers.append(("foxglove-sdk, pre-packed bytes", w_foxglove))
     except ImportError:
         print("  (foxglove-sdk is not installed: `pip install foxglove-sdk` to include it)")
-    writers += [("twist-fmi LogWriter (numpy chunks)", w_twist), ("LogWriter in a writer thread", w_thread)]
+    writers += [("LogWriter, numpy chunks, one thread", w_twist),
+                ("LogWriter, chunks written by its thread", w_twist_thread),
+                ("LogWriter behind a queue (whole thread)", w_thread)]
     print(f"experiment paper.toml, FMI 2, gauss-seidel, h = {exp.h:g} s, T = {exp.T:g} s: {n} communication points, "
           f"blocks of {a.block}, best of {a.repeats}")
     print(f"  step loop alone:                      {loop_us:7.2f} us/point")
@@ -191,20 +204,23 @@ def main() -> None:
             us = min(best) / n * 1e6
             print(f"  {name + ':':<37} {us:7.2f} us/point  = {us / loop_us:6.1%} of the step loop  "
                   f"{path.stat().st_size / n:6.1f} B/point  {'bit-exact' if exact else 'NOT EXACT'}")
-        # end to end: the step loop with the streaming observer, against the same loop without a log
-        bare, logged = [], []
-        for r in range(a.repeats):
-            bare.append(cosim.run(exp, 0, progress=False).wall_time)
-            res_l = cosim.run(exp, 0, mcap=Path(d) / f"run_{r}.mcap", progress=False)
-            logged.append(res_l.wall_time)
-        log = mcap_log.read_log(Path(d) / f"run_{a.repeats - 1}.mcap")
-        exact = np.array_equal(log["controller"]["u"].view(np.uint64), res["controller.u"].view(np.uint64))
-        # the median of back-to-back pair ratios: robust to the load spikes of a shared machine
-        ratio = float(np.median(np.array(logged) / np.array(bare))) - 1.0
-        b = float(np.median(bare))
-        print(f"  cosim.run, streaming log vs no log:   {ratio * b / n * 1e6:7.2f} us/point  = {ratio:6.1%} "
-              f"of the step loop  (median of {a.repeats} back-to-back pairs)  {'bit-exact' if exact else 'NOT EXACT'}")
-
+        # end to end: the step loop with the streaming observer, against the same loop without a log,
+        # for each engine (the compiled stepper, where built, is cosim's default)
+        from twist_fmi import stepper
+        for engine in (["c"] if stepper.available() else []) + ["python"]:
+            bare, logged = [], []
+            for r in range(a.repeats):
+                bare.append(cosim.run(exp, 0, progress=False, engine=engine).wall_time)
+                res_l = cosim.run(exp, 0, mcap=Path(d) / f"run_{r}.mcap", progress=False, engine=engine)
+                logged.append(res_l.wall_time)
+            log = mcap_log.read_log(Path(d) / f"run_{a.repeats - 1}.mcap")
+            exact = np.array_equal(log["controller"]["u"].view(np.uint64), res["controller.u"].view(np.uint64))
+            # the median of back-to-back pair ratios: robust to the load spikes of a shared machine
+            ratio = float(np.median(np.array(logged) / np.array(bare))) - 1.0
+            b = float(np.median(bare))
+            print(f"  cosim.run --engine {engine:<6} log vs none: {ratio * b / n * 1e6:5.2f} us/point  = {ratio:6.1%} "
+                  f"of its step loop ({b / n * 1e6:.2f} us/point; median of {a.repeats} pairs)  "
+                  f"{'bit-exact' if exact else 'NOT EXACT'}")
 
 if __name__ == "__main__":
     main()

@@ -191,7 +191,8 @@ def test_an_unfinished_file_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp
     plant, ctrl = _data(600)
     w = mcap_log.LogWriter(f, chunk_rows=100)
     w.add_metadata("experiment", {"json": "{}"})
-    w.write_messages(1e-3, plant, ctrl)   # 6 chunks written through, nothing staged
+    w.write_messages(1e-3, plant, ctrl)   # 6 chunks, nothing staged
+    w.flush()                             # in the file now (the writer thread compresses and writes them)
     part = mcap_log.partial_path(f)
     assert part.exists() and not f.exists()
     whole = part.read_bytes()

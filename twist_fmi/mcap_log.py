@@ -56,7 +56,9 @@ from __future__ import annotations
 import errno
 import json
 import os
+import queue
 import struct
+import threading
 import zlib
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -83,6 +85,9 @@ PLANT_SCHEMA = "twist_fmi/msg/Plant"
 CONTROLLER_SCHEMA = "twist_fmi/msg/Controller"
 TOPICS = {PLANT_TOPIC: (PLANT_SCHEMA, PLANT_FIELDS),
           CONTROLLER_TOPIC: (CONTROLLER_SCHEMA, CONTROLLER_FIELDS)}
+
+#: Whether a :class:`LogWriter` compresses and writes its chunks in its own thread by default.
+THREADED = True
 
 #: Communication points per chunk: 4096 x 142 B = 568 KiB uncompressed, the
 #: largest block a writer holds (mcap's own writer default is 1 MiB).
@@ -195,6 +200,12 @@ class LogWriter:
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
     chunk_rows : int
         Communication points per chunk (:data:`CHUNK_ROWS`).
+    threaded : bool
+        Compress and write the chunks in a writer thread (default), so that
+        the step loop pays only for packing the rows: zstandard, zlib and the
+        file write release the GIL. At most two chunks wait in its queue
+        (bounded memory); :meth:`flush` waits until they are written. A write
+        error in the thread is raised by the next call on the writer.
 
     Raises
     ------
@@ -206,7 +217,7 @@ class LogWriter:
     """
 
     def __init__(self, path: str | os.PathLike, topics: Mapping[str, tuple] | None = None,
-                 compression: str = "zstd", chunk_rows: int = CHUNK_ROWS):
+                 compression: str = "zstd", chunk_rows: int = CHUNK_ROWS, threaded: bool | None = None):
         if compression not in ("zstd", "lz4", "none"):
             raise ValueError(f"compression: expected zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
@@ -216,8 +227,12 @@ class LogWriter:
         self._pos = 0                 # bytes written so far: always a record boundary
         self._finished = False
         self._failed = False
+        self._error: OSError | None = None    # a write error not yet raised to the caller
+        self._q: queue.Queue | None = None
         self._compression = "" if compression == "none" else compression
-        self._zstd = zstandard.ZstdCompressor(level=3) if compression == "zstd" else None
+        # level -1 (zstd's fastest regular-ratio level): 0.47 us a row against 0.75 for level 3 on the paper's
+        # rows, for 3 % more bytes (55.5 against 54.1 B a row)
+        self._zstd = zstandard.ZstdCompressor(level=-1) if compression == "zstd" else None
         self._rows = max(1, int(chunk_rows))
         self.topics = {t: (str(sn), tuple(f)) for t, (sn, f) in (TOPICS if topics is None else topics).items()}
         if not self.topics:
@@ -248,6 +263,41 @@ class LogWriter:
         for rec in (*self._schemas, *self._channels):
             rec.write(b)
         self._write(_MAGIC, b.end())
+        if THREADED if threaded is None else threaded:
+            self._q = queue.Queue(maxsize=2)
+            self._thread = threading.Thread(target=self._work, name=f"mcap writer {self.partial.name}", daemon=True)
+            self._thread.start()
+
+    # --- the writer thread ------------------------------------------------------------
+    def _work(self) -> None:
+        q = self._q
+        while True:
+            job = q.get()
+            try:
+                if job is None:
+                    return
+                if not self._failed:
+                    job()
+            except OSError as exc:   # _write has cut the file back and closed it
+                self._error = exc
+            except BaseException as exc:  # pragma: no cover - a bug: fail the log, report it to the caller
+                self._failed = True
+                self._error = OSError(errno.EIO, f"{type(exc).__name__}: {exc}", str(self.partial))
+            finally:
+                q.task_done()
+
+    def _open(self) -> bool:
+        """Whether the log takes more; raises (once) a write error of the writer thread."""
+        err, self._error = self._error, None
+        if err is not None:
+            raise err
+        return not (self._failed or self._finished)
+
+    def _submit(self, job) -> None:
+        if self._q is None:
+            job()
+        else:
+            self._q.put(job)
 
     # --- low level --------------------------------------------------------------
     def _write(self, *parts) -> None:
@@ -274,25 +324,34 @@ class LogWriter:
             self._fh.close()
             raise OSError(exc.errno, exc.strerror or str(exc), str(self.partial)) from None
 
-    def _record(self, rec) -> tuple[int, int]:
+    def _record(self, rec, indexed) -> None:
+        """Write one record (in order with the chunks); ``indexed(offset, length)`` files its index entry."""
         b = RecordBuilder()
         rec.write(b)
         data = b.end()
-        start = self._pos
-        self._write(data)
-        return start, len(data)
+
+        def job():
+            start = self._pos
+            self._write(data)
+            indexed(start, len(data))
+        self._submit(job)
 
     # --- records ----------------------------------------------------------------
     def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
-        start, length = self._record(Attachment(create_time=0, log_time=0, name=name, media_type=media_type,
-                                                data=data))
-        self._attachment_index.append(AttachmentIndex(offset=start, length=length, log_time=0, create_time=0,
-                                                      data_size=len(data), name=name, media_type=media_type))
+        if not self._open():
+            return
+        self._record(Attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data),
+                     lambda start, length: self._attachment_index.append(AttachmentIndex(
+                         offset=start, length=length, log_time=0, create_time=0, data_size=len(data), name=name,
+                         media_type=media_type)))
 
     def add_metadata(self, name: str, data: Mapping[str, object]) -> None:
         """A metadata record; values are strings (strict JSON for dicts, lists, bools and None)."""
-        start, length = self._record(Metadata(name=name, metadata=_metadata_strings(data)))
-        self._metadata_index.append(MetadataIndex(offset=start, length=length, name=name))
+        if not self._open():
+            return
+        self._record(Metadata(name=name, metadata=_metadata_strings(data)),
+                     lambda start, length: self._metadata_index.append(MetadataIndex(
+                         offset=start, length=length, name=name)))
 
     def write_messages(self, h: float, data, controller: np.ndarray | None = None) -> int:
         """Append communication points k, k+1, ... (k = the rows written so far).
@@ -314,6 +373,8 @@ class LogWriter:
         """
         if controller is not None:
             data = dict(zip(self.topics, (data, controller)))
+        if not self._open():
+            return self._k
         blocks = []
         for i, (topic, (_, f)) in enumerate(self.topics.items()):
             try:
@@ -363,11 +424,24 @@ class LogWriter:
         return self._failed
 
     def _emit_chunk(self) -> None:
+        """Pack the staged rows (here) and compress and write them as a chunk (in the writer thread)."""
         m = self._m
         if m == 0:
             return
         s = self._stage[:m]
-        data = s.tobytes()
+        data = s.tobytes()   # a copy: the stage takes the next rows at once
+        t0, t1 = int(s["m0_log"][0]), int(s["m0_log"][m - 1])
+        # the message indexes: (log_time, offset in the uncompressed chunk) per channel
+        idx = np.empty(m, dtype=_INDEX_DTYPE)
+        idx["t"] = s["m0_log"]
+        indexes = []
+        for j in range(len(self.topics)):
+            idx["o"] = np.arange(m, dtype=np.uint64) * self._dtype.itemsize + self._dtype.fields[f"m{j}_op"][1]
+            indexes.append(struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 2 + 4 + 16 * m, j + 1, 16 * m) + idx.tobytes())
+        self._m = 0
+        self._submit(lambda: self._write_chunk(data, t0, t1, indexes))
+
+    def _write_chunk(self, data: bytes, t0: int, t1: int, indexes: list) -> None:
         if self._zstd is not None:
             comp = self._zstd.compress(data)
         elif self._compression == "lz4":
@@ -375,25 +449,17 @@ class LogWriter:
             comp = lz4.frame.compress(data)
         else:
             comp = data
-        t0, t1 = int(s["m0_log"][0]), int(s["m0_log"][m - 1])
         cname = self._compression.encode()
         body = 8 + 8 + 8 + 4 + 4 + len(cname) + 8 + len(comp)
         head = struct.pack("<BQQQQI", Opcode.CHUNK, body, t0, t1, len(data), zlib.crc32(data)) + \
             struct.pack("<I", len(cname)) + cname + struct.pack("<Q", len(comp))
         chunk_start = self._pos
         chunk_len = len(head) + len(comp)
-        # the message indexes: (log_time, offset in the uncompressed chunk) per channel
-        idx = np.empty(m, dtype=_INDEX_DTYPE)
-        idx["t"] = s["m0_log"]
-        offsets, parts, pos = {}, [], chunk_start + chunk_len
-        for j in range(len(self.topics)):
-            idx["o"] = np.arange(m, dtype=np.uint64) * self._dtype.itemsize + self._dtype.fields[f"m{j}_op"][1]
-            cid = j + 1
-            rec = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 2 + 4 + 16 * m, cid, 16 * m) + idx.tobytes()
-            offsets[cid] = pos
+        offsets, pos = {}, chunk_start + chunk_len
+        for j, rec in enumerate(indexes):
+            offsets[j + 1] = pos
             pos += len(rec)
-            parts.append(rec)
-        self._write(head, comp, *parts)
+        self._write(head, comp, *indexes)
         b = RecordBuilder()
         ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=chunk_start,
                    chunk_length=chunk_len, message_index_offsets=offsets,
@@ -401,11 +467,24 @@ class LogWriter:
                    compressed_size=len(comp), uncompressed_size=len(data)).write(b)
         self._chunk_index += b.end()
         self._chunk_count += 1
-        self._m = 0
+
+    def _drain(self, stop: bool = False) -> None:
+        """Wait until the writer thread has written everything submitted (and end it if ``stop``)."""
+        if self._q is None:
+            return
+        if stop:
+            self._q.put(None)
+            self._thread.join()
+            self._q = None
+        else:
+            self._q.join()
 
     def flush(self) -> None:
-        """Write the rows staged so far as a (short) chunk."""
-        self._emit_chunk()
+        """Write the rows staged so far as a (short) chunk, and wait until it is in the file."""
+        if self._open():
+            self._emit_chunk()
+        self._drain()
+        self._open()
 
     def finish(self) -> None:
         """Write the last chunk, the summary and the footer, close the file and give it its final name.
@@ -413,9 +492,16 @@ class LogWriter:
         Idempotent. If the file cannot be written, it is left cut back to its
         last complete record under :func:`partial_path`, and OSError is raised.
         """
-        if self._finished or self._failed:
+        if self._finished:
             return
-        self._emit_chunk()
+        try:
+            if not self._failed:
+                self._emit_chunk()
+        finally:
+            self._drain(stop=True)
+        self._open()          # a write error of the thread is raised here, if not before
+        if self._failed:
+            return
         b = RecordBuilder()
         DataEnd(0).write(b)
         data_end = b.end()
@@ -461,6 +547,7 @@ class LogWriter:
         try:
             self._emit_chunk()
         finally:
+            self._drain(stop=True)
             self._failed = True
             self._fh.close()
 

@@ -112,16 +112,16 @@ class McapObserver(Observer):
         self._begun = True
 
     def rows(self, run, k0: int, block: np.ndarray) -> None:
-        if self.writer.failed or self._cols is None:
+        if self._cols is None:
             return
-        if k0 != self.writer.rows:
+        if k0 != self.writer.rows and not self.writer.failed:
             raise ValueError(f"{self.path}: rows from {k0} after {self.writer.rows} written")
         self.writer.write_messages(run.experiment.h, {t: block[:, c] for t, c in self._cols.items()})
 
     def finish(self, run, result, metadata: dict) -> None:
-        if self.writer.failed:
-            return
         try:
+            if self.writer.failed:
+                return
             if not self._begun:
                 self.writer.add_metadata("experiment", metadata)
             m = self.writer.rows
