@@ -156,7 +156,10 @@ def test_cosim_with_mu1_below_N_writes_strict_json_everywhere(tmp_path, fmu_dir,
     assert strict((tmp_path / "o" / "summary.json").read_text()) == rows
     strict((tmp_path / "o" / "foxglove_layout.json").read_text())
     meta = mcap_log.read_log(tmp_path / "o" / "paper_0.mcap").metadata
+    assert {"experiment", "result"} <= set(meta)
     for name, rec in meta.items():
+        if "json" not in rec:   # records of plain strings (units, timestamps)
+            continue
         exp_json = strict(rec["json"])
         if name == "experiment":
             calc = exp_json["calculated"]["controller"]

@@ -1,4 +1,4 @@
-"""The ``twist-fmi`` command line.
+"""The twist-fmi command line.
 
 Every sub-command is registered in :data:`COMMANDS` as ``(name, add_arguments, run)``.
 Bad input exits with status 2 and one line ``twist-fmi: error: ...``.
@@ -6,6 +6,8 @@ Bad input exits with status 2 and one line ``twist-fmi: error: ...``.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
 
 from twist_fmi.errors import TwistFmiError
@@ -39,6 +41,18 @@ def _tune_args(p):
     p.add_argument("--mu1", type=float, default=None, help="check these gains instead of choosing them")
     p.add_argument("--mu2", type=float, default=None, help="check these gains instead of choosing them")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", metavar="FILE", default=None,
+                   help="draw the paper's Fig. 1 (G_R, B_r1, B_r2, B_delta, O4) for these parameters into FILE")
+
+
+def _plot_proof_sets(res, path):
+    from analysis import proof_sets
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    ax, _ = proof_sets.proof_sets(res.R, res.rho, res.delta, res.mu2).plot()
+    ax.figure.savefig(path, dpi=130)
+    plt.close(ax.figure)
 
 
 def _tune_run(a):
@@ -52,29 +66,56 @@ def _tune_run(a):
     else:
         margin = tuning.DEFAULT_MARGIN if a.margin is None else a.margin
         res = tuning.tune(a.R, a.beta, a.rho, a.N, a.Ts, delta=a.delta, margin=margin)
+    if a.plot is not None:
+        _plot_proof_sets(res, a.plot)
     if a.json:
         print(dumps(res.as_dict(), indent=2))
     else:
-        _tune_print(res)
-    if not res.satisfied:
+        _tune_text(res, a)
+    if not res.satisfied:   # exit 1 with and without --json: the answer is negative, the input was fine
         print(f"twist-fmi: Theorem 1 does not hold: {'; '.join(res.violations)}", file=sys.stderr)
         return EXIT_FAILED
     return 0
 
 
-def _tune_print(res):
+def _tune_text(res, a) -> int:
     print(f"Theorem 1 with R={res.R:g} beta={res.beta:g} rho={res.rho:g} delta={res.delta:.6g} N={res.N:g} Ts={res.Ts:g} s")
     print(f"  delta > {res.delta_min:.6g}   (the tuning conditions, eq. Rbeta)")
     print(f"  mu1   > {res.mu1_min:.6g}   (Theorem 1's gain condition on mu1, eq. C1)")
     print(f"  mu2   > {res.mu2_min:.6g}   (Theorem 1's gain condition on mu2, eq. C2, for mu1 = {res.mu1:.6g})")
     how = "given" if res.margin is None else f"chosen, margin {res.margin:g}"
     print(f"  gains ({how}): mu1 = {res.mu1:.6g}, mu2 = {res.mu2:.6g}")
-    print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time estimate, "
-          f"eq. T2simplified) <= {res.T2_simple:.6g} s (its simple bound, eq. ineqT2)")
+    rc = _tune_verdict(res)
+    if a.plot is not None:
+        print(f"Fig. 1 (the sets of the proof) -> {a.plot}")
+    return rc
+
+
+def _tune_verdict(res) -> int:
+    """The settling-time lines of the report; 0 if Theorem 1 holds, else 1."""
     if res.satisfied:
+        print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time "
+              f"estimate, eq. T2simplified) <= {res.T2_simple:.6g} s (its simple bound, eq. ineqT2)")
         print(f"  Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s")
+        return 0
+    # Without the theorem's conditions neither T2 nor eq. ineqT2 is a bound: say what fails and what T2 is.
+    print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time "
+          f"estimate, eq. T2simplified)")
+    print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
+    if res.T2 == float("inf"):
+        print(f"  T2 is infinite: eq. T2simplified needs mu1 > N and eta = (mu1 - N)/mu2 < 1, here mu1 = {res.mu1:.6g}, "
+              f"N = {res.N:g}, eta = {res.eta:.6g}")
+        return 1
+    print(f"  T2 = {res.T2:.6g} s is eq. T2simplified evaluated at these gains; without the theorem it bounds no "
+          "settling time")
+    if res.ineqT2_holds:
+        print(f"  eq. ineqT2 still holds as an inequality, T2 <= {res.T2_simple:.6g} s (eta < 1/beta = "
+              f"{1 / res.beta:.6g}), but it bounds no settling time either")
     else:
-        print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
+        print(f"  eq. ineqT2 fails: it needs eta < 1/beta = {1 / res.beta:.6g} (eq. tau1param, implied by "
+              f"mu2 > beta mu1 in eq. C2), here eta = {res.eta:.6g}, and T2 = {res.T2:.6g} s "
+              f"{'>' if res.T2 > res.T2_simple else '<='} {res.T2_simple:.6g} s, its right-hand side")
+    return 1
 
 
 # --- build --------------------------------------------------------------------
@@ -212,6 +253,10 @@ def _analyze_args(p):
     p.add_argument("--actuator-order", type=int, default=1, help="order k of the actuator lag (default 1)")
     p.add_argument("--mu1", type=float, default=paper.MU1, help="gain mu1 (default %(default)s)")
     p.add_argument("--mu2", type=float, default=paper.MU2, help="gain mu2 (default %(default)s)")
+    p.add_argument("--N", type=float, default=paper.TUNING.N,
+                   help="disturbance bound of the certified band (default %(default)s)")
+    p.add_argument("--full-band", action="store_true",
+                   help="certified band at full resolution (as `twist-fmi band`; default: the --quick bound)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -227,17 +272,23 @@ def _analyze_run(a):
     steps = a.delay / a.h if a.h and a.delay and not a.actuator_T else None
     steps = round(steps) if steps is not None and abs(steps - round(steps)) < 1e-9 else None
     band = sampled.steady_band(a.mu1, a.mu2, a.h, delay_steps=steps or 0) if (only_h or steps) else None
+    cert = None
+    if only_h or steps == 1:
+        from analysis import band as band_mod
+        cert = band_mod.compute(a.mu1, a.mu2, a.N, steps or 0, quick=not a.full_band)
     if a.json:
         from dataclasses import asdict
         print(dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
-                     "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band)}, indent=2))
+                     "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band),
+                     "certified_band": cert and cert.as_dict(h=a.h)}, indent=2))
         return 0
     print(f"describing function (mu1 = {df.mu1:g}, mu2 = {df.mu2:g}, h = {df.h}, delay = {df.delay:g} s, "
           f"actuator T = {df.actuator_T:g} s order {df.actuator_order}):")
-    print(f"  a1 = {df.a1:.4g}, a2 = {df.a2:.4g}, omega = {df.omega:.5g} rad/s, period = {df.period:.4g} s")
+    print(f"  a1 = {df.a1:.4g}, a2 = {df.a2:.4g}, omega = {df.omega:.5g} rad/s, period = {df.period:.4g} s"
+          "   [an estimate: first harmonic, w = 0]")
     if exact:
         o = exact.df_orbit
-        print(f"exact sampled loop: {exact.summary}")
+        print(f"exact sampled loop (w = 0): {exact.summary}")
         print(f"  orbit nearest the DF: period {o.samples}h, peak |x1| = {o.peak_x1:.4g}, "
               f"peak |x2| = {o.peak_x2:.4g}, first harmonic a1 = {o.a1:.4g} ({o.stability})")
     elif delay:
@@ -249,7 +300,14 @@ def _analyze_run(a):
     if band:
         print(f"exact sampled loop with {band.delay_steps} sample(s) of delay, steady band from random starts: "
               f"max |x1| {band.x1_range[0]:.3g}..{band.x1_range[1]:.3g} rad, "
-              f"max |x2| {band.x2_range[0]:.3g}..{band.x2_range[1]:.3g} rad/s")
+              f"max |x2| {band.x2_range[0]:.3g}..{band.x2_range[1]:.3g} rad/s   [exact for w = 0, these starts only]")
+    if cert:
+        from analysis import paper
+        x1, x2 = cert.scaled(a.h)
+        print(f"certified band for any |w| <= N = {cert.N:g}, {cert.d} sample(s) of delay: |x1| <= {x1:.3g} rad, "
+              f"|x2| <= {x2:.3g} rad/s after {cert.entry_time(a.h):.3g} s from anywhere in G_R (R = {paper.TUNING.R:g})   "
+              f"[a bound; worst found {cert.worst_c1 * a.h * a.h:.3g} rad, {cert.worst_c2 * a.h:.3g} rad/s; "
+              f"{'full' if not cert.quick else 'quick'} cells, `twist-fmi band` for details]")
     return 0
 
 
@@ -283,6 +341,55 @@ def _worst_case_run(a):
     return 0
 
 
+# --- band -------------------------------------------------------------------------
+def _band_args(p):
+    from analysis import paper
+    p.add_argument("--mu1", type=float, default=paper.MU1, help="gain mu1 (default %(default)s)")
+    p.add_argument("--mu2", type=float, default=paper.MU2, help="gain mu2 (default %(default)s)")
+    p.add_argument("--N", type=float, default=paper.TUNING.N, help="disturbance bound |w| <= N (default %(default)s)")
+    p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
+                   help="gauss-seidel: d = 0 samples of extra delay; jacobi: d = 1 (default %(default)s)")
+    p.add_argument("--h", type=float, default=1e-3, help="step [s] for the band in rad and the entry time (default %(default)s)")
+    p.add_argument("--R", type=float, default=paper.TUNING.R, help="size of G_R for the entry time (default %(default)s)")
+    p.add_argument("--quick", action="store_true", help="coarser cells: a looser sound bound in seconds")
+    p.add_argument("--resolution", type=int, default=None, help="cells across the band (default: 800; --quick: 250, jacobi 400)")
+    p.add_argument("--jump", type=int, default=None, help="samples per exact jump (default: 4, jacobi 8)")
+    p.add_argument("--no-cache", action="store_true", help="recompute even if a cached result exists")
+    p.add_argument("--plot", default=None, metavar="PNG", help="draw the invariant set and the worst trajectory")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _band_run(a):
+    from analysis import band
+    d = 1 if a.ordering == "jacobi" else 0
+    band.check_h(a.h)
+    if not (math.isfinite(a.R) and a.R > 0):
+        raise TwistFmiError(f"--R: must be finite and > 0 (eq. G1def), got {a.R!r}")
+    r = band.compute(a.mu1, a.mu2, a.N, d, quick=a.quick, resolution=a.resolution, jump=a.jump,
+                     cache=not a.no_cache)
+    out = r.as_dict(h=a.h, R=a.R)
+    if a.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        ax = r.plot(h=a.h)
+        ax.figure.savefig(a.plot, dpi=150)
+    if a.json:
+        print(dumps(out, indent=2))
+        return 0
+    print(f"certified band of the sampled twisting loop: mu1 = {r.mu1:g}, mu2 = {r.mu2:g}, any |w| <= N = {r.N:g}, "
+          f"{a.ordering} (d = {d} samples of extra delay)")
+    print(f"  bound (proved):  |x1| <= c1 h^2 = {r.c1:.5g} h^2,  |x2| <= c2 h = {r.c2:.5g} h  "
+          f"(at h = {a.h:g} s: {out['x1_max']:.4g} rad, {out['x2_max']:.4g} rad/s); at the samples |x1| <= "
+          f"{r.c1_samples:.5g} h^2")
+    print(f"  worst found (lower bound): |x1| {r.worst_c1:.5g} h^2 ({r.worst_c1_by}), |x2| {r.worst_c2:.5g} h; "
+          f"bound / worst = {r.ratio:.3f}")
+    print(f"  entry: from anywhere in G_R (R = {a.R:g}) within {out['entry_time']:.4g} s "
+          f"({r.entry_steps(a.h, a.R):.0f} samples of h = {a.h:g} s), and never leaves")
+    print(f"  method: {r.method}; resolution {r.resolution}, jump {r.jump} samples, {r.cells} cells, "
+          f"{r.runtime:.1f} s{' (cached)' if r.cached else ''}")
+    return 0
+
+
 #: (name, help, add_arguments, run). Add new sub-commands here.
 COMMANDS = [
     ("tune", "Theorem 1: gains mu1, mu2 and settling-time bound T2", _tune_args, _tune_run),
@@ -296,11 +403,15 @@ COMMANDS = [
      _analyze_args, _analyze_run),
     ("worst-case", "worst-case settling time from V = R under |w| <= N, against T2 and Ts",
      _worst_case_args, _worst_case_run),
+    ("band", "certified chattering band of the sampled loop for every |w| <= N (bound and worst found)",
+     _band_args, _band_run),
 ]
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from twist_fmi import __version__
     parser = _Parser(prog="twist-fmi", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"twist-fmi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, help_, add_args, run in COMMANDS:
         p = sub.add_parser(name, help=help_)

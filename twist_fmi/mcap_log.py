@@ -2,25 +2,28 @@
 
 Layout of a log
 ---------------
-* Profile ``ros2``; two channels with ``cdr`` message encoding and ``ros2msg``
-  schemas whose fields are all ``float64`` and named after FMU variables:
-
-  - ``/plant`` (schema ``twist_fmi/msg/Plant``): ``q`` [rad], ``qd`` [rad/s],
-    ``tau`` [N m] (the torque the plant holds over the step that starts at
-    this time) and ``omega`` (the disturbance in double-integrator units).
-  - ``/controller`` (schema ``twist_fmi/msg/Controller``): ``x1`` [rad],
-    ``x2`` [rad/s], ``u``, ``tau`` [N m] and ``V``, as read from the
-    controller at this communication point. (The FMU's ``V`` is the field ``v``:
-    ROS 2 field names must be lower case.)
-
+* Profile ``ros2``; one channel per logged component, topic ``/<component>``,
+  ``cdr`` message encoding and a ``ros2msg`` schema ``twist_fmi/msg/<Component>``
+  whose fields are all ``float64`` and named after the FMU variables (lower
+  case, other characters as ``_``: ROS 2 field names must match
+  ``[a-z][a-z0-9_]*``, so the FMU's ``V`` is the field ``v``). For the paper's
+  system: ``/plant`` (q, qd, tau, omega; tau is the torque the plant holds over
+  the step that starts at this time) and ``/controller`` (x1, x2, u, tau, v).
+  Each schema line carries the field's unit and description from the FMU's
+  modelDescription as a comment (``float64 q  # [rad] Angular position q ...``).
 * One message per communication point on each topic, including t = 0. Message
   k has ``log_time = publish_time = round(k * h * 1e9)`` ns (computed from the
-  integer k, never accumulated) and ``sequence = k``.
+  integer k, never accumulated) and ``sequence = k``: simulation time since the
+  start of the run, not wall-clock time (a viewer shows 0 ns as 1970-01-01
+  00:00:00 UTC), so that a run gives the same file whenever it is made.
 * Metadata record ``experiment`` (the resolved experiment, flattened to
   string key/values plus the whole thing as JSON under ``json``), written
-  before the first message, and record ``result`` (how the run ended:
-  ``completed``, ``error``, ``interrupted``, ...), written last.
-* Attachments: the experiment TOML and the modelDescription.xml of each FMU.
+  before the first message; record ``units`` (``/topic.field`` -> unit),
+  record ``timestamps`` (the epoch, and for each ``/topic.field`` what its
+  value at log time t_k is under the run's ordering:
+  :func:`twist_fmi.observers.timestamps`) and record ``result`` (how the run
+  ended: ``completed``, ``error``, ``interrupted``, ...), written last.
+* Attachments: the experiment file and the modelDescription.xml of each FMU.
 
 Streaming
 ---------
@@ -144,9 +147,17 @@ def topics_for(log: dict) -> dict:
     return {f"/{comp}": (schema_name(comp), tuple(field_name(v) for v in names)) for comp, names in log.items()}
 
 
-def msgdef(fields: Iterable[str]) -> str:
-    """The ros2msg definition of a flat message of float64 fields."""
-    return "".join(f"float64 {f}\n" for f in fields)
+def msgdef(fields: Iterable[str], comments: Iterable[str] | None = None) -> str:
+    """The ros2msg definition of a flat message of float64 fields.
+
+    ``comments``, one per field (e.g. ``"[rad] Angular position q"``), follow
+    each field after ``#``, which ROS 2 ``.msg`` files allow.
+    """
+    fields = list(fields)
+    notes = [" ".join(str(c).split()) for c in comments] if comments is not None else [""] * len(fields)
+    if len(notes) != len(fields):
+        raise ValueError(f"expected one comment per field ({len(fields)}), got {len(notes)}")
+    return "".join(f"float64 {f}  # {c}\n" if c else f"float64 {f}\n" for f, c in zip(fields, notes))
 
 
 def log_times_ns(n: int, h: float, start: int = 0) -> np.ndarray:
@@ -200,6 +211,9 @@ class LogWriter:
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
     chunk_rows : int
         Communication points per chunk (:data:`CHUNK_ROWS`).
+    comments : dict, optional
+        ``{topic: [comment per field]}``: put into the schemas (:func:`msgdef`),
+        e.g. each field's unit.
     threaded : bool
         Compress and write the chunks in a writer thread (default), so that
         the step loop pays only for packing the rows: zstandard, zlib and the
@@ -217,7 +231,8 @@ class LogWriter:
     """
 
     def __init__(self, path: str | os.PathLike, topics: Mapping[str, tuple] | None = None,
-                 compression: str = "zstd", chunk_rows: int = CHUNK_ROWS, threaded: bool | None = None):
+                 compression: str = "zstd", chunk_rows: int = CHUNK_ROWS, threaded: bool | None = None,
+                 comments: Mapping[str, Iterable[str]] | None = None):
         if compression not in ("zstd", "lz4", "none"):
             raise ValueError(f"compression: expected zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
@@ -253,8 +268,10 @@ class LogWriter:
         self._chunk_index = bytearray()   # serialized ChunkIndex records (about 90 B per chunk)
         self._attachment_index: list = []
         self._metadata_index: list = []
-        self._schemas = [Schema(id=i + 1, name=sn, encoding=SchemaEncoding.ROS2, data=msgdef(f).encode())
-                         for i, (sn, f) in enumerate(self.topics.values())]
+        comments = comments or {}
+        self._schemas = [Schema(id=i + 1, name=sn, encoding=SchemaEncoding.ROS2,
+                                data=msgdef(f, comments.get(t)).encode())
+                         for i, (t, (sn, f)) in enumerate(self.topics.items())]
         self._channels = [Channel(id=i + 1, topic=t, message_encoding=MessageEncoding.CDR, schema_id=i + 1,
                                   metadata={}) for i, t in enumerate(self.topics)]
         from twist_fmi import __version__
