@@ -31,6 +31,8 @@ test: fmus
 bench: fmus
 	$(BIN)/python benchmarks/bench_engines.py
 	$(BIN)/python benchmarks/bench_step_loop.py
+	$(BIN)/python benchmarks/bench_mcap_log.py
+	$(BIN)/python benchmarks/bench_memory.py
 
 # libFuzzer + ASan + UBSan on every FMU (FMI 2 and 3) and the compiled stepper, FUZZ_SECONDS in all,
 # then llvm-cov line coverage.

@@ -140,6 +140,147 @@ def test_foxglove_layout_plots_x1_x2_u(tmp_path):
     assert all(k.startswith("Plot!") for k in lay["configById"])
 
 
+def _records(path):
+    """(opcode, record) of every record, via mcap's own non-seeking reader (CRCs checked)."""
+    from mcap.stream_reader import StreamReader
+    with open(path, "rb") as fh:
+        return list(StreamReader(fh, emit_chunks=True, validate_crcs=True).records)
+
+
+def test_streamed_blocks_are_chunks_with_message_indexes_that_point_at_their_messages(tmp_path):
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import breakup_chunk
+    f = tmp_path / "stream.mcap"
+    plant, ctrl = _data(1000)
+    with mcap_log.LogWriter(f, chunk_rows=128) as w:
+        for a in range(0, 1000, 37):  # blocks that do not line up with chunks
+            w.write_messages(1e-3, plant[a:a + 37], ctrl[a:a + 37])
+    recs = _records(f)
+    chunks = [r for r in recs if isinstance(r, Chunk)]
+    assert len(chunks) == 8  # 7 full chunks of 128 rows and the rest
+    indexes = [r for r in recs if isinstance(r, MessageIndex)]
+    assert len(indexes) == 2 * len(chunks)
+    for i, chunk in enumerate(chunks):
+        from mcap.stream_reader import get_chunk_data_stream
+        stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+        raw = stream.read(size)
+        msgs = [m for m in breakup_chunk(chunk, validate_crc=True)]
+        for mi in indexes[2 * i:2 * i + 2]:
+            assert len(mi.records) == len(msgs) // 2
+            for t, off in mi.records:
+                # each index entry points at a Message record (opcode 5) of its channel and time
+                assert raw[off] == 0x05
+                ch, _, lt = np.frombuffer(raw, dtype="<u2", count=1, offset=off + 9)[0], None, \
+                    int(np.frombuffer(raw, dtype="<u8", count=1, offset=off + 9 + 6)[0])
+                assert ch == mi.channel_id and lt == t
+    with open(f, "rb") as fh:  # the seeking reader finds everything through the summary's chunk indexes
+        reader = make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        assert len(summary.chunk_indexes) == 8 and summary.statistics.message_count == 2000
+        assert sum(1 for _ in reader.iter_messages()) == 2000
+    log = mcap_log.read_log(f)
+    assert log.finished
+    np.testing.assert_array_equal(np.column_stack([log.plant[n] for n in mcap_log.PLANT_FIELDS]).view(np.uint64),
+                                  plant.view(np.uint64))
+    assert log.log_time_ns.tolist() == [round(k * 1e-3 * 1e9) for k in range(1000)]
+
+
+def test_an_unfinished_file_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp_path):
+    """What SIGKILL leaves: the partial file, cut at any byte; inspect says it is unfinished."""
+    f = tmp_path / "run.mcap"
+    plant, ctrl = _data(600)
+    w = mcap_log.LogWriter(f, chunk_rows=100)
+    w.add_metadata("experiment", {"json": "{}"})
+    w.write_messages(1e-3, plant, ctrl)   # 6 chunks, nothing staged
+    w.flush()                             # in the file now (the writer thread compresses and writes them)
+    part = mcap_log.partial_path(f)
+    assert part.exists() and not f.exists()
+    whole = part.read_bytes()
+    chunk_ends = []   # where each Chunk record ends: its messages are readable from there on
+    pos = 8
+    while pos < len(whole):
+        length = int.from_bytes(whole[pos + 1:pos + 9], "little")
+        if whole[pos] == 0x06:
+            chunk_ends.append(pos + 9 + length)
+        pos += 9 + length
+    assert len(chunk_ends) == 6
+    for cut in sorted({len(whole), *chunk_ends, *range(9, len(whole), 997)}):
+        g = tmp_path / f"cut_{cut}.mcap"
+        g.write_bytes(whole[:cut])
+        log = mcap_log.read_log(g)
+        complete = sum(1 for e in chunk_ends if e <= cut)
+        assert not log.finished and len(log.t) == 100 * complete, cut
+        q = log.topics["/plant"]["q"] if "/plant" in log.topics else np.zeros(0)  # cut inside the header: no topics
+        np.testing.assert_array_equal(q.view(np.uint64), plant[:100 * complete, 0].view(np.uint64))
+        text = mcap_log.inspect(g)
+        assert "UNFINISHED" in text.splitlines()[1] and "no 'result' record" in text
+    w.finish()
+    assert f.exists() and not part.exists() and mcap_log.read_log(f).finished
+
+
+def test_the_final_name_appears_only_when_the_log_is_finished_and_replaces_an_older_log(tmp_path):
+    f = tmp_path / "run.mcap"
+    plant, ctrl = _write(f, n=20)
+    before = f.read_bytes()
+    w = mcap_log.LogWriter(f, chunk_rows=4)
+    w.write_messages(1e-3, plant[:9], ctrl[:9])
+    assert f.read_bytes() == before          # the earlier good log is untouched while the new one is written
+    w.finish()
+    assert len(mcap_log.read_log(f).t) == 9
+
+
+def test_metadata_is_strict_json_with_the_reason_beside_a_non_finite_value(tmp_path):
+    f = tmp_path / "run.mcap"
+    with mcap_log.LogWriter(f) as w:
+        w.add_metadata("experiment", {"calculated": {"T2": float("inf")}, "json": "{}"})
+    meta = mcap_log.read_log(f).metadata["experiment"]
+    parsed = json.loads(meta["calculated"], parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
+    assert parsed["T2"] is None and "mu1 <= N" in parsed["T2_reason"]
+
+
+def test_any_set_of_topics_round_trips_exactly_and_decodes_with_mcap_ros2(tmp_path):
+    f = tmp_path / "three.mcap"
+    topics = mcap_log.topics_for({"a": ["x"], "bb": ["V", "y", "z"], "c": ["p", "q"]})
+    assert topics["/bb"] == ("twist_fmi/msg/Bb", ("v", "y", "z"))
+    rng = np.random.default_rng(3)
+    data = {t: rng.standard_normal((70, len(fl))) for t, (_, fl) in topics.items()}
+    with mcap_log.LogWriter(f, topics, chunk_rows=16) as w:
+        for a in range(0, 70, 9):
+            w.write_messages(0.01, {t: v[a:a + 9] for t, v in data.items()})
+    log = mcap_log.read_log(f)
+    for t, (_, fl) in topics.items():
+        for i, name in enumerate(fl):
+            np.testing.assert_array_equal(log.topics[t][name].view(np.uint64), data[t][:, i].view(np.uint64))
+    with open(f, "rb") as fh:
+        got = {t: [] for t in topics}
+        for _, channel, _, decoded in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            got[channel.topic].append([getattr(decoded, n) for n in topics[channel.topic][1]])
+    for t in topics:
+        np.testing.assert_array_equal(np.array(got[t]), data[t])
+    with pytest.raises(ValueError, match="/c: expected a block of shape"):
+        with mcap_log.LogWriter(tmp_path / "bad.mcap", topics) as w:
+            w.write_messages(0.01, {"/a": np.zeros((2, 1)), "/bb": np.zeros((2, 3)), "/c": np.zeros((2, 3))})
+
+
+def test_logs_written_message_by_message_by_mcap_ros2_still_read_exactly(tmp_path):
+    """Earlier logs (mcap_ros2's writer: schemas and channels inside the chunks) read through the generic path."""
+    from mcap_ros2.writer import Writer
+    f = tmp_path / "old.mcap"
+    plant, ctrl = _data(40)
+    with open(f, "wb") as fh:
+        w = Writer(fh, chunk_size=1024)
+        sch = {t: w.register_msgdef(s, mcap_log.msgdef(fl)) for t, (s, fl) in mcap_log.TOPICS.items()}
+        for k in range(40):
+            for t, data in (("/plant", plant), ("/controller", ctrl)):
+                w.write_message(t, sch[t], dict(zip(mcap_log.TOPICS[t][1], data[k].tolist())),
+                                log_time=k * 1000, publish_time=k * 1000, sequence=k)
+        w.finish()
+    log = mcap_log.read_log(f)
+    assert log.finished and log.log_time_ns.tolist() == [k * 1000 for k in range(40)]
+    np.testing.assert_array_equal(log.controller["v"].view(np.uint64), ctrl[:, 4].view(np.uint64))
+    assert "40 msgs" in mcap_log.inspect(f)
+
+
 def _cosim_log(tmp_path, fmu_dir, ordering, sample_period=None):
     """A short real run of the paper's system, logged; returns (log, its schemas by topic, the experiment)."""
     from pathlib import Path

@@ -11,6 +11,13 @@ import math
 import sys
 
 from twist_fmi.errors import TwistFmiError
+from twist_fmi.jsonout import dumps
+
+#: Exit status of a command that ran but whose result is negative: Theorem 1 does not hold
+#: (``tune``), or a run stopped early (``cosim``, ``sweep``). Bad input is 2.
+EXIT_FAILED = 1
+#: Exit status after SIGINT (Ctrl-C) or SIGTERM: 128 + the signal number, as a shell reports it.
+EXIT_SIGNAL_BASE = 128
 
 
 class _Parser(argparse.ArgumentParser):
@@ -62,9 +69,13 @@ def _tune_run(a):
     if a.plot is not None:
         _plot_proof_sets(res, a.plot)
     if a.json:
-        print(json.dumps(res.as_dict(), indent=2))
-        return 0
-    return _tune_text(res, a)
+        print(dumps(res.as_dict(), indent=2))
+    else:
+        _tune_text(res, a)
+    if not res.satisfied:   # exit 1 with and without --json: the answer is negative, the input was fine
+        print(f"twist-fmi: Theorem 1 does not hold: {'; '.join(res.violations)}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
 
 
 def _tune_text(res, a) -> int:
@@ -143,12 +154,14 @@ def _cosim_args(p):
 
 def _cosim_run(a):
     from twist_fmi import cosim, experiment, report, twisting
+    from twist_fmi.output import OutputLock
     exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi,
                                                                          T=a.T)
-    results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
-    rows = report.write(results, a.out)
+    with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
+        results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
+        rows = report.write(results, a.out)
     if a.json:
-        print(json.dumps(rows, indent=2))
+        print(dumps(rows, indent=2))
     else:
         fmis = "/".join(str(v) for v in sorted({c.fmu.fmi for c in exp.system.components}))
         head = f"{exp.name}: FMI {fmis}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s"
@@ -159,9 +172,9 @@ def _cosim_run(a):
         print(report.format_table(rows, exp))
     failed = [r for r in results if not r.ok]
     for r in failed:
-        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {len(r.t)} of {r.n_steps + 1} points: {r.reason}",
+        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {r.points} of {r.n_steps + 1} points: {r.reason}",
               file=sys.stderr)
-    return 1 if failed else 0
+    return EXIT_FAILED if failed else 0
 
 
 def _inspect_args(p):
@@ -214,10 +227,12 @@ def _sweep_args(p):
 
 def _sweep_run(a):
     from twist_fmi import sweep, twisting
+    from twist_fmi.output import OutputLock
     spec = sweep.load(a.sweep, fmu_dir=a.fmu_dir)
-    res = sweep.run(spec, a.out, mcap=not a.no_mcap)
+    with OutputLock(a.out):
+        res = sweep.run(spec, a.out, mcap=not a.no_mcap)
     if a.json:
-        print(json.dumps(res.as_dict(), indent=2, default=sweep._json_default))
+        print(dumps(res.as_dict(), indent=2, default=sweep._json_default))
     else:
         mu1, mu2 = twisting.gains(spec.experiment)
         print(f"{spec.experiment.name}: FMI {spec.fmi}, mu1 = {mu1:g}, mu2 = {mu2:g}, "
@@ -226,7 +241,7 @@ def _sweep_run(a):
     failed = [r for r in res.rows if r["status"] != "completed"]
     for r in failed:
         print(f"twist-fmi: {r['ordering']} h = {r['h']:g} run {r['run']}: {r['status']}: {r['reason']}", file=sys.stderr)
-    return 1 if failed else 0
+    return EXIT_FAILED if failed else 0
 
 
 # --- analyze / worst-case -------------------------------------------------------
@@ -263,9 +278,9 @@ def _analyze_run(a):
         cert = band_mod.compute(a.mu1, a.mu2, a.N, steps or 0, quick=not a.full_band)
     if a.json:
         from dataclasses import asdict
-        print(json.dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
-                          "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band),
-                          "certified_band": cert and cert.as_dict(h=a.h)}, indent=2))
+        print(dumps({"df": df.as_dict(), "sampled": exact and exact.as_dict(),
+                     "delay_orbit": delay and asdict(delay), "steady_band": band and asdict(band),
+                     "certified_band": cert and cert.as_dict(h=a.h)}, indent=2))
         return 0
     print(f"describing function (mu1 = {df.mu1:g}, mu2 = {df.mu2:g}, h = {df.h}, delay = {df.delay:g} s, "
           f"actuator T = {df.actuator_T:g} s order {df.actuator_order}):")
@@ -312,7 +327,7 @@ def _worst_case_run(a):
     from analysis import worst_case
     r = worst_case.search(a.mu1, a.mu2, a.R, a.N, a.delta, a.Ts)
     if a.json:
-        print(json.dumps(r.as_dict(), indent=2))
+        print(dumps(r.as_dict(), indent=2))
         return 0
     print(f"worst-case settling from V = R = {r.R:g} with |w| <= N = {r.N:g} (mu1 = {r.mu1:g}, mu2 = {r.mu2:g}), "
           f"{r.evaluations} exact runs:")
@@ -359,7 +374,7 @@ def _band_run(a):
         ax = r.plot(h=a.h)
         ax.figure.savefig(a.plot, dpi=150)
     if a.json:
-        print(json.dumps(out, indent=2))
+        print(dumps(out, indent=2))
         return 0
     print(f"certified band of the sampled twisting loop: mu1 = {r.mu1:g}, mu2 = {r.mu2:g}, any |w| <= N = {r.N:g}, "
           f"{a.ordering} (d = {d} samples of extra delay)")
@@ -405,27 +420,44 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _broken_pipe() -> int:
+    """The reader of stdout left (``twist-fmi ... | head``): not an error; silence the final flush."""
+    import os
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except OSError:  # pragma: no cover
+        pass
+    return 0
+
+
 def main(argv=None) -> int:
+    from twist_fmi import signals
     args = make_parser().parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        with signals.handled():   # SIGINT and SIGTERM stop a run cleanly (its log says "interrupted")
+            code = int(args._run(args) or 0)
+            sys.stdout.flush()   # a closed pipe shows up here, inside the handlers below
+        return code
+    except BrokenPipeError:  # before OSError, of which it is a subclass
+        return _broken_pipe()
     except (TwistFmiError, ValueError) as exc:
         print(f"twist-fmi: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # an output or input path that cannot be used
+    except OSError as exc:  # an output or input path that cannot be used (a full disk, a missing folder)
         where = exc.filename if exc.filename is not None else ""
         print(f"twist-fmi: error: {where}{': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except (OverflowError, ZeroDivisionError, FloatingPointError) as exc:  # a numeric case no check caught
+        print(f"twist-fmi: error: {args.command}: expected inputs whose results are finite floats "
+              f"({type(exc).__name__}: {exc})", file=sys.stderr)
         return 2
     except MemoryError:
         print("twist-fmi: error: out of memory (shorten run.T or enlarge run.h)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("twist-fmi: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # e.g. `twist-fmi inspect LOG | head`: the reader left, not an error
-        import os
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    except KeyboardInterrupt as exc:   # SIGINT (Ctrl-C) or SIGTERM (signals.Interrupted)
+        print(f"twist-fmi: interrupted by {signals.name_of(exc)}: the run's log is finished with result "
+              f"'interrupted'", file=sys.stderr)
+        return EXIT_SIGNAL_BASE + signals.signum_of(exc)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,11 @@ ordering into a plan (:mod:`twist_fmi.algorithms`) over the system's wiring
 the observers (:mod:`twist_fmi.observers`: the MCAP log). Communication
 points ``t_k = k h``, k = 0..n, ``n = round(T / h)`` (never accumulated).
 
+The steps run in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS`; each block is
+handed to the observers as soon as it is done (the log streams it to disk) and
+its memory given back, so a run's memory is bounded whatever T/h is
+(:mod:`twist_fmi.buffer`).
+
 Status handling
 ---------------
 OK goes on; a Warning is recorded with the FMU's log message and the run goes
@@ -14,11 +19,12 @@ on from the next operation; Discard / Error / Fatal / Pending (or an FMI 3
 terminate request) stop the run cleanly with a reason. The rows recorded
 before the failing call are kept and logged. After Error the instance is only
 freed; after Fatal nothing more is called and the library is dropped from the
-cache. Ctrl-C stops the run, the log is written, and the interrupt re-raised.
+cache. Ctrl-C or SIGTERM (:mod:`twist_fmi.signals`) stops the run between two
+FMI calls; the log is finished with ``result`` "interrupted", and the interrupt
+re-raised.
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -27,10 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from twist_fmi import algorithms, fmi
+from twist_fmi import algorithms, fmi, signals
 from twist_fmi.errors import TwistFmiError
+from twist_fmi.jsonout import dumps
 from twist_fmi.experiment import Experiment
 from twist_fmi.fmi import load_fmu  # noqa: F401  (the loader, re-exported for callers)
+from twist_fmi.buffer import BLOCK_ROWS, KEEP_ROWS, MAX_BLOCK_ROWS, Kept, RowBuffer
 from twist_fmi.observers import McapObserver, Recording
 
 
@@ -56,7 +64,9 @@ class RunResult:
     n_steps : int
         Planned steps; ``n_steps + 1`` communication points.
     t : ndarray, shape (m,)
-        Recorded communication points [s], m <= n_steps + 1.
+        Recorded communication points [s] kept in memory: every point (m <=
+        n_steps + 1) or, for a run longer than ``keep_rows``, every
+        ``stride``-th and the last.
     recording : Recording
         The recorded values by ``"component.variable"``; ``result["plant.q"]``.
     calculated : dict
@@ -65,6 +75,10 @@ class RunResult:
     mcap : Path or None
     wall_time : float
         Seconds spent in the step loop.
+    stride : int
+        1, or the spacing of the kept points of a long run (the MCAP log has all).
+    points : int
+        Communication points recorded (and logged), ``<= n_steps + 1``.
     engine : str
         The plan executor that ran it (``"c"``: the compiled stepper; ``"python"``).
     cpu_time : float
@@ -88,6 +102,8 @@ class RunResult:
     mcap: Path | None
     wall_time: float
     experiment: Experiment | None = None
+    stride: int = 1
+    points: int | None = None
     engine: str = "python"
     cpu_time: float = 0.0
 
@@ -140,8 +156,18 @@ def resolve_engine(engine: str | None) -> str:
     return engine
 
 
-def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
-    """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``)."""
+def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None) -> int:
+    """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``).
+
+    The steps go in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS` (or the
+    compiled executor's ~50 ms, at most :data:`twist_fmi.buffer.MAX_BLOCK_ROWS`): before a
+    block, ``prefill(k0, k1)`` writes rows k0..k1 of the external inputs;
+    after it, ``feed(k1)`` hands rows up to k1 (excluded) to the observers
+    (the streaming MCAP log), so no observer needs the whole run in memory.
+    """
+    feed = feed or (lambda upto: None)
+    prefill = prefill or (lambda k0, k1: None)
+
     def fail(ops, i, st, k):
         op = ops[i]
         insts[op.comp].fail(st, op.describe(insts[op.comp].fmi), k * h, warnings)
@@ -149,12 +175,13 @@ def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
     i = 0
     done = 0
     bar = _progress(n + 1, progress)
-    # one call for the whole run, or ~200 chunks when a progress bar shows them; an executor that
-    # runs outside Python (the compiled one: block_steps) gets blocks of ~50 ms of its measured
-    # speed, since signal handlers and the bar only run between its calls
-    chunk = n if bar is None else max(1, n // 200)
+    # blocks of BLOCK_ROWS steps for the Python executor (one MCAP chunk each); an executor that runs
+    # outside Python (the compiled one: block_steps) gets blocks of ~50 ms of its measured speed, at most
+    # MAX_BLOCK_ROWS, since signal handlers, the bar and the observers only run between its calls
+    chunk = BLOCK_ROWS
     block_steps = getattr(ex, "block_steps", None)
     try:
+        prefill(0, min(n, chunk))
         while True:   # init, at row 0
             i, st = ex.run_from("init", 0, i)
             if not st:
@@ -165,8 +192,9 @@ def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
         while k1 < n:
             k0 = k1
             if block_steps is not None:
-                chunk = block_steps()
+                chunk = max(1, min(int(block_steps()), MAX_BLOCK_ROWS))
             k1 = min(k0 + chunk, n)
+            prefill(k0, k1)
             k, i = k0, 0
             while True:
                 try:
@@ -180,9 +208,11 @@ def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
                 fail(plan.ops, i, st, k)
                 i += 1
             done = k1
+            feed(k1)
             if bar is not None:
                 bar.update(k1 - k0)
         i = 0
+        prefill(n, n)
         while True:   # t_n: the exchange without the steps
             i, st = ex.run_from("final", n, i)
             if not st:
@@ -191,6 +221,7 @@ def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
             fail(plan.final, i, st, n)
             i += 1
         done = n + 1
+        feed(n + 1)
         if bar is not None:
             bar.update(1)
     except (fmi.Stop, KeyboardInterrupt) as exc:
@@ -204,7 +235,7 @@ def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
 
 def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = None,
         inputs: dict | None = None, extra_parameters: dict | None = None, observers: list | None = None,
-        progress: bool | None = None, engine: str | None = None) -> RunResult:
+        progress: bool | None = None, engine: str | None = None, keep_rows: int = KEEP_ROWS) -> RunResult:
     """Co-simulate one run (initial state) of an experiment.
 
     Parameters
@@ -230,12 +261,18 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         The plan executor (:data:`twist_fmi.algorithms.ENGINES`): the compiled
         stepper (:mod:`twist_fmi.stepper`; the default wherever ``twist-fmi
         build`` built it) or the Python reference. Both give bit-identical results.
+    keep_rows : int
+        Most rows the result keeps (:data:`twist_fmi.buffer.KEEP_ROWS`); a
+        longer run keeps every s-th row (``RunResult.stride``), while the
+        observers (the MCAP log) get every row, block by block, and memory
+        stays bounded (:mod:`twist_fmi.buffer`).
 
     Returns
     -------
     RunResult
         ``status`` says whether the run completed; it is never raised as an
-        exception except Ctrl-C, which is re-raised after the log is written.
+        exception except Ctrl-C or SIGTERM (:class:`twist_fmi.signals.Interrupted`),
+        which is re-raised after the log is finished with ``result`` "interrupted".
     """
     if not 0 <= index < len(exp.initial_states):
         raise TwistFmiError(f"initial state index {index} out of range (the experiment has {len(exp.initial_states)})")
@@ -243,7 +280,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     system = exp.system
     n, h = exp.n_steps, exp.h
     external = []
-    signals = []
+    given = []
     for name, values in (inputs or {}).items():
         comp, var = name.split(".", 1) if "." in name else (name, "")
         c = system.component(comp, "inputs: ")
@@ -254,11 +291,32 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         if arr.shape != (n + 1,):
             raise TwistFmiError(f"inputs: {name}: expected shape ({n + 1},), got {arr.shape}")
         external.append((comp, var))
-        signals.append(arr)
+        given.append(arr)
     wiring, columns = system.wiring(record_set(exp), external)
-    rec = np.zeros((n + 1, wiring.width))
-    for (comp, var), arr in zip(external, signals):
-        rec[:, columns[f"{comp}.{var}"]] = arr
+    buf = RowBuffer(n + 1, wiring.width)
+    rec = buf.rec
+    ext_cols = [(columns[f"{comp}.{var}"], arr) for (comp, var), arr in zip(external, given)]
+    kept = Kept(n + 1, wiring.width, keep_rows) if n + 1 > keep_rows else None
+    fed = 0
+
+    def prefill(k0, k1):
+        for col, arr in ext_cols:
+            rec[k0:k1 + 1, col] = arr[k0:k1 + 1]
+
+    def feed(upto):
+        nonlocal fed
+        if upto <= fed:
+            return
+        block = rec[fed:upto]
+        with signals.deferred():   # a signal never cuts a chunk in half: it is raised after the block
+            try:
+                for o in streaming:
+                    o.rows(ctx, fed, block)
+            finally:   # after a full disk too: the rows are kept, the log stopped at its last record
+                if kept is not None:
+                    kept.take(fed, block)
+                    buf.release(upto - 1)   # the last fed row stays: the next block's first op may follow it
+                fed = upto
     warnings: list[str] = []
     calculated: dict = {}
     status, reason, recorded = "completed", None, 0
@@ -267,12 +325,15 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     obs = list(observers or [])
     if mcap is not None:
         obs.insert(0, McapObserver(mcap, exp.log, system))
+    streaming = [o for o in obs if hasattr(o, "rows")]
     t0, c0 = time.perf_counter(), time.process_time()
     interrupted = None
+    meta = None
     try:
         try:
-            for o in obs:
-                o.start(ctx)
+            with signals.deferred():
+                for o in obs:
+                    o.start(ctx)
             for c in system.components:
                 ctx.instances.append(fmi.Instance(c.fmu, c.name))
             for c, inst in zip(system.components, ctx.instances):
@@ -294,32 +355,56 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             prepare = getattr(ex, "singles", None)   # bind init and final before the clock starts
             if prepare is not None:
                 prepare("init"), prepare("final")
+            meta = experiment_metadata(exp, index, calculated)
+            with signals.deferred():
+                for o in obs:
+                    if hasattr(o, "begin"):
+                        o.begin(ctx, columns, meta)
             t0, c0 = time.perf_counter(), time.process_time()
-            recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress)
+            recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress, feed, prefill)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
         except KeyboardInterrupt as exc:
-            status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
+            status, reason = "interrupted", f"interrupted by {signals.name_of(exc)}"
             recorded = getattr(exc, "recorded", 0)
             interrupted = exc
-        except Exception as exc:  # e.g. a missing variable: log it as an error, then re-raise
+        except Exception as exc:  # e.g. a missing variable or a full disk: log it as an error, then re-raise
             status, reason = "error", f"{type(exc).__name__}: {exc}"
+            recorded = getattr(exc, "recorded", fed)
             interrupted = exc
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        result = RunResult(index=index, state=exp.state(index), h=h, T=exp.T, ordering=exp.ordering, fmi=exp.fmi,
-                           status=status, reason=reason, n_steps=n, t=np.arange(recorded) * h,
-                           recording=Recording(rec[:recorded], columns), calculated=calculated,
-                           warnings=warnings, mcap=Path(mcap) if mcap is not None else None,
-                           wall_time=wall, experiment=exp, engine=engine, cpu_time=cpu)
     finally:
-        for inst in ctx.instances:
-            inst.close(terminate=True)
-        meta = None
-        for o in obs:
+        # A second Ctrl-C or a SIGTERM now waits until every log is finished (signals.deferred).
+        with signals.deferred():
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            try:
+                feed(recorded)      # the rows of the last, partial block
+            except OSError as exc:  # the log cannot take them (a full disk): the run ends in error
+                status, reason = "error", f"{type(exc).__name__}: {exc}"
+                interrupted = interrupted or exc
+            recorded = min(recorded, fed)
+            if kept is not None:
+                kk, rows = kept.view()
+                t, recording, stride = kk * h, Recording(rows, columns), kept.stride
+            else:
+                t, recording, stride = np.arange(recorded) * h, Recording(rec[:recorded], columns), 1
+            result = RunResult(index=index, state=exp.state(index), h=h, T=exp.T, ordering=exp.ordering,
+                               fmi=exp.fmi, status=status, reason=reason, n_steps=n, t=t, recording=recording,
+                               calculated=calculated, warnings=warnings,
+                               mcap=Path(mcap) if mcap is not None else None, wall_time=wall, experiment=exp,
+                               stride=stride, points=recorded, engine=engine, cpu_time=cpu)
+            for inst in ctx.instances:
+                inst.close(terminate=True)
             if meta is None:
                 meta = experiment_metadata(exp, index, calculated)
-            o.finish(ctx, result, meta)
+            errors = []
+            for o in obs:
+                try:
+                    o.finish(ctx, result, meta)
+                except OSError as exc:   # one log that cannot be finished does not stop the others
+                    errors.append(exc)
+            if errors and interrupted is None:
+                interrupted = errors[0]
     if interrupted is not None:
         raise interrupted
     return result
@@ -357,7 +442,7 @@ def experiment_metadata(exp: Experiment, index: int, calculated: dict) -> dict:
         flat[f"{c.name}.fmiVersion"] = f.model_description.fmiVersion
         flat[f"{c.name}.{'guid' if f.fmi == 2 else 'instantiationToken'}"] = f.token
     flat["connections"] = ", ".join(str(c) for c in exp.system.connections)
-    flat["json"] = json.dumps(full, default=str)
+    flat["json"] = dumps(full)
     return flat
 
 

@@ -52,7 +52,8 @@ else:  # pragma: no cover - exercised on 3.10 only
 from twist_fmi.errors import TwistFmiError
 
 FMI_VERSIONS = (2, 3)
-#: Most communication steps in one run.
+#: Most communication steps in one run (a cap on run time: memory is bounded whatever the length,
+#: see twist_fmi.buffer).
 MAX_STEPS = 10**8
 DEFAULT_FMU_DIR = "build/fmus"
 
@@ -153,6 +154,8 @@ class Experiment:
             T2 = new.T if T is None else _number("--T", T)
             _check_multiple(T2, h2, "run.T" if T is None else "--T", "run.h" if h is None else "--h")
             new = replace(new, h=h2, T=T2)
+            from twist_fmi import twisting
+            twisting.check_scale(new, "run.h" if h is None else "--h")
         if ordering is not None:
             new = replace(new, ordering=_choice("--ordering", ordering, orderings()))
             new.system.check_ordering(new.ordering)
@@ -194,6 +197,13 @@ def _check_multiple(T: float, h: float, tkey: str, hkey: str) -> None:
     if n > MAX_STEPS:
         raise TwistFmiError(f"{tkey}: expected at most {MAX_STEPS:.0e} steps of {hkey} = {h!r}, got {T!r} "
                             f"({n:.3g} steps)")
+    if n < MIN_STEPS:
+        raise TwistFmiError(f"{tkey}: expected at least {MIN_STEPS} steps of {hkey} = {h!r} (the band is measured "
+                            f"over the last quarter of the run, which must hold two samples), got {T!r} ({n} steps)")
+
+
+#: Fewest communication steps in one run: the last quarter (the band window) must hold two points.
+MIN_STEPS = 4
 
 
 def _table(key: str, value: Any) -> dict:
@@ -343,9 +353,12 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
         for cname, names in log.items():
             _check_fields(cname, names)
 
-    return Experiment(name=name, h=h, T=T, ordering=ordering, fmi=fmi, system=system,
-                      initial_states=tuple(states), log=log, source=source, text=text, data=data,
-                      base_dir=str(base), fmu_dir=str(fdir))
+    exp = Experiment(name=name, h=h, T=T, ordering=ordering, fmi=fmi, system=system,
+                     initial_states=tuple(states), log=log, source=source, text=text, data=data,
+                     base_dir=str(base), fmu_dir=str(fdir))
+    from twist_fmi import twisting
+    twisting.check_scale(exp, "run.h")
+    return exp
 
 
 def _list(key: str, value: Any) -> list:
@@ -378,9 +391,14 @@ def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) 
         from twist_fmi import ssp
         return ssp.load(p)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise TwistFmiError(f"{p}: cannot read experiment file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise TwistFmiError(f"{p}: expected a UTF-8 text file (TOML), got byte 0x{raw[exc.start]:02x} at "
+                            f"offset {exc.start}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -120,6 +120,35 @@ def read_model_description(path: str | os.PathLike):
         raise TwistFmiError(f"{path}: not a readable FMU ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
 
 
+def _check_zip(p: Path, shown) -> bytes:
+    """The modelDescription.xml of an FMU file, after checking that it is a zip safe to extract.
+
+    Raises
+    ------
+    TwistFmiError
+        Not a zip (or truncated), a member whose path leaves the extraction
+        folder (absolute or with ``..``), or no modelDescription.xml.
+    """
+    try:
+        with zipfile.ZipFile(p) as z:
+            for name in z.namelist():
+                parts = name.replace("\\", "/").split("/")
+                if name.startswith(("/", "\\")) or ".." in parts or (len(name) > 1 and name[1] == ":"):
+                    raise TwistFmiError(f"{shown}: expected archive members inside the FMU, got {name!r} "
+                                        f"(path traversal)")
+            if "modelDescription.xml" not in z.namelist():
+                raise TwistFmiError(f"{shown}: expected a modelDescription.xml at the root of the FMU")
+            bad = z.testzip()
+            if bad is not None:
+                raise TwistFmiError(f"{shown}: expected an intact FMU, member {bad!r} is corrupt (CRC)")
+            return z.read("modelDescription.xml")
+    except (zipfile.BadZipFile, EOFError, zipfile.LargeZipFile) as exc:
+        raise TwistFmiError(f"{shown}: not a readable FMU: expected a zip archive, got a file that is not one or is "
+                            f"truncated ({exc})") from None
+    except (OSError, ValueError, NotImplementedError) as exc:  # e.g. an unknown compression method
+        raise TwistFmiError(f"{shown}: not a readable FMU: expected a zip archive, cannot read it ({exc})") from None
+
+
 def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     """Extract and load an FMU, once per process per (path, size, mtime).
 
@@ -138,14 +167,18 @@ def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
+    xml = _check_zip(p, path)
+    import xml.etree.ElementTree as ET
+    try:
+        declared = ET.fromstring(xml).get("fmiVersion", "")
+    except ET.ParseError as exc:
+        raise TwistFmiError(f"{path}: expected an FMU with a well-formed modelDescription.xml ({exc})") from None
+    if not declared.startswith(("2.", "3.")):
+        raise TwistFmiError(f"{path}: expected an FMI 2.0 or 3.0 FMU, got fmiVersion {declared!r}")
     md = read_model_description(p)
     if md.coSimulation is None:
-        raise TwistFmiError(f"{path}: not a Co-Simulation FMU")
+        raise TwistFmiError(f"{path}: expected a Co-Simulation FMU (it has no <CoSimulation> element)")
     fmi = int(md.fmiVersion.split(".")[0])
-    if fmi not in (2, 3):
-        raise TwistFmiError(f"{path}: FMI {md.fmiVersion} is not supported (expected 2.0 or 3.0)")
-    with zipfile.ZipFile(p) as z:
-        xml = z.read("modelDescription.xml")
     unzipdir = extract(str(p))
     _TMPDIRS.append(str(unzipdir))
     ident = md.coSimulation.modelIdentifier

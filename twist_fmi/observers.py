@@ -3,19 +3,24 @@
 The step loop writes every recorded value into one buffer (see
 :mod:`twist_fmi.algorithms`); :class:`Recording` names its columns. An
 observer is told when a run starts (:meth:`Observer.start`, before any FMU is
-instantiated) and when it ends (:meth:`Observer.finish`, always, also after an
-error or Ctrl-C, with the rows recorded so far). Add an observer by writing a
-class with these two methods and passing it to :func:`twist_fmi.cosim.run`.
+instantiated), when the first step is about to run (:meth:`Observer.begin`),
+after every block of steps (:meth:`Observer.rows`, the rows just computed) and
+when it ends (:meth:`Observer.finish`, always, also after an error, Ctrl-C or
+SIGTERM). Add an observer by writing a class with any of these methods and
+passing it to :func:`twist_fmi.cosim.run`. An observer that keeps what it needs
+from :meth:`Observer.rows` never holds the whole run: the buffer's rows are
+given back to the system once every observer has had them.
 """
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
+
+from twist_fmi.jsonout import dumps
 
 
 @dataclass
@@ -49,10 +54,22 @@ class Recording:
 
 
 class Observer:
-    """What an observer implements (both methods optional)."""
+    """What an observer implements (every method optional).
+
+    The run calls :meth:`start` before instantiation, :meth:`begin` after
+    initialization (the calculated parameters are known), :meth:`rows` after
+    every block of steps while the run goes (so an observer never needs the
+    whole trajectory), and :meth:`finish` at the end, whatever the outcome.
+    """
 
     def start(self, run) -> None:
         """Before instantiation; ``run`` has ``experiment``, ``index`` and ``components``."""
+
+    def begin(self, run, columns: dict, metadata: dict) -> None:
+        """Before the first step: ``columns`` maps ``"comp.var"`` to the buffer's columns."""
+
+    def rows(self, run, k0: int, block: np.ndarray) -> None:
+        """Rows k0 .. k0 + len(block) - 1 of the buffer (a view, valid during the call only)."""
 
     def finish(self, run, result, metadata: dict) -> None:
         """After the run, whatever its outcome; ``result`` is the :class:`~twist_fmi.cosim.RunResult`."""
@@ -151,7 +168,12 @@ def _own_clocks(run, log) -> dict:
 
 
 class McapObserver(Observer):
-    """Writes the run's MCAP log (one topic per logged component; see :mod:`twist_fmi.mcap_log`).
+    """Streams the run's MCAP log (one topic per logged component; see :mod:`twist_fmi.mcap_log`).
+
+    The ``experiment`` metadata is written before the first step, each block
+    of rows as it is computed (a chunk every :data:`~twist_fmi.mcap_log.CHUNK_ROWS`
+    points), and the ``result`` record (completed, error, interrupted, ...)
+    and the summary at the end. The file is ``<name>.partial.mcap`` until then.
 
     Parameters
     ----------
@@ -171,6 +193,8 @@ class McapObserver(Observer):
         self.system = system
         comments = schema_comments(system, self.log) if system is not None else None
         self.writer = mcap_log.LogWriter(self.path, mcap_log.topics_for(self.log), comments=comments)
+        self._cols: dict | None = None
+        self._begun = False
 
     def start(self, run) -> None:
         exp = run.experiment
@@ -179,22 +203,39 @@ class McapObserver(Observer):
         for c in run.components:
             self.writer.add_attachment(f"{c.name}/modelDescription.xml", c.fmu.xml, "application/xml")
 
+    def _describe(self, run, metadata: dict) -> None:
+        """The ``experiment``, ``units`` and ``timestamps`` records."""
+        self.writer.add_metadata("experiment", metadata)
+        if self.system is not None:
+            exp = run.experiment
+            self.writer.add_metadata("units", {"log_time": "ns", **units(self.system, self.log)})
+            self.writer.add_metadata("timestamps", {
+                "epoch": EPOCH, "ordering": exp.ordering, "h": repr(exp.h),
+                **timestamps(self.system, self.log, exp.ordering), **_own_clocks(run, self.log)})
+
+    def begin(self, run, columns: dict, metadata: dict) -> None:
+        self._cols = {f"/{comp}": np.array([columns[f"{comp}.{v}"] for v in names], dtype=np.intp)
+                      for comp, names in self.log.items()}
+        self._describe(run, metadata)   # before the first step: a killed run's file says what it was
+        self._begun = True
+
+    def rows(self, run, k0: int, block: np.ndarray) -> None:
+        if self._cols is None:
+            return
+        if k0 != self.writer.rows and not self.writer.failed:
+            raise ValueError(f"{self.path}: rows from {k0} after {self.writer.rows} written")
+        self.writer.write_messages(run.experiment.h, {t: block[:, c] for t, c in self._cols.items()})
+
     def finish(self, run, result, metadata: dict) -> None:
         try:
-            rec = result.recording
-            data = {f"/{comp}": rec.block([f"{comp}.{v}" for v in names]) for comp, names in self.log.items()}
-            self.writer.write_messages(result.h, data)
-            self.writer.add_metadata("experiment", metadata)
-            if self.system is not None:
-                self.writer.add_metadata("units", {"log_time": "ns", **units(self.system, self.log)})
-                self.writer.add_metadata("timestamps", {
-                    "epoch": EPOCH, "ordering": result.ordering, "h": repr(result.h),
-                    **timestamps(self.system, self.log, result.ordering),
-                    **_own_clocks(run, self.log)})
-            m = len(result.t)
+            if self.writer.failed:
+                return
+            if not self._begun:
+                self._describe(run, metadata)
+            m = self.writer.rows
             self.writer.add_metadata("result", {
                 "status": result.status, "reason": result.reason or "", "points": m, "n_steps": result.n_steps,
-                "json": json.dumps({"status": result.status, "reason": result.reason, "points": int(m),
-                                    "n_steps": result.n_steps, "warnings": result.warnings})})
+                "json": dumps({"status": result.status, "reason": result.reason, "points": int(m),
+                               "n_steps": result.n_steps, "warnings": result.warnings})})
         finally:
             self.writer.finish()

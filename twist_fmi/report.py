@@ -9,6 +9,11 @@ Summary entry of one run (``summary.json`` holds a list of these)
     variable name (``q0``) when that is unambiguous.
 ``h``, ``T``, ``ordering``, ``fmi``, ``status``, ``reason``
     What was run and how it ended.
+``points``, ``stride``
+    Communication points recorded (all in the MCAP log), and the spacing of
+    those the metrics below are computed on: 1, or for a run longer than
+    :data:`twist_fmi.buffer.KEEP_ROWS` points every ``stride``-th point (the
+    bounded memory of a long run; :mod:`twist_fmi.buffer`).
 ``band_x1`` [rad], ``band_x2`` [rad/s]
     Steady chattering band: max |x1| and max |x2| over the last quarter of the
     run, ``t >= 0.75 T`` (:func:`analysis.chattering.steady_band`).
@@ -39,7 +44,6 @@ only.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -66,7 +70,8 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
     exp = res.experiment
     row = {"run": res.index, "mcap": res.mcap.name if res.mcap else None, "state": dict(res.state),
            **_short_names(res.state), "h": res.h, "T": res.T,
-           "ordering": res.ordering, "fmi": res.fmi, "status": res.status, "reason": res.reason}
+           "ordering": res.ordering, "fmi": res.fmi, "status": res.status, "reason": res.reason,
+           "points": res.points if res.points is not None else len(res.t), "stride": res.stride}
     ctrl = twisting.controller_of(exp.system)
     if ctrl is None:
         return row
@@ -82,10 +87,11 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
                     "max_V": None, "stayed_in_G_R": None})
         return row
     t, x1, x2, u, V = (res.t, res[f"{ctrl}.x1"], res[f"{ctrl}.x2"], res[f"{ctrl}.u"], res[f"{ctrl}.V"])
-    c = chattering.analyze(t, x1, x2, u, mu2=mu2, R=R, window=WINDOW, k=K_BAND)
-    V_band = (mu2 * c.band.x1 + c.band.x2 ** 2 / 2) / R
+    with np.errstate(over="ignore", invalid="ignore"):   # a run that blew up gives inf, never OverflowError
+        c = chattering.analyze(t, x1, x2, u, mu2=mu2, R=R, window=WINDOW, k=K_BAND)
+        V_band = (np.float64(mu2) * c.band.x1 + np.float64(c.band.x2) ** 2 / 2) / R
+        tv = chattering.level_settling_time(t, x1, x2, mu2, V_target * R)
     ts = c.settling_time if V_band < 1.0 else math.inf  # a band as large as G_R settles nowhere
-    tv = chattering.level_settling_time(t, x1, x2, mu2, V_target * R)
     row.update({
         "band_x1": c.band.x1, "band_x2": c.band.x2, "band_window": [c.band.t_start, c.band.t_end],
         "V_band_over_R": float(V_band),
@@ -188,8 +194,10 @@ def fig2(results: Sequence, path: str | os.PathLike) -> Path:
     fig.suptitle(f"Twisting controller on {plants or 'its plant'} ({exp.ordering}, FMI {exp.fmi}, h = {exp.h:g} s): "
                  f"$\\mu_1$ = {mu1:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
+    from twist_fmi.output import replacing
     p = Path(path)
-    fig.savefig(p, dpi=130)
+    with replacing(p) as tmp:
+        fig.savefig(tmp, dpi=130, format="png")
     plt.close(fig)
     return p
 
@@ -229,8 +237,10 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     ax.legend(fontsize=8, loc="upper right")
     fig.suptitle(f"R = {R:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
+    from twist_fmi.output import replacing
     p = Path(path)
-    fig.savefig(p, dpi=130)
+    with replacing(p) as tmp:
+        fig.savefig(tmp, dpi=130, format="png")
     plt.close(fig)
     return p
 
@@ -254,7 +264,9 @@ def write(results: Sequence, out_dir: str | os.PathLike) -> list[dict]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = [summarize(r) for r in results]
-    (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+    from twist_fmi.jsonout import dumps
+    from twist_fmi.output import write_text_atomic
+    write_text_atomic(out / "summary.json", dumps(rows, indent=2) + "\n")
     ctrl = twisting.controller_of(results[0].experiment.system) if results else None
     if ctrl:
         fig1(results, out / "fig1.png")

@@ -41,7 +41,6 @@ before any run, with the key ``sweep.h[i]`` that holds it.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -266,7 +265,9 @@ class SweepResult:
         fig.suptitle("Chattering band against the sampling step")
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path, dpi=120)
+            from twist_fmi.output import replacing
+            with replacing(path) as tmp:
+                fig.savefig(tmp, dpi=120, format="png")
             plt.close(fig)
         return fig
 
@@ -322,7 +323,9 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *,
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "sweep.json").write_text(json.dumps(res.as_dict(), indent=2, default=_json_default))
+        from twist_fmi.jsonout import dumps
+        from twist_fmi.output import write_text_atomic
+        write_text_atomic(out / "sweep.json", dumps(res.as_dict(), indent=2, default=_json_default) + "\n")
         res.plot(out / "band_vs_h.png")
     return res
 
