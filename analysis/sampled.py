@@ -88,12 +88,16 @@ def _law(x1, x2, mu1, mu2):
     return -mu2 * np.sign(x1) - mu1 * np.sign(x2)
 
 
-def simulate(x0, mu1: float, mu2: float, h: float, steps: int, delay_steps: int = 0):
+def simulate(x0, mu1: float, mu2: float, h: float, steps: int, delay_steps: int = 0, hold: int = 1):
     """Exact sampled loop from x0 (shape (2,) or (S, 2)) for ``steps`` samples.
 
     With ``delay_steps = d`` the input held over [kh, (k+1)h) is the law at
     x((k-d)h) (at x(0) while k < d): d = 1 is the extra step of a Jacobi
     co-simulation master.
+
+    With ``hold = m`` the law is evaluated only every m steps (at k = 0, m,
+    2m, ...) and held in between: a controller of sample period m h behind a
+    master of step h, with the delay ``d`` counted in master steps h.
 
     Returns
     -------
@@ -104,13 +108,17 @@ def simulate(x0, mu1: float, mu2: float, h: float, steps: int, delay_steps: int 
     """
     if int(delay_steps) != delay_steps or delay_steps < 0:
         raise ValueError(f"delay_steps must be an integer >= 0, got {delay_steps!r}")
+    if int(hold) != hold or hold < 1:
+        raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
     x = np.array(x0, dtype=float)
     xs = np.empty((steps + 1,) + x.shape)
     us = np.empty((steps,) + x.shape[:-1])
     xs[0] = x
     u0 = _law(x[..., 0], x[..., 1], mu1, mu2)
+    u = u0
     for k in range(steps):
-        u = _law(xs[k - delay_steps, ..., 0], xs[k - delay_steps, ..., 1], mu1, mu2) if k >= delay_steps else u0
+        if k % hold == 0:
+            u = _law(xs[k - delay_steps, ..., 0], xs[k - delay_steps, ..., 1], mu1, mu2) if k >= delay_steps else u0
         x = np.stack([x[..., 0] + h * x[..., 1] + 0.5 * h * h * u, x[..., 1] + h * u], axis=-1)
         xs[k + 1], us[k] = x, u
     return xs, us
@@ -138,19 +146,22 @@ class SteadyBand:
 
 
 def steady_band(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3, delay_steps: int = 0,
-                starts: int = 32, seed: int = 0, steps: int = 20000, window: int = 2000) -> SteadyBand:
+                starts: int = 32, seed: int = 0, steps: int = 20000, window: int = 2000,
+                hold: int = 1) -> SteadyBand:
     """The band the sampled loop (eq. SISO with w = 0, eq. u2def held) settles in.
 
     The starts are uniform in a box 100 times the ZOH describing-function
-    amplitudes (in x1 and x2); each runs ``steps`` samples. Measured at the
-    samples, as a co-simulation master sees x.
+    amplitudes of the sample period ``hold * h`` (in x1 and x2); each runs
+    ``steps`` samples of the controller (``steps * hold`` steps h). Measured
+    at the steps h, as a co-simulation master of step h sees x. ``hold`` and
+    ``delay_steps`` (in steps h) are those of :func:`simulate`.
     """
     mu1, mu2, h = _check(mu1, mu2, h)
-    omega, a1 = dfm.zoh_closed_form(mu1, mu2, h)
+    omega, a1 = dfm.zoh_closed_form(mu1, mu2, h * hold)
     rng = np.random.default_rng(seed)
-    x, _ = simulate(rng.uniform(-1, 1, (starts, 2)) * (100 * np.array([a1, a1 * omega])), mu1, mu2, h, steps,
-                    delay_steps)
-    tail = np.abs(x[-window:])
+    x, _ = simulate(rng.uniform(-1, 1, (starts, 2)) * (100 * np.array([a1, a1 * omega])), mu1, mu2, h,
+                    steps * hold, delay_steps, hold)
+    tail = np.abs(x[-window * hold:])
     b1, b2 = tail[..., 0].max(axis=0), tail[..., 1].max(axis=0)
     return SteadyBand(h, int(delay_steps), (float(b1.min()), float(b1.max())), (float(b2.min()), float(b2.max())))
 
