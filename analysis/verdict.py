@@ -15,9 +15,11 @@ Settling time of record
     The time after which V <= V_target R holds for good
     (:func:`analysis.chattering.level_settling_time`).
 Too short
-    A run is too short to show settling when it ends less than ``hold``
-    (default Ts / 4) after its settling time of record, or, not settled,
-    ends before Ts + hold. It is neither a pass nor a failure.
+    A run is too short to show settling when it settled before Ts but ends
+    less than ``hold`` (default Ts / 4) after its settling time of record, or
+    ends before Ts without having settled. It is neither a pass nor a
+    failure. (A run that is above V_target R at some sample after Ts has
+    failed, however long it is.)
 Pass
     The run stayed in G_R (in the sense above) and settled before Ts.
 
@@ -62,7 +64,8 @@ class RunVerdict:
     settling_time : float or None
         Settling time of record: V <= V_target R for good [s]; None if the last sample is above.
     settling : str
-        ``"settled"`` (by ``settling_time``), ``"not settled"`` or ``"too short"``.
+        ``"settled"`` (before Ts, and seen to stay), ``"not settled"`` (above
+        V_target R at some sample after Ts) or ``"too short"``.
     settled_before_Ts : bool
     passed : bool
         Stayed in G_R and settled before Ts.
@@ -130,13 +133,14 @@ def run_verdict(t, x1, x2, mu2: float, R: float, Ts: float, V_target: float = 0.
         t_esc = float(t[first + out[0]]) if out.size else None
     ts = chattering.level_settling_time(t, x1, x2, mu2, V_target * R)
     T = float(t[-1])
-    if math.isinf(ts):
-        settling = "too short" if T < Ts + hold else "not settled"
-        ts_rec = None
+    ts_rec = None if math.isinf(ts) else float(ts)
+    if ts_rec is not None and ts_rec <= Ts:
+        settling = "settled" if T >= ts_rec + hold else "too short"
+    elif ts_rec is not None or T > Ts:
+        settling = "not settled"     # V > V_target R seen after Ts: settled late or never
     else:
-        ts_rec = float(ts)
-        settling = "settled" if T >= ts + hold else "too short"
-    before = settling == "settled" and ts_rec is not None and ts_rec <= Ts
+        settling = "too short"       # ends before Ts without settling
+    before = settling == "settled"
     passed = (not escaped) and before
     why = ""
     if escaped:
@@ -145,11 +149,11 @@ def run_verdict(t, x1, x2, mu2: float, R: float, Ts: float, V_target: float = 0.
     elif settling == "too short":
         why = f"too short: the run ends at T = {T:g} s" + (
             f", {T - ts_rec:.3g} s after settling (needs {hold:g} s)" if ts_rec is not None
-            else f" before Ts + {hold:g} s without settling")
-    elif settling == "not settled":
+            else f" before Ts = {Ts:g} s without settling")
+    elif ts_rec is None:
         why = f"never settled into V <= {V_target:g} R for good"
     elif not before:
-        why = f"settled at {ts_rec:.4g} s, after Ts = {Ts:g} s"
+        why = f"settled into V <= {V_target:g} R only at {ts_rec:.4g} s, after Ts = {Ts:g} s"
     return RunVerdict(float(V[0] / R), boundary, excursion, t_return, float(V.max()), escaped, t_esc,
                       ts_rec, settling, bool(before), bool(passed), why)
 

@@ -183,6 +183,51 @@ def _sweep_run(a):
     return 1 if failed else 0
 
 
+# --- report -----------------------------------------------------------------------
+def _report_args(p):
+    p.add_argument("report", help="report file, e.g. examples/report.toml")
+    p.add_argument("--out", default="build/report", help="output directory (default %(default)s)")
+    p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run the points on a Dask cluster at ADDRESS, or 'local' for a LocalCluster")
+    p.add_argument("--timeout", type=float, default=None, help="per-point timeout [s] (default: the file's, else 300)")
+    p.add_argument("--quick", action="store_true", help="a small sweep (3 h per grid, 2 values per axis), for tests")
+    p.add_argument("--no-cache", action="store_true", help="recompute every point (default: reuse <out>/cache)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+
+
+def _sigterm(*_):
+    raise KeyboardInterrupt
+
+
+def _report_run(a):
+    import signal
+    from twist_fmi import robustness, robustness_report, workers
+    if a.jobs is not None and a.jobs < 1:
+        raise TwistFmiError(f"--jobs: expected an integer >= 1, got {a.jobs}")
+    if a.timeout is not None and not a.timeout > 0:
+        raise TwistFmiError(f"--timeout: expected a number > 0 [s], got {a.timeout}")
+    spec = robustness.load(a.report)
+    if a.quick:
+        spec = robustness.quick(spec)
+    pts = robustness.points(spec, a.fmu_dir)
+    # SIGTERM stops the sweep like Ctrl-C: finished points are already in the cache
+    signal.signal(signal.SIGTERM, _sigterm)
+    rows = workers.run_points(pts, jobs=a.jobs, dask=a.dask, timeout=a.timeout or spec.timeout,
+                              cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
+    meta = robustness.metadata(spec, a.fmu_dir)
+    meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
+        f"twist-fmi report {a.report} --out {a.out}"
+    s = robustness_report.build(spec, rows, a.out, meta=meta)
+    for v in s["verdict"]:
+        print(v)
+    print(f"{s['n_points']} points, {s['n_passed']} passed, {s['n_failed_runs']} did not complete -> "
+          f"{a.out}/index.html, points.csv, summary.json")
+    return 0
+
+
 # --- analyze / worst-case -------------------------------------------------------
 def _analyze_args(p):
     from analysis import paper
@@ -269,6 +314,8 @@ COMMANDS = [
     ("build", "compile the FMUs from fmu_src into build/fmus", _build_args, _build_run),
     ("sweep", "sampling-rate robustness: co-simulate over h and orderings against the predictions",
      _sweep_args, _sweep_run),
+    ("report", "sampling-rate robustness report: index.html, points.csv, summary.json",
+     _report_args, _report_run),
     ("cosim", "co-simulate an experiment file (MCAP logs, figures, summary)", _cosim_args, _cosim_run),
     ("ssp", "SSP 1.0 archives: `ssp export FILE.toml --out X.ssp` (`cosim X.ssp` runs one)", _ssp_args, _ssp_run),
     ("inspect", "print the topics, counts, time range and metadata of an MCAP log", _inspect_args, _inspect_run),

@@ -428,14 +428,19 @@ def point_experiment(pt: Point):
     return e, index, (ctrl, plant)
 
 
+def base_row(pt: Point) -> dict:
+    """The fields that name a point (also the whole row of a point that timed out or crashed)."""
+    return {"key": pt.key(), "grid": pt.grid, "ordering": pt.ordering, "h": pt.h, "sample_period": pt.sample_period,
+            "delay_samples": pt.delay_samples, "actuator_T": pt.actuator_T, "disturbance": pt.disturbance[0],
+            "mismatch": pt.mismatch[0], "start": pt.start_label, "passed": False}
+
+
 def run_point(pt: Point) -> dict:
     """Co-simulate one point and judge it; never raises for a failed run (status and reason say why)."""
     import time as _time
     from twist_fmi import cosim, twisting
     t0 = _time.perf_counter()
-    row = {"key": pt.key(), "grid": pt.grid, "ordering": pt.ordering, "h": pt.h, "sample_period": pt.sample_period,
-           "delay_samples": pt.delay_samples, "actuator_T": pt.actuator_T, "disturbance": pt.disturbance[0],
-           "mismatch": pt.mismatch[0], "start": pt.start_label}
+    row = base_row(pt)
     try:
         exp, index, (ctrl, plant) = point_experiment(pt)
         p = twisting.parameters(exp, index)
@@ -507,3 +512,30 @@ def predictions(row: dict) -> dict:
     except ValueError as exc:
         return {"df_none": f"no prediction applies: {exc}", "exact_none": f"no prediction applies: {exc}"}
     return loop_prediction.predict(row["mu1"], row["mu2"], loop)
+
+
+def quick(spec: ReportSpec) -> ReportSpec:
+    """The ``--quick`` sweep: the three largest h of each grid, at most two values per other axis."""
+    from dataclasses import replace
+    grids = []
+    for g in spec.grids:
+        hs = sorted(g.h)[-3:]
+        sps = tuple(sp for sp in g.sample_periods[:2] if sp == 0 or any(
+            h <= sp and abs(sp / h - round(sp / h)) < 1e-6 for h in hs)) or (0.0,)
+        grids.append(replace(g, h=tuple(hs), sample_periods=sps, delay_samples=g.delay_samples[:2],
+                             actuator_T=g.actuator_T[:2], disturbances=g.disturbances[:2], mismatch=g.mismatch[:2]))
+    return replace(spec, grids=tuple(grids), title=spec.title + " (quick)")
+
+
+def metadata(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
+    """Tool and FMU versions for the report."""
+    from twist_fmi import cosim, fmi
+    fmus = {}
+    for g in spec.grids:
+        exp = base_experiment(g.experiment, fmu_dir)
+        for c in exp.system.components:
+            fmus[c.fmu.name] = c.fmu.info()
+        d = Path(fmu_dir) / f"fmi{exp.fmi}" / "Actuator.fmu"
+        if d.exists():
+            fmus["Actuator"] = fmi.load_fmu(d).info()
+    return {"versions": cosim._versions(), "fmus": fmus, "fmu_dir": str(fmu_dir)}

@@ -1,0 +1,511 @@
+"""The sampling-rate robustness report: index.html (self-contained), points.csv, summary.json.
+
+:func:`build` takes the rows of :func:`twist_fmi.workers.run_points` and
+adds, per row, the predictions for its own loop
+(:func:`twist_fmi.robustness.predictions`: the sample period, the delay and
+the actuator of that point) and the measured-over-predicted ratios; per loop
+(grid, ordering, sample period, delay, actuator, disturbance, mismatch), the
+verdict of :func:`analysis.verdict.group_verdict`; per ordering of each
+grid's base loop (controller sampling at every point, no extra delay or
+actuator, the first disturbance and mismatch), the fitted Levant slopes and
+the verdict sentence at the top of the page.
+
+``summary.json`` is strict JSON (``allow_nan=False``): a number that does not
+exist is ``null``, and ``null_means`` says why for every key that can be null.
+Figures are PNG, embedded in the HTML as base64: the page needs no network.
+"""
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from analysis import chattering, mismatch as mismatch_mod, verdict
+from twist_fmi import robustness
+from twist_fmi.workers import _strict
+
+#: columns of points.csv and of the HTML table, in order
+COLUMNS = ("grid", "ordering", "h", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
+           "start", "status", "passed", "why", "settling_time", "settling", "settling_time_band_relative",
+           "max_V_over_R", "boundary_start", "boundary_excursion", "escaped", "band_x1", "df_a1", "ratio_x1",
+           "exact_x1_lo", "exact_x1_hi", "band_x2", "df_a2", "ratio_x2", "exact_x2_lo", "exact_x2_hi",
+           "period_x1_median", "df_period", "V_band_over_R", "T", "reason", "df_none", "exact_none", "wall_time")
+
+NULL_MEANS = {
+    "settling_time": "the run never stayed in V <= V_target R up to its end, or did not run",
+    "settling_time_band_relative": "the run ends outside twice its own band, or did not complete",
+    "boundary_excursion": "not a boundary start (V(x(0)) < R)",
+    "band_x1": "the run did not complete", "band_x2": "the run did not complete",
+    "df_a1": "no describing-function prediction applies (df_none says why)",
+    "df_a2": "no describing-function prediction applies (df_none says why)",
+    "df_period": "no describing-function prediction applies (df_none says why)",
+    "exact_x1_range": "no exact sampled-loop prediction applies (exact_none says why)",
+    "ratio_x1": "no band measured or no DF prediction", "ratio_x2": "no band measured or no DF prediction",
+    "period_x1_median": "fewer than two chattering cycles in the band window",
+    "max_V_over_R": "the run diverged or did not start",
+    "largest_h_passing": "no h passed before the first failing one",
+    "first_h_failing": "no h failed",
+    "slope": "fewer than two h completed",
+    "T2": "the controller's T2 is infinite (Theorem 1's conditions fail) or the run did not start",
+}
+
+
+def _enrich(rows: list) -> list:
+    out = []
+    for r in rows:
+        r = {k: v for k, v in r.items() if k != "trajectory"}
+        if r.get("status") == "completed":
+            r.update(robustness.predictions(r))
+        else:
+            r["df_none"] = r["exact_none"] = f"no prediction: the run did not complete ({r.get('status')})"
+        for k in ("x1", "x2"):
+            b, a = r.get(f"band_{k}"), r.get(f"df_a{k[1]}")
+            r[f"ratio_{k}"] = b / a if b is not None and a else None
+            rng = r.get(f"exact_{k}_range")
+            r[f"exact_{k}_lo"], r[f"exact_{k}_hi"] = (rng if rng else (None, None))
+        out.append(r)
+    return out
+
+
+def _loop_key(r) -> tuple:
+    return (r["grid"], r["ordering"], r["sample_period"], r["delay_samples"], r["actuator_T"], r["disturbance"],
+            r["mismatch"])
+
+
+def _base(spec, grid_name: str) -> tuple:
+    g = next(g for g in spec.grids if g.name == grid_name)
+    return (g.sample_periods[0] if 0.0 not in g.sample_periods else 0.0,
+            0 if 0 in g.delay_samples else g.delay_samples[0],
+            0.0 if 0.0 in g.actuator_T else g.actuator_T[0], g.disturbances[0][0], g.mismatch[0][0])
+
+
+def loops(rows: list) -> list:
+    """One verdict per loop (module docstring), in the order the loops first appear."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(_loop_key(r), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        g = verdict.group_verdict(rs)
+        exc = [r["boundary_excursion"] for r in rs if r.get("boundary_excursion") is not None]
+        out.append({"grid": key[0], "ordering": key[1], "sample_period": key[2], "delay_samples": key[3],
+                    "actuator_T": key[4], "disturbance": key[5], "mismatch": key[6], **g,
+                    "max_boundary_excursion": max(exc) if exc else None,
+                    "h_values": sorted({r["h"] for r in rs})})
+    return out
+
+
+def fits(rows: list) -> dict:
+    """Levant's fit of band against h per (grid, ordering) over sample_period = 0 loops (the base one)."""
+    out: dict = {}
+    for key in sorted({(r["grid"], r["ordering"]) for r in rows}):
+        ok = [r for r in rows if (r["grid"], r["ordering"]) == key and r["sample_period"] == 0
+              and r["delay_samples"] == 0 and r["actuator_T"] == 0 and r.get("band_x1") and r.get("band_x2")]
+        base = ok and (ok[0]["disturbance"], ok[0]["mismatch"])
+        ok = [r for r in ok if (r["disturbance"], r["mismatch"]) == base]
+        if len({r["h"] for r in ok}) < 2:
+            continue
+        f = chattering.homogeneity_fit([r["h"] for r in ok], [r["band_x1"] for r in ok], [r["band_x2"] for r in ok])
+        out[f"{key[0]}/{key[1]}"] = {k: {"slope": p.slope, "slope_stderr": _fin(p.slope_stderr), "c": p.c,
+                                         "expected": p.expected, "n": p.n} for k, p in (("x1", f.x1), ("x2", f.x2))}
+    return out
+
+
+def _fin(v):
+    return v if v is not None and math.isfinite(v) else None
+
+
+def sentence(lp: dict, V_target: float) -> str:
+    """The verdict of one loop in one sentence."""
+    what = f"With a {lp['ordering']} master"
+    if lp["sample_period"]:
+        what += f" and the controller sampling every {lp['sample_period']:g} s"
+    if lp["delay_samples"]:
+        what += f", {lp['delay_samples']} extra sample(s) of delay"
+    if lp["actuator_T"]:
+        what += f", an actuator lag T_a = {lp['actuator_T']:g} s"
+    hp, hf = lp["largest_h_passing"], lp["first_h_failing"]
+    ok = (f"every start stays in G_R and settles into V <= {V_target:g} R before Ts up to h = {hp:g} s"
+          if hp is not None else f"no h tried keeps every start in G_R and settled into V <= {V_target:g} R before Ts")
+    if hf is None:
+        tail = f" (the largest h tried{'' if hp is not None else ''})" if hp is not None else ""
+        return f"{what}, {ok}{tail}."
+    return f"{what}, {ok}; at h = {hf:g} s it fails from the start {lp['failing_start']}: {lp['failing_why']}."
+
+
+# --- figures ----------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _png(fig) -> str:
+    plt = _plt()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+_COLORS = {"gauss-seidel": "C0", "jacobi": "C3"}
+
+
+def _base_rows(rows, spec, grid):
+    sp, d, a, dist, mm = _base(spec, grid)
+    return [r for r in rows if r["grid"] == grid and r["sample_period"] == sp and r["delay_samples"] == d
+            and r["actuator_T"] == a and r["disturbance"] == dist and r["mismatch"] == mm]
+
+
+def _by_h(rows, key, agg=max):
+    d: dict = {}
+    for r in rows:
+        v = r.get(key)
+        if v is not None:
+            d.setdefault(r["h"], []).append(v)
+    hs = sorted(d)
+    return hs, [agg(d[h]) for h in hs]
+
+
+def _passfail(ax, rs, key, color):
+    for passed, mk, lab in ((True, "o", "pass"), (False, "x", "fail")):
+        sel = [r for r in rs if r.get(key) is not None and bool(r.get("passed")) == passed]
+        if sel:
+            ax.plot([r["h"] for r in sel], [r[key] for r in sel], mk, color=color, ms=5,
+                    mfc="none" if not passed else color, alpha=0.8, label=f"{rs[0]['ordering']}: measured ({lab})")
+
+
+def fig_band(rows, fitd, R, mu2, grid, band_fn=None) -> str:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    for o in sorted({r["ordering"] for r in rows}):
+        rs = [r for r in rows if r["ordering"] == o]
+        c = _COLORS.get(o, "C2")
+        for ax, k in zip(axes, ("x1", "x2")):
+            _passfail(ax, rs, f"band_{k}", c)
+            hs, df = _by_h(rs, f"df_a{k[1]}")
+            if hs:
+                ax.loglog(hs, df, "-", color=c, lw=1, label=f"{o}: describing function")
+            ex = sorted({(r["h"], r[f"exact_{k}_lo"], r[f"exact_{k}_hi"]) for r in rs if r.get(f"exact_{k}_lo")})
+            if ex:
+                hh, lo, hi = zip(*ex)
+                ax.fill_between(hh, lo, hi, color=c, alpha=0.15, label=f"{o}: exact sampled loop")
+            f = fitd.get(f"{grid}/{o}", {}).get(k)
+            if f:
+                hh = np.array(sorted({r["h"] for r in rs}))
+                ax.loglog(hh, f["c"] * hh ** f["slope"], ":", color=c, lw=1.2,
+                          label=f"{o}: fit h^{f['slope']:.2f} (Levant: {f['expected']:g})")
+            if band_fn is not None:
+                pass
+    axes[0].axhline(R / mu2, color="k", lw=0.9, ls="--", label="V_band = R (x2 = 0): x1 = R/mu2")
+    axes[1].axhline(math.sqrt(2 * R), color="k", lw=0.9, ls="--", label="V_band = R (x1 = 0): x2 = sqrt(2R)")
+    for ax, name, unit in ((axes[0], "x_1", "rad"), (axes[1], "x_2", "rad/s")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("communication step h [s]")
+        ax.set_ylabel(f"steady band max $|{name}|$ [{unit}]")
+        ax.grid(True, which="both", alpha=0.3)
+    h, lab = axes[0].get_legend_handles_labels()
+    fig.legend(h, lab, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle(f"Chattering band against h ({grid}): o pass, x fail")
+    fig.tight_layout(rect=(0, 0.16, 1, 1))
+    return _png(fig)
+
+
+def fig_settling(rows, Ts, grid) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for o in sorted({r["ordering"] for r in rows}):
+        rs = [r for r in rows if r["ordering"] == o]
+        _passfail(ax, rs, "settling_time", _COLORS.get(o, "C2"))
+        hs, ts = _by_h(rs, "settling_time")
+        if hs:
+            ax.plot(hs, ts, "-", color=_COLORS.get(o, "C2"), lw=0.8, alpha=0.6)
+    ax.axhline(Ts, color="k", ls="--", lw=0.9, label="Ts")
+    ax.set_xscale("log")
+    ax.set_xlabel("communication step h [s]")
+    ax.set_ylabel("settling time of record [s]\n(V <= V_target R for good)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"Settling time against h ({grid}); missing: never settled", fontsize=9)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def fig_maxV(rows, grid) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for o in sorted({r["ordering"] for r in rows}):
+        _passfail(ax, [r for r in rows if r["ordering"] == o], "max_V_over_R", _COLORS.get(o, "C2"))
+    ax.axhline(1.0, color="k", ls="--", lw=0.9, label="V = R (boundary of G_R)")
+    ax.set_xscale("log")
+    ax.set_xlabel("communication step h [s]")
+    ax.set_ylabel("max V / R")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"max V against h ({grid}); a boundary start's O(h) excursion is above 1", fontsize=9)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def fig_period(rows) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    sel = [r for r in rows if r.get("period_x1_median") and r.get("df_period")]
+    for o in sorted({r["ordering"] for r in sel}):
+        rs = [r for r in sel if r["ordering"] == o]
+        ax.loglog([r["df_period"] for r in rs], [r["period_x1_median"] for r in rs], "o", ms=4, alpha=0.6,
+                  color=_COLORS.get(o, "C2"), label=o)
+    if sel:
+        lo = min(min(r["df_period"], r["period_x1_median"]) for r in sel)
+        hi = max(max(r["df_period"], r["period_x1_median"]) for r in sel)
+        ax.loglog([lo, hi], [lo, hi], "k-", lw=0.8, label="measured = predicted")
+    ax.set_xlabel("describing-function period of the point's loop [s]")
+    ax.set_ylabel("measured chattering period of x1 (median) [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("Chattering period: measured against predicted, every point", fontsize=9)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def fig_predicted(rows) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    sel = [r for r in rows if r.get("band_x1") and r.get("df_a1")]
+    kinds = {}
+    for r in sel:
+        k = ("sample period" if r["sample_period"] else "") or ("delay" if r["delay_samples"] else "") or \
+            ("actuator" if r["actuator_T"] else "") or "h only"
+        kinds.setdefault(k, []).append(r)
+    for k, rs in kinds.items():
+        ax.loglog([r["df_a1"] for r in rs], [r["band_x1"] for r in rs], "o", ms=4, alpha=0.6, label=k)
+    if sel:
+        lo = min(min(r["df_a1"], r["band_x1"]) for r in sel)
+        hi = max(max(r["df_a1"], r["band_x1"]) for r in sel)
+        ax.loglog([lo, hi], [lo, hi], "k-", lw=0.8, label="band = DF a1")
+    ax.set_xlabel("DF amplitude a1 of the point's own loop [rad]")
+    ax.set_ylabel("measured band max |x1| [rad]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("Each point against the prediction for its loop (sample period, delay, actuator)", fontsize=9)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def fig_portraits(raw_rows, R, mu2, grid, hs) -> str:
+    plt = _plt()
+    fig, axes = plt.subplots(2, len(hs), figsize=(3.6 * len(hs), 6.4), squeeze=False)
+    x2b = np.linspace(-math.sqrt(2 * R), math.sqrt(2 * R), 401)
+    x1b = (R - 0.5 * x2b ** 2) / mu2
+    for j, h in enumerate(hs):
+        for i, o in enumerate(("gauss-seidel", "jacobi")):
+            ax = axes[i, j]
+            ax.plot(x1b, x2b, "k-", lw=0.8)
+            ax.plot(-x1b, x2b, "k-", lw=0.8)
+            for r in raw_rows:
+                if r["h"] == h and r["ordering"] == o and r.get("trajectory"):
+                    tr = r["trajectory"]
+                    ax.plot(tr["x1"], tr["x2"], lw=0.7, color="C2" if r.get("passed") else "C3", alpha=0.7)
+            ax.set_title(f"{o}, h = {h:g} s", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if j == 0:
+                ax.set_ylabel("x2 [rad/s]", fontsize=8)
+            if i == 1:
+                ax.set_xlabel("x1 [rad]", fontsize=8)
+    fig.suptitle(f"Phase portraits ({grid}) with the boundary of G_R; green pass, red fail", fontsize=9)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def fig_gs_jacobi(rows, grid) -> str:
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    by = {(r["ordering"], r["h"], r["start"]): r for r in rows if r["grid"] == grid}
+    ratio: dict = {}
+    dts: dict = {}
+    for (o, h, s), r in by.items():
+        g = by.get(("gauss-seidel", h, s))
+        if o != "jacobi" or g is None:
+            continue
+        if r.get("band_x1") and g.get("band_x1"):
+            ratio.setdefault(h, []).append(r["band_x1"] / g["band_x1"])
+        if r.get("settling_time") is not None and g.get("settling_time") is not None:
+            dts.setdefault(h, []).append(r["settling_time"] - g["settling_time"])
+    if ratio:
+        hs = sorted(ratio)
+        a1.semilogx(hs, [np.median(ratio[h]) for h in hs], "o-")
+        a1.fill_between(hs, [min(ratio[h]) for h in hs], [max(ratio[h]) for h in hs], alpha=0.2)
+    a1.set_ylabel("Jacobi band x1 / Gauss-Seidel band x1")
+    if dts:
+        hs = sorted(dts)
+        a2.semilogx(hs, [np.median(dts[h]) for h in hs], "o-", color="C3")
+    a2.set_ylabel("Jacobi settling - Gauss-Seidel settling [s]\n(starts where both settled)")
+    for a in (a1, a2):
+        a.set_xlabel("communication step h [s]")
+        a.grid(True, which="both", alpha=0.3)
+    fig.suptitle(f"What the extra step of delay of a Jacobi master costs ({grid}, same h and start)", fontsize=9)
+    fig.tight_layout()
+    return _png(fig), ({h: float(np.median(v)) for h, v in ratio.items()})
+
+
+# --- output --------------------------------------------------------------------------
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
+    """Write index.html, points.csv and summary.json into ``out_dir``; returns the summary dict."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = _enrich(raw_rows)
+    lps = loops(rows)
+    fitd = fits(rows)
+    meta = dict(meta or {})
+    grid0 = spec.grids[0].name
+    ref = next((r for r in rows if r.get("R") is not None), {})
+    R, mu2, Ts = ref.get("R", 1.0), ref.get("mu2", 1.0), ref.get("Ts", 1.0)
+    base = _base(spec, grid0)
+    top = [lp for lp in lps if lp["grid"] == grid0 and (lp["sample_period"], lp["delay_samples"], lp["actuator_T"],
+                                                       lp["disturbance"], lp["mismatch"]) == base]
+    sentences = [sentence(lp, spec.V_target) for lp in top]
+    # equivalent disturbance of each mismatch (Pendulum grids)
+    mism = []
+    for g in spec.grids:
+        for label, pct in g.mismatch:
+            if not pct:
+                continue
+            exp = robustness.base_experiment(g.experiment, meta.get("fmu_dir", "build/fmus"))
+            ctrl, plant, _o, _i = robustness._plant_and_link(exp)
+            comp = exp.system.component(plant)
+            nominal = {k: comp.parameters.get(k, comp.start_value(k)) for k in mismatch_mod.PARAMETERS}
+            actual = {k: nominal[k] * (1 + dict(pct).get(k, 0.0) / 100) for k in nominal}
+            from twist_fmi import twisting
+            p = twisting.parameters(exp)
+            mu1_, mu2_ = twisting.gains(exp)
+            eq = mismatch_mod.equivalent_disturbance(nominal, actual, mu1_, mu2_, p["R"], p["N"],
+                                                     A=comp.parameters.get("A", comp.start_value("A")),
+                                                     g=comp.parameters.get("g", comp.start_value("g")))
+            runs = [r for r in rows if r["grid"] == g.name and r["mismatch"] == label]
+            mism.append({"grid": g.name, "mismatch": label, **eq,
+                         "runs_passed": sum(1 for r in runs if r.get("passed")), "runs": len(runs)})
+    figs = {}
+    b0 = _base_rows(rows, spec, grid0)
+    raw_b0 = [r for r in raw_rows if r.get("grid") == grid0 and _loop_key(r)[2:] == base]
+    figs["band"] = ("Band of x1 and x2 against h", fig_band(b0, fitd, R, mu2, grid0))
+    figs["settling"] = ("Settling time of record against h", fig_settling(b0, Ts, grid0))
+    figs["maxV"] = ("max V against h", fig_maxV(b0, grid0))
+    figs["period"] = ("Chattering period, measured against predicted", fig_period(rows))
+    figs["predicted"] = ("Band against the prediction for each point's loop", fig_predicted(rows))
+    hs_all = sorted({r["h"] for r in b0 if r.get("status") == "completed"})
+    picks = sorted({hs_all[0], hs_all[len(hs_all) // 2], hs_all[-1]}) if hs_all else []
+    if picks:
+        figs["portraits"] = ("Phase portraits", fig_portraits(raw_b0, R, mu2, grid0, picks))
+    png, gj = fig_gs_jacobi(b0, grid0)
+    figs["gs_jacobi"] = ("Gauss-Seidel against Jacobi", png)
+    failed = [r for r in rows if r.get("status") != "completed"]
+    summary = {
+        "title": spec.title, "source": spec.source, "V_target": spec.V_target, "timeout": spec.timeout,
+        **meta, "verdict": sentences, "loops": lps, "fits": fitd,
+        "jacobi_over_gauss_seidel_band_x1_median": {f"{h:g}": v for h, v in sorted(gj.items())},
+        "mismatch": mism, "n_points": len(rows), "n_failed_runs": len(failed),
+        "n_passed": sum(1 for r in rows if r.get("passed")),
+        "null_means": NULL_MEANS, "rows": rows,
+    }
+    summary = _strict(summary)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    with open(out / "points.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS)
+        for r in summary["rows"]:
+            w.writerow(["" if r.get(c) is None else r.get(c) for c in COLUMNS])
+    (out / "index.html").write_text(_html(spec, summary, figs, lps))
+    return summary
+
+
+_CSS = """body{font-family:sans-serif;max-width:1250px;margin:1em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;font-size:11px}td,th{border:1px solid #ccc;padding:2px 4px;text-align:right}
+th{background:#eee;position:sticky;top:0}.v{font-size:15px;background:#f4f8ff;border-left:4px solid #36c;padding:.5em 1em}
+.fail{background:#fee}.short{background:#ffd}img{max-width:100%}code{background:#f3f3f3}.scroll{max-height:600px;overflow:auto}"""
+
+
+def _html(spec, s: dict, figs: dict, lps: list) -> str:
+    e = html.escape
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{e(spec.title)}</title>"
+             f"<style>{_CSS}</style></head><body>", f"<h1>{e(spec.title)}</h1>"]
+    parts.append("<h2 id='verdict'>Verdict</h2>")
+    for v in s["verdict"]:
+        parts.append(f"<p class='v'>{e(v)}</p>")
+    parts.append(f"<p>{s['n_points']} co-simulations, {s['n_passed']} passed, {s['n_failed_runs']} did not complete. "
+                 f"Pass: stayed in G_R (a start on V = R may exceed R by its O(h) boundary excursion before the "
+                 f"first switch, reported apart) and settled into V &lt;= {s['V_target']:g} R for good before Ts "
+                 f"(the settling time of record). A run too short to tell is neither.</p>")
+    parts.append("<h2>Experiment</h2><ul>")
+    parts.append(f"<li>report file: <code>{e(str(s.get('source')))}</code>; command: <code>{e(str(s.get('command', '')))}</code></li>")
+    for g in spec.grids:
+        parts.append(f"<li>grid <b>{e(g.name)}</b>: experiment <code>{e(g.experiment)}</code>; h = "
+                     f"{', '.join(f'{h:g}' for h in g.h)} s; orderings {', '.join(g.orderings)}; sample periods "
+                     f"{', '.join(f'{x:g}' for x in g.sample_periods)} s; extra delay samples {list(g.delay_samples)}; "
+                     f"actuator T_a {', '.join(f'{x:g}' for x in g.actuator_T)} s; disturbances "
+                     f"{', '.join(d[0] for d in g.disturbances)}; mismatch {', '.join(m[0] for m in g.mismatch)}; "
+                     f"starts {e(json.dumps(g.starts))}</li>")
+    parts.append("</ul>")
+    parts.append("<h3>Versions</h3><ul>")
+    for k, v in (s.get("versions") or {}).items():
+        parts.append(f"<li>{e(k)} {e(str(v))}</li>")
+    for k, v in (s.get("fmus") or {}).items():
+        parts.append(f"<li>FMU {e(k)}: FMI {e(str(v.get('fmiVersion')))}, {e(str(v.get('generationTool')))}, "
+                     f"sha256 {e(str(v.get('sha256'))[:16])}...</li>")
+    parts.append("</ul>")
+    parts.append("<h2>Every loop</h2><table><tr><th>grid</th><th>ordering</th><th>sample period [s]</th>"
+                 "<th>extra delay samples</th><th>T_a [s]</th><th>disturbance</th><th>mismatch</th>"
+                 "<th>largest h passing [s]</th><th>first h failing [s]</th><th>failing start</th><th>why</th>"
+                 "<th>max boundary excursion max V - R</th></tr>")
+    for lp in lps:
+        parts.append("<tr>" + "".join(f"<td>{e(_fmt(lp[k]))}</td>" for k in (
+            "grid", "ordering", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
+            "largest_h_passing", "first_h_failing", "failing_start", "failing_why", "max_boundary_excursion")) + "</tr>")
+    parts.append("</table>")
+    if s["mismatch"]:
+        parts.append("<h2>Plant mismatch as an equivalent disturbance</h2><table><tr><th>grid</th><th>mismatch</th>"
+                     "<th>b/b_nominal</th><th>gain term</th><th>friction</th><th>gravity</th><th>d(t)</th>"
+                     "<th>bound |w_eq|</th><th>N</th><th>fits in N</th><th>runs passed</th></tr>")
+        for m in s["mismatch"]:
+            parts.append("<tr>" + "".join(f"<td>{e(_fmt(m[k]))}</td>" for k in (
+                "grid", "mismatch", "gain_ratio", "gain_term", "friction_term", "gravity_term", "disturbance_term",
+                "bound", "N", "fits_in_N")) + f"<td>{m['runs_passed']}/{m['runs']}</td></tr>")
+        parts.append("</table><p>w_eq = (b/b_n - 1) u + b (fv_n - fv) x2 + b g (m_n l_n - m l) sin q + b d(t), bounded "
+                     "over G_R (<code>analysis/mismatch.py</code>).</p>")
+    parts.append("<h2>Figures</h2>")
+    for k, (title, png) in figs.items():
+        parts.append(f"<h3 id='fig-{k}'>{e(title)}</h3><img alt='{e(title)}' src='data:image/png;base64,{png}'>")
+    parts.append("<h3>Fitted Levant slopes</h3><ul>")
+    for k, f in s["fits"].items():
+        parts.append(f"<li>{e(k)}: band x1 ~ h^{f['x1']['slope']:.3f} (Levant 2), band x2 ~ h^{f['x2']['slope']:.3f} "
+                     f"(Levant 1), over {f['x1']['n']} runs</li>")
+    parts.append("</ul>")
+    parts.append("<h2 id='table'>Every point</h2><p>Also in <code>points.csv</code> and <code>summary.json</code>. "
+                 "settling_time is the settling time of record (V &lt;= V_target R for good); "
+                 "settling_time_band_relative (into twice the run's own band) is secondary. "
+                 "A '-' prediction: none applies to that loop (df_none / exact_none say why).</p>"
+                 "<div class='scroll'><table><tr>" + "".join(f"<th>{e(c)}</th>" for c in COLUMNS) + "</tr>")
+    for r in s["rows"]:
+        cls = "" if r.get("passed") else (" class='short'" if r.get("settling") == "too short" and not r.get("escaped")
+                                          and r.get("status") == "completed" else " class='fail'")
+        parts.append(f"<tr{cls}>" + "".join(f"<td>{e(_fmt(r.get(c)))}</td>" for c in COLUMNS) + "</tr>")
+    parts.append("</table></div></body></html>")
+    return "\n".join(parts)
