@@ -1,25 +1,34 @@
 """Chattering predictions for one co-simulated loop: its sample period, its delay, its actuator.
 
 A loop (:class:`Loop`) is the twisting controller sampling every ``Tc`` behind
-a master of step ``h`` (Tc = m h, m >= 1 an integer), with ``delay`` master
-steps between a sample and the input the plant holds (one for a Jacobi master,
-plus m for every extra whole sample of computation delay), and optionally a
-first-order actuator lag of time constant ``T_a`` between controller and plant.
-The plant is the double integrator of eq. SISO with w = 0.
+a master of step ``h`` (Tc = m h, m >= 1 an integer), the master's ordering,
+``extra`` more master steps of delay (m for every extra whole sample of
+computation delay), and optionally a first-order actuator lag of time constant
+``T_a`` between controller and plant. The plant is the double integrator of
+eq. SISO with w = 0. What the plant holds over step k, [t_k, t_k + h), is
+c_{k - extra}, where the controller's output c_k is
+
+* Gauss-Seidel: the law at x(t_j), t_j the last sample instant <= t_k (an
+  exact ZOH of period Tc);
+* Jacobi, m = 1: the law at x(t_{k-1}) (one master step of delay);
+* Jacobi, m > 1: the law at x(t_j - h) over the first master step after a
+  sample instant t_j, then the law at x(t_j) (the TwistingController takes
+  the sample at t_j with the inputs it holds, those of t_j - h, and takes it
+  again from the inputs set at t_j before its next step). Not a ZOH behind a
+  pure delay.
 
 What applies
 ------------
 * The describing function (:func:`analysis.describing_function.predict`) of
-  ZOH(Tc) behind a pure delay ``delay h`` and the lag 1/(T_a s + 1). With a
-  lag, the master reads the lag's output at t_k before it has seen u_k, so the
-  plant holds y_k = a y_{k-1} + (1 - a) u_{k-1} (a = exp(-h/T_a)); for h << T_a
-  that is the lag behind one more master step, which is what is predicted (the
-  one step is added to the delay).
-* The exact sampled loop (:func:`analysis.sampled.steady_band` with
-  ``hold = m``, ``delay_steps = delay``): only without an actuator lag. It is
-  computed once per (m, delay) at Tc = TC_REF and scaled by (Tc/TC_REF)^2 and
-  Tc/TC_REF, which is exact (in units (Tc^2, Tc, Tc) for (x1, x2, t) the loop
-  does not depend on Tc).
+  ZOH(Tc) behind the pure delay (1 if Jacobi + extra) h and the lag
+  1/(T_a s + 1), except for Jacobi with m > 1. With a lag, the master reads the
+  lag's output at t_k before it has seen u_k, so the plant holds
+  y_k = a y_{k-1} + (1 - a) u_{k-1} (a = exp(-h/T_a)); for h << T_a that is the
+  lag behind one more master step, which is what is predicted.
+* The exact sampled loop (:func:`steady_band`): every loop without an actuator
+  lag, simulated exactly from many starts at Tc = TC_REF and scaled by
+  (Tc/TC_REF)^2 and Tc/TC_REF, which is exact (in units (Tc^2, Tc, Tc) for
+  (x1, x2, t) the loop does not depend on Tc).
 
 Where a prediction does not apply, :func:`predict` says why (``df_none``,
 ``exact_none``) and gives no number.
@@ -30,6 +39,8 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+
 from analysis import describing_function, sampled
 
 TC_REF = 1e-3
@@ -37,7 +48,7 @@ TC_REF = 1e-3
 
 @dataclass(frozen=True)
 class Loop:
-    """One co-simulated loop.
+    """One co-simulated loop (module docstring).
 
     Attributes
     ----------
@@ -45,15 +56,18 @@ class Loop:
         Master (communication) step [s].
     hold : int
         m: the controller samples every Tc = m h.
-    delay : int
-        Delay in master steps between a sample and the plant's input.
+    jacobi : bool
+        Jacobi master (else Gauss-Seidel).
+    extra : int
+        Extra delay in master steps between the controller and the plant.
     actuator_T : float
         Time constant T_a of the actuator lag [s]; 0: none.
     """
 
     h: float
     hold: int = 1
-    delay: int = 0
+    jacobi: bool = False
+    extra: int = 0
     actuator_T: float = 0.0
 
     @property
@@ -61,10 +75,56 @@ class Loop:
         """The controller's sample period m h [s]."""
         return self.hold * self.h
 
+    @property
+    def pure_delay_steps(self) -> int | None:
+        """Delay in master steps if the loop is ZOH(Tc) behind a pure delay, else None."""
+        if self.jacobi and self.hold > 1:
+            return None
+        return (1 if self.jacobi else 0) + self.extra
 
-@lru_cache(maxsize=64)
-def _band(mu1: float, mu2: float, hold: int, delay: int) -> sampled.SteadyBand:
-    return sampled.steady_band(mu1, mu2, h=TC_REF / hold, delay_steps=delay, hold=hold)
+
+def simulate(x0, mu1: float, mu2: float, loop: Loop, samples: int):
+    """Exact loop (module docstring) from x0, shape (S, 2), over ``samples`` controller samples.
+
+    Returns x at every master step, shape (samples * hold + 1, S, 2).
+    """
+    h, m = loop.h, loop.hold
+    steps = samples * m
+    x = np.array(x0, dtype=float)
+    xs = np.empty((steps + 1,) + x.shape)
+    xs[0] = x
+    law = sampled._law
+    c = np.empty((steps,) + x.shape[:-1])
+    cur = law(x[..., 0], x[..., 1], mu1, mu2)
+    for k in range(steps):
+        if loop.jacobi:
+            if k and (k % m == 0 or (m > 1 and k % m == 1)):
+                cur = law(xs[k - 1, ..., 0], xs[k - 1, ..., 1], mu1, mu2)
+        elif k % m == 0:
+            cur = law(xs[k, ..., 0], xs[k, ..., 1], mu1, mu2)
+        c[k] = cur
+        u = c[k - loop.extra] if k >= loop.extra else c[0]
+        x = np.stack([x[..., 0] + h * x[..., 1] + 0.5 * h * h * u, x[..., 1] + h * u], axis=-1)
+        xs[k + 1] = x
+    return xs
+
+
+@lru_cache(maxsize=128)
+def steady_band(mu1: float, mu2: float, hold: int, jacobi: bool, extra: int, starts: int = 32, seed: int = 0,
+                samples: int = 6000, window: int = 1500) -> tuple:
+    """((min, max) of the steady max |x1|, same for |x2|) at Tc = TC_REF, from ``starts`` random starts.
+
+    The starts are uniform in a box 100 times the ZOH describing-function
+    amplitudes of Tc; the band is measured at the master steps over the last
+    ``window`` samples, as the co-simulation master sees x.
+    """
+    loop = Loop(TC_REF / hold, hold, jacobi, extra)
+    omega, a1 = describing_function.zoh_closed_form(mu1, mu2, TC_REF)
+    rng = np.random.default_rng(seed)
+    x = simulate(rng.uniform(-1, 1, (starts, 2)) * (100 * np.array([a1, a1 * omega])), mu1, mu2, loop, samples)
+    tail = np.abs(x[-window * hold:])
+    b1, b2 = tail[..., 0].max(axis=0), tail[..., 1].max(axis=0)
+    return (float(b1.min()), float(b1.max())), (float(b2.min()), float(b2.max()))
 
 
 def predict(mu1: float, mu2: float, loop: Loop) -> dict:
@@ -75,23 +135,29 @@ def predict(mu1: float, mu2: float, loop: Loop) -> dict:
     dict
         ``df_a1`` [rad], ``df_a2`` [rad/s], ``df_period`` [s] or ``df_none``
         (why not); ``exact_x1_range`` [rad], ``exact_x2_range`` [rad/s] or
-        ``exact_none``; and ``loop`` (Tc, delay in seconds, T_a).
+        ``exact_none``; ``pred_Tc``, ``pred_delay`` (the pure delay the DF
+        used, without the lag's step) [s], ``pred_actuator_T`` [s].
     """
-    out: dict = {"pred_Tc": loop.Tc, "pred_delay": loop.delay * loop.h, "pred_actuator_T": loop.actuator_T}
-    lag_steps = loop.delay + (1 if loop.actuator_T else 0)
-    try:
-        p = describing_function.predict(mu1, mu2, h=loop.Tc, delay=lag_steps * loop.h,
-                                        actuator_T=loop.actuator_T)
-        out.update({"df_a1": p.a1, "df_a2": p.a2, "df_period": p.period})
-    except ValueError as exc:
-        out["df_none"] = f"no describing-function prediction applies: {exc}"
+    out: dict = {"pred_Tc": loop.Tc, "pred_actuator_T": loop.actuator_T}
+    d = loop.pure_delay_steps
+    if d is None:
+        out["df_none"] = ("no describing-function prediction applies: behind a Jacobi master the controller "
+                          "re-samples one step after each sample instant (not a ZOH behind a pure delay)")
+    else:
+        out["pred_delay"] = d * loop.h
+        try:
+            p = describing_function.predict(mu1, mu2, h=loop.Tc, delay=(d + (1 if loop.actuator_T else 0)) * loop.h,
+                                            actuator_T=loop.actuator_T)
+            out.update({"df_a1": p.a1, "df_a2": p.a2, "df_period": p.period})
+        except ValueError as exc:
+            out["df_none"] = f"no describing-function prediction applies: {exc}"
     if loop.actuator_T:
         out["exact_none"] = "no exact sampled-loop prediction applies with an actuator lag"
         return out
-    band = _band(float(mu1), float(mu2), int(loop.hold), int(loop.delay))
+    b1, b2 = steady_band(float(mu1), float(mu2), int(loop.hold), bool(loop.jacobi), int(loop.extra))
     s = loop.Tc / TC_REF
-    out["exact_x1_range"] = [band.x1_range[0] * s * s, band.x1_range[1] * s * s]
-    out["exact_x2_range"] = [band.x2_range[0] * s, band.x2_range[1] * s]
+    out["exact_x1_range"] = [b1[0] * s * s, b1[1] * s * s]
+    out["exact_x2_range"] = [b2[0] * s, b2[1] * s]
     return out
 
 
@@ -100,7 +166,8 @@ def loop_of(h: float, ordering: str, sample_period: float = 0.0, delay_samples: 
     """The :class:`Loop` of a co-simulation point.
 
     ``sample_period`` 0 means every communication point; otherwise it must be
-    a whole multiple of h. A Jacobi master adds one master step of delay.
+    a whole multiple of h. ``delay_samples`` whole samples add
+    ``delay_samples * m`` master steps.
     """
     if sample_period:
         m = sample_period / h
@@ -109,7 +176,6 @@ def loop_of(h: float, ordering: str, sample_period: float = 0.0, delay_samples: 
         m = int(round(m))
     else:
         m = 1
-    d = (1 if ordering == "jacobi" else 0) + int(delay_samples) * m
     if not math.isfinite(actuator_T) or actuator_T < 0:
         raise ValueError(f"actuator_T must be finite and >= 0, got {actuator_T!r}")
-    return Loop(float(h), m, d, float(actuator_T))
+    return Loop(float(h), m, ordering == "jacobi", int(delay_samples) * m, float(actuator_T))
