@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.twist-fmi-installed
 
-.PHONY: all venv fmus cosim test bench clean
+.PHONY: all venv fmus cosim report test bench clean
 
 all: fmus
 
@@ -24,11 +24,16 @@ fmus: $(STAMP)
 cosim: fmus
 	$(BIN)/twist-fmi cosim examples/paper.toml --out build/cosim
 
+# The sampling-rate robustness report: build/report/index.html, points.csv, summary.json.
+report: fmus
+	$(BIN)/twist-fmi report examples/report.toml --out build/report
+
 test: fmus
 	$(BIN)/python -m pytest
 
 bench: fmus
 	$(BIN)/python benchmarks/bench_step_loop.py
+	$(BIN)/python benchmarks/bench_workers.py
 
 clean:
 	rm -rf build

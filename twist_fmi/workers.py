@@ -134,7 +134,7 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
 
     def done(i: int, row: dict) -> None:
         nonlocal failed
-        row = dict(row)
+        row = {**identity(points[i]), **row}
         row.setdefault("key", keys[i])
         rows[i] = row
         cache.put(keys[i], row)
@@ -163,6 +163,10 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
 def _worker(conn, fn) -> None:  # pragma: no cover - runs in the child
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C and stops us
+    try:
+        conn.send(("ready", None))   # imports done: the per-point clock starts with the first point
+    except (EOFError, OSError):
+        return
     while True:
         try:
             msg = conn.recv()
@@ -187,6 +191,7 @@ class _Slot:
         self.proc = ctx.Process(target=_worker, args=(child, fn), daemon=True)
         self.proc.start()
         child.close()
+        self.ready = False
         self.task = None
         self.started = 0.0
 
@@ -201,45 +206,60 @@ class _Slot:
         self.conn.close()
 
 
+#: How long a new worker may take to import and report ready [s].
+STARTUP_TIMEOUT = 120.0
+
+
 def _run_local(points, todo, jobs, timeout, fn, identity, done) -> None:
     ctx = mp.get_context("spawn")
     queue = list(reversed(todo))
     slots = [_Slot(ctx, fn) for _ in range(jobs)]
+    born = {id(s): time.monotonic() for s in slots}
     try:
-        for s in slots:
-            if queue:
-                i = queue.pop()
-                s.give(i, points[i])
-        while any(s.task is not None for s in slots):
-            busy = [s for s in slots if s.task is not None]
+        while queue or any(s.task is not None for s in slots):
+            live = [s for s in slots if s.task is not None or (not s.ready and queue)]
+            if not live:
+                break
             now = time.monotonic()
-            wait_for = None if timeout is None else max(0.05, min(s.started + timeout - now for s in busy))
-            ready = wait([s.conn for s in busy] + [s.proc.sentinel for s in busy], wait_for)
+            limits = [s.started + timeout - now for s in live if s.task is not None and timeout is not None]
+            ready = wait([s.conn for s in live] + [s.proc.sentinel for s in live],
+                         max(0.05, min(limits)) if limits else 1.0)
             for k, s in enumerate(slots):
-                if s.task is None:
+                if s.task is None and s.ready:
                     continue
-                i = s.task
-                row = None
+                msg = None
                 if s.conn in ready:
                     try:
-                        _, row = s.conn.recv()
+                        msg = s.conn.recv()
                     except (EOFError, OSError):
-                        row = None
-                if row is None and not s.proc.is_alive():
+                        msg = None
+                if msg is not None and msg[0] == "ready":
+                    s.ready = True
+                elif msg is None and not s.proc.is_alive():
+                    code = s.proc.exitcode
                     s.kill()
-                    row = {**identity(points[i]), "status": "crashed",
-                           "reason": f"the worker process died (exit code {s.proc.exitcode}) running this point"}
+                    if s.task is None:
+                        raise TwistFmiError(f"a worker process died while starting (exit code {code})")
+                    i = s.task
+                    done(i, {**identity(points[i]), "status": "crashed",
+                             "reason": f"the worker process died (exit code {code}) running this point"})
                     slots[k] = s = _Slot(ctx, fn)
-                elif row is None and timeout is not None and time.monotonic() - s.started > timeout:
+                    born[id(s)] = time.monotonic()
+                elif msg is None and s.task is not None and timeout is not None \
+                        and time.monotonic() - s.started > timeout:
+                    i = s.task
                     s.kill()
-                    row = {**identity(points[i]), "status": "timeout",
-                           "reason": f"no result within the per-point timeout of {timeout:g} s (worker stopped)"}
+                    done(i, {**identity(points[i]), "status": "timeout",
+                             "reason": f"no result within the per-point timeout of {timeout:g} s (worker stopped)"})
                     slots[k] = s = _Slot(ctx, fn)
-                if row is None:
-                    continue
-                s.task = None
-                done(i, row)
-                if queue:
+                    born[id(s)] = time.monotonic()
+                elif msg is None and not s.ready and time.monotonic() - born[id(s)] > STARTUP_TIMEOUT:
+                    raise TwistFmiError(f"a worker process did not start within {STARTUP_TIMEOUT:g} s")
+                elif msg is not None:
+                    i = s.task
+                    s.task = None
+                    done(i, msg[1])
+                if s.ready and s.task is None and queue:
                     j = queue.pop()
                     s.give(j, points[j])
     finally:
