@@ -111,17 +111,17 @@ def simulate(x0, mu1: float, mu2: float, loop: Loop, samples: int):
 
 @lru_cache(maxsize=128)
 def steady_band(mu1: float, mu2: float, hold: int, jacobi: bool, extra: int, starts: int = 32, seed: int = 0,
-                samples: int = 6000, window: int = 1500) -> tuple:
+                samples: int = 3000, window: int = 1000, box: float = 20.0) -> tuple:
     """((min, max) of the steady max |x1|, same for |x2|) at Tc = TC_REF, from ``starts`` random starts.
 
-    The starts are uniform in a box 100 times the ZOH describing-function
-    amplitudes of Tc; the band is measured at the master steps over the last
+    The starts are uniform in a box ``box`` times the ZOH describing-function
+    amplitudes of Tc (from there the loop settles within a few hundred samples); the band is measured at the master steps over the last
     ``window`` samples, as the co-simulation master sees x.
     """
     loop = Loop(TC_REF / hold, hold, jacobi, extra)
     omega, a1 = describing_function.zoh_closed_form(mu1, mu2, TC_REF)
     rng = np.random.default_rng(seed)
-    x = simulate(rng.uniform(-1, 1, (starts, 2)) * (100 * np.array([a1, a1 * omega])), mu1, mu2, loop, samples)
+    x = simulate(rng.uniform(-1, 1, (starts, 2)) * (box * np.array([a1, a1 * omega])), mu1, mu2, loop, samples)
     tail = np.abs(x[-window * hold:])
     b1, b2 = tail[..., 0].max(axis=0), tail[..., 1].max(axis=0)
     return (float(b1.min()), float(b1.max())), (float(b2.min()), float(b2.max()))

@@ -63,7 +63,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 #: Bumped when a point's computation changes, so cached points are recomputed.
-POINT_VERSION = "1"
+POINT_VERSION = "2"
 DEFAULT_TIMEOUT = 300.0
 _TOP = ("title", "V_target", "timeout", "grid")
 _GRID = ("name", "experiment", "h", "orderings", "sample_periods", "delay_samples", "actuator_T",
@@ -487,6 +487,8 @@ def run_point(pt: Point) -> dict:
     if row["status"] != "completed":
         row["passed"] = False
         row["why"] = f"{row['status']}: {row.get('reason')}"
+    if row["status"] == "completed":
+        row.update(predictions(row))   # in the worker: cached per process and per point
     row["wall_time"] = _time.perf_counter() - t0
     return row
 

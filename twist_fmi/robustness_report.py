@@ -62,7 +62,8 @@ def _enrich(rows: list) -> list:
     for r in rows:
         r = {k: v for k, v in r.items() if k != "trajectory"}
         if r.get("status") == "completed":
-            r.update(robustness.predictions(r))
+            if "df_a1" not in r and "df_none" not in r:
+                r.update(robustness.predictions(r))
         else:
             r["df_none"] = r["exact_none"] = f"no prediction: the run did not complete ({r.get('status')})"
         for k in ("x1", "x2"):
