@@ -12,7 +12,8 @@ the verdict sentence at the top of the page.
 
 ``summary.json`` is strict JSON (``allow_nan=False``): a number that does not
 exist is ``null``, and ``null_means`` says why for every key that can be null.
-Figures are PNG, embedded in the HTML as base64: the page needs no network.
+Figures are PNG, embedded in the HTML as base64: the page needs no network
+(they are also written beside it, ``band.png``, ``settling.png``, ...).
 """
 from __future__ import annotations
 
@@ -53,6 +54,7 @@ NULL_MEANS = {
     "largest_h_passing": "no h passed before the first failing one",
     "first_h_failing": "no h failed",
     "slope": "fewer than two h completed",
+    "certified_band": "analysis.band (branch i12) is not installed here",
     "T2": "the controller's T2 is infinite (Theorem 1's conditions fail) or the run did not start",
 }
 
@@ -123,6 +125,22 @@ def _fin(v):
     return v if v is not None and math.isfinite(v) else None
 
 
+def certified(mu1: float, mu2: float, N: float, ordering: str, quick: bool = True):
+    """(c1, c2) of the certified band x1 <= c1 h^2, x2 <= c2 h for any |w| <= N (``analysis.band``,
+    branch i12), with one step of delay for Jacobi; None where that module is not installed."""
+    try:
+        from analysis import band
+    except ImportError:
+        return None
+    return band.certified_band(mu1, mu2, N, 1 if ordering == "jacobi" else 0, 1.0, quick=quick)
+
+
+def certified_h(c: tuple, mu2: float, R: float, V_target: float, hs) -> float | None:
+    """The largest h in ``hs`` whose certified band has V = mu2 c1 h^2 + (c2 h)^2/2 <= V_target R."""
+    ok = [h for h in hs if mu2 * c[0] * h * h + (c[1] * h) ** 2 / 2 <= V_target * R]
+    return max(ok) if ok else None
+
+
 def sentence(lp: dict, V_target: float) -> str:
     """The verdict of one loop in one sentence."""
     what = f"With a {lp['ordering']} master"
@@ -135,10 +153,16 @@ def sentence(lp: dict, V_target: float) -> str:
     hp, hf = lp["largest_h_passing"], lp["first_h_failing"]
     ok = (f"every start stays in G_R and settles into V <= {V_target:g} R before Ts up to h = {hp:g} s"
           if hp is not None else f"no h tried keeps every start in G_R and settled into V <= {V_target:g} R before Ts")
+    cert = ""
+    if lp.get("certified"):
+        hc = lp.get("certified_h")
+        cert = (f" The certified band (any |w| <= N) stays within V <= {V_target:g} R up to h = {hc:g} s."
+                if hc is not None else f" No h tried has a certified band within V <= {V_target:g} R.")
     if hf is None:
-        tail = f" (the largest h tried{'' if hp is not None else ''})" if hp is not None else ""
-        return f"{what}, {ok}{tail}."
-    return f"{what}, {ok}; at h = {hf:g} s it fails from the start {lp['failing_start']}: {lp['failing_why']}."
+        tail = " (the largest h tried)" if hp is not None else ""
+        return f"{what}, {ok}{tail}.{cert}"
+    return (f"{what}, {ok}; at h = {hf:g} s it fails from the start {lp['failing_start']}: "
+            f"{lp['failing_why']}.{cert}")
 
 
 # --- figures ----------------------------------------------------------------------
@@ -184,7 +208,7 @@ def _passfail(ax, rs, key, color):
                     mfc="none" if not passed else color, alpha=0.8, label=f"{rs[0]['ordering']}: measured ({lab})")
 
 
-def fig_band(rows, fitd, R, mu2, grid, band_fn=None) -> str:
+def fig_band(rows, fitd, R, mu2, grid, cert: dict | None = None) -> str:
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for o in sorted({r["ordering"] for r in rows}):
@@ -199,13 +223,16 @@ def fig_band(rows, fitd, R, mu2, grid, band_fn=None) -> str:
             if ex:
                 hh, lo, hi = zip(*ex)
                 ax.fill_between(hh, lo, hi, color=c, alpha=0.15, label=f"{o}: exact sampled loop")
+            cc = (cert or {}).get(o)
+            if cc:
+                hh = np.array(sorted({r["h"] for r in rs}))
+                ax.loglog(hh, cc[0] * hh ** 2 if k == "x1" else cc[1] * hh, "-.", color=c, lw=1.2,
+                          label=f"{o}: certified band c{k[1]} h^{2 if k == 'x1' else 1} (any |w| <= N)")
             f = fitd.get(f"{grid}/{o}", {}).get(k)
             if f:
                 hh = np.array(sorted({r["h"] for r in rs}))
                 ax.loglog(hh, f["c"] * hh ** f["slope"], ":", color=c, lw=1.2,
                           label=f"{o}: fit h^{f['slope']:.2f} (Levant: {f['expected']:g})")
-            if band_fn is not None:
-                pass
     axes[0].axhline(R / mu2, color="k", lw=0.9, ls="--", label="V_band = R (x2 = 0): x1 = R/mu2")
     axes[1].axhline(math.sqrt(2 * R), color="k", lw=0.9, ls="--", label="V_band = R (x1 = 0): x2 = sqrt(2R)")
     for ax, name, unit in ((axes[0], "x_1", "rad"), (axes[1], "x_2", "rad/s")):
@@ -215,6 +242,8 @@ def fig_band(rows, fitd, R, mu2, grid, band_fn=None) -> str:
         ax.set_ylabel(f"steady band max $|{name}|$ [{unit}]")
         ax.grid(True, which="both", alpha=0.3)
     h, lab = axes[0].get_legend_handles_labels()
+    h2, lab2 = axes[1].get_legend_handles_labels()
+    h, lab = h + h2[-1:], lab + lab2[-1:]
     fig.legend(h, lab, loc="lower center", ncol=4, fontsize=7, frameon=False)
     fig.suptitle(f"Chattering band against h ({grid}): o pass, x fail")
     fig.tight_layout(rect=(0, 0.16, 1, 1))
@@ -383,6 +412,16 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
     base = _base(spec, grid0)
     top = [lp for lp in lps if lp["grid"] == grid0 and (lp["sample_period"], lp["delay_samples"], lp["actuator_T"],
                                                        lp["disturbance"], lp["mismatch"]) == base]
+    from twist_fmi import twisting
+    exp0 = robustness.base_experiment(spec.grids[0].experiment, meta.get("fmu_dir", "build/fmus"))
+    N0, mu1_0 = twisting.parameters(exp0)["N"], ref.get("mu1", 1.0)
+    cert = {}
+    for lp in top:
+        c = certified(mu1_0, mu2, N0, lp["ordering"], quick=meta.get("quick", True))
+        if c is not None:
+            cert[lp["ordering"]] = c
+            lp["certified"] = {"c1": c[0], "c2": c[1]}
+            lp["certified_h"] = certified_h(c, mu2, R, spec.V_target, lp["h_values"])
     sentences = [sentence(lp, spec.V_target) for lp in top]
     # equivalent disturbance of each mismatch (Pendulum grids)
     mism = []
@@ -395,7 +434,6 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
             comp = exp.system.component(plant)
             nominal = {k: comp.parameters.get(k, comp.start_value(k)) for k in mismatch_mod.PARAMETERS}
             actual = {k: nominal[k] * (1 + dict(pct).get(k, 0.0) / 100) for k in nominal}
-            from twist_fmi import twisting
             p = twisting.parameters(exp)
             mu1_, mu2_ = twisting.gains(exp)
             eq = mismatch_mod.equivalent_disturbance(nominal, actual, mu1_, mu2_, p["R"], p["N"],
@@ -407,7 +445,7 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
     figs = {}
     b0 = _base_rows(rows, spec, grid0)
     raw_b0 = [r for r in raw_rows if r.get("grid") == grid0 and _loop_key(r)[2:] == base]
-    figs["band"] = ("Band of x1 and x2 against h", fig_band(b0, fitd, R, mu2, grid0))
+    figs["band"] = ("Band of x1 and x2 against h", fig_band(b0, fitd, R, mu2, grid0, cert))
     figs["settling"] = ("Settling time of record against h", fig_settling(b0, Ts, grid0))
     figs["maxV"] = ("max V against h", fig_maxV(b0, grid0))
     figs["period"] = ("Chattering period, measured against predicted", fig_period(rows))
@@ -423,6 +461,7 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
         "title": spec.title, "source": spec.source, "V_target": spec.V_target, "timeout": spec.timeout,
         **meta, "verdict": sentences, "loops": lps, "fits": fitd,
         "jacobi_over_gauss_seidel_band_x1_median": {f"{h:g}": v for h, v in sorted(gj.items())},
+        "certified_band": {o: {"c1": c[0], "c2": c[1]} for o, c in cert.items()} or None,
         "mismatch": mism, "n_points": len(rows), "n_failed_runs": len(failed),
         "n_passed": sum(1 for r in rows if r.get("passed")),
         "null_means": NULL_MEANS, "rows": rows,
@@ -434,6 +473,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
         w.writerow(COLUMNS)
         for r in summary["rows"]:
             w.writerow(["" if r.get(c) is None else r.get(c) for c in COLUMNS])
+    for k, (_title, png) in figs.items():   # the same figures as files, for documents that cite them
+        (out / f"{k}.png").write_bytes(base64.b64decode(png))
     (out / "index.html").write_text(_html(spec, summary, figs, lps))
     return summary
 
