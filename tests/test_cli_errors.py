@@ -33,6 +33,9 @@ def a_file(tmp_path_factory):
      "--margin applies to chosen gains"),
     (lambda f, d: ["cosim", PAPER, "--h", "-1"], "--h"),
     (lambda f, d: ["cosim", PAPER, "--ordering", "random"], "invalid choice"),
+    (lambda f, d: ["report", f + "_missing.toml"], "cannot read"),
+    (lambda f, d: ["report", str(ROOT / "examples" / "report.toml"), "--jobs", "0"], "--jobs"),
+    (lambda f, d: ["report", str(ROOT / "examples" / "paper.toml")], "name: unknown key"),
 ])
 def test_bad_invocations_give_one_line_and_status_2(a_file, fmu_dir, make_args, text):
     r = _run(*make_args(a_file, str(fmu_dir)))
