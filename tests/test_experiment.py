@@ -103,6 +103,7 @@ BAD = [
     # (TOML text merged into MINIMAL, substring of the one-line message)
     ("[P]\nmass = 1.0\n", "plant.mass: no such variable in Pendulum.fmu"),
     ("colour = 'red'\n", "colour: unknown key"),
+    ("[plant]\nm = 1.0\n", "plant: unknown key (the [controller], [tuning], [plant] and [disturbance] tables are now"),
     ("[run]\nh = 'fast'\n", "run.h: expected a number, got str 'fast'"),
     ("[run]\nh = -1e-3\n", "run.h: expected a number > 0, got -0.001"),
     ("[run]\nh = true\n", "run.h: expected a number, got bool True"),
@@ -117,9 +118,14 @@ BAD = [
     ("[P]\nm = inf\n", "plant.m: expected a finite number"),
     ("[P]\nq = 0.1\n", "plant.q: causality output cannot be given a start value (expected a parameter or an input)"),
     ("[C]\nT2 = 1.0\n", "controller.T2: causality calculatedParameter cannot be given a start value"),
-    ("[C]\nbeta = 1.0\n", "controller.beta must be > 1"),
-    ("[C]\nrho = 1.0\n", "controller.rho must lie in (0, 1)"),
-    ("[C]\ndelta = 2.9\n", "controller.delta: expected > sqrt(2R)(beta+1)/(beta-1) = 3 (eq. Rbeta), got 2.9"),
+    # ranges: the FMU's own, with its message (twist_fmi.ranges reads them from the modelDescription)
+    ("[C]\nbeta = 1.0\n", "controller.beta: beta must be > 1, got 1"),
+    ("[C]\nrho = 1.0\n", "controller.rho: rho must lie in (0, 1), got 1"),
+    ("[C]\ndelta = 2.9\n", "controller.delta: delta must be > sqrt(2R)(beta+1)/(beta-1) = 3 (the tuning conditions, "
+                          "eq. Rbeta), got 2.9: set delta = 3.03, the bound times (1 + margin)"),
+    ("[P]\nm = 0\n", "plant.m: m must be > 0, got 0"),
+    ("[P]\nJ = 0\n", "plant.J: J must be > 0, got 0"),
+    ("[P]\nfv = -1e-4\n", "plant.fv: fv must be >= 0, got -0.0001"),
     ("[C]\ntune = true\nmu2 = 40.0\n", "controller.mu2: not allowed when controller.tune = true"),
     ("run = 3\n", "run: expected a table, got int"),
     ("components = []\n", "components: expected one or more [[components]]"),
@@ -141,7 +147,8 @@ BAD = [
     ("[[initial_states]]\nplant.q0 = 'up'\n", "initial_states[0]: plant.q0: expected a number (Real), got str 'up'"),
     ("[[initial_states]]\nplant.v0 = 1.0\n", "initial_states[0]: plant.v0: no such variable"),
     ("[[initial_states]]\npump.q0 = 1.0\n", "initial_states[0]: no component named 'pump'"),
-    ("[[initial_states]]\ncontroller.delta = 2.0\n", "initial_states[0]: controller.delta: expected > sqrt(2R)"),
+    ("[[initial_states]]\ncontroller.delta = 2.0\n", "initial_states[0]: controller.delta: delta must be > sqrt(2R)"),
+    ("[[initial_states]]\nplant.J = -1.0\n", "initial_states[0]: plant.J: J must be > 0, got -1"),
     ("[log]\nplant = ['qq']\n", "log: plant.qq: no such variable"),
     ("[log]\nplant = ['d_ext']\n", "log.plant: 'd_ext' has causality input (expected a Real output or a connected input)"),
     ("[log]\nplant = 'q'\n", "log.plant: expected a list of variable names"),
@@ -245,3 +252,17 @@ def test_cli_bad_file_is_one_line_exit_2_and_nothing_written(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("twist-fmi: error: ") and "plant.mass: no such variable" in lines[0]
     assert not out.exists()
+
+
+def test_an_unreadable_fmu_names_its_key(tmp_path, fmu_dir):
+    (tmp_path / "junk.fmu").write_text("not a zip")
+    doc = tomllib.loads(MINIMAL)
+    doc["components"][0]["fmu"] = "junk.fmu"
+    with pytest.raises(TwistFmiError, match=r"^components\[0\].fmu: .*junk.fmu: not a readable FMU"):
+        experiment.parse(doc, fmu_dir=fmu_dir, base_dir=tmp_path)
+
+
+def test_the_readme_example_is_examples_double_integrator_toml():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## Systems: any plant, any wiring", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    assert tomllib.loads(block) == tomllib.loads((ROOT / "examples" / "double_integrator.toml").read_text())

@@ -24,7 +24,9 @@ def _tune_args(p):
     p.add_argument("--R", type=float, default=d.R, help="size of the initial domain G_R (default %(default)s)")
     p.add_argument("--beta", type=float, default=d.beta, help="beta > 1 (default %(default)s)")
     p.add_argument("--rho", type=float, default=d.rho, help="rho in (0,1) (default %(default)s)")
-    p.add_argument("--delta", type=float, default=None, help="delta; default: its lower bound times (1 + margin)")
+    p.add_argument("--delta", type=float, default=d.delta,
+                   help="delta, kept as given like the FMU's (default %(default)s, the FMU's start value); one at or "
+                        "below its bound is refused with the value to use")
     p.add_argument("--N", type=float, default=d.N, help="disturbance bound (default %(default)s)")
     p.add_argument("--Ts", type=float, default=d.Ts, help="prescribed convergence time [s] (default %(default)s)")
     p.add_argument("--margin", type=float, default=None, help="relative margin above each bound (default 0.01)")
@@ -38,8 +40,6 @@ def _tune_run(a):
     if (a.mu1 is None) != (a.mu2 is None):
         raise TwistFmiError("--mu1 and --mu2 go together")
     if a.mu1 is not None:
-        if a.delta is None:
-            raise TwistFmiError("--delta is needed to check given gains")
         if a.margin is not None:
             raise TwistFmiError("--margin applies to chosen gains, not to given --mu1/--mu2")
         res = tuning.check(a.mu1, a.mu2, a.R, a.beta, a.rho, a.delta, a.N, a.Ts)
@@ -50,12 +50,13 @@ def _tune_run(a):
         print(json.dumps(res.as_dict(), indent=2))
         return 0
     print(f"Theorem 1 with R={res.R:g} beta={res.beta:g} rho={res.rho:g} delta={res.delta:.6g} N={res.N:g} Ts={res.Ts:g} s")
-    print(f"  delta > {res.delta_min:.6g}   (eq. Rbeta)")
-    print(f"  mu1   > {res.mu1_min:.6g}   (eq. C1)")
-    print(f"  mu2   > {res.mu2_min:.6g}   (eq. C2, for mu1 = {res.mu1:.6g})")
+    print(f"  delta > {res.delta_min:.6g}   (the tuning conditions, eq. Rbeta)")
+    print(f"  mu1   > {res.mu1_min:.6g}   (Theorem 1's gain condition on mu1, eq. C1)")
+    print(f"  mu2   > {res.mu2_min:.6g}   (Theorem 1's gain condition on mu2, eq. C2, for mu1 = {res.mu1:.6g})")
     how = "given" if res.margin is None else f"chosen, margin {res.margin:g}"
     print(f"  gains ({how}): mu1 = {res.mu1:.6g}, mu2 = {res.mu2:.6g}")
-    print(f"  eta = {res.eta:.6g} (eq. tau1param), T2 = {res.T2:.6g} s (eq. T2simplified) <= {res.T2_simple:.6g} s (eq. ineqT2)")
+    print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time estimate, "
+          f"eq. T2simplified) <= {res.T2_simple:.6g} s (its simple bound, eq. ineqT2)")
     if res.satisfied:
         print(f"  Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s")
     else:
@@ -74,6 +75,7 @@ def _build_run(a):
     result = build.build_all(out=a.out, force=a.force)
     for path in result.fmus:
         print(path)
+    print(result.stepper)
     print("up to date: nothing to do" if not result.built else f"built {len(result.fmus)} FMUs")
     return 0
 
@@ -90,21 +92,23 @@ def _cosim_args(p):
     p.add_argument("--T", type=float, default=None, help="stop time [s] (default: the file's run.T)")
     p.add_argument("--out", default="build/cosim", help="output directory (default %(default)s)")
     p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
-    p.add_argument("--engine", choices=tuple(algorithms.ENGINES), default="python",
-                   help="plan executor (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary rows as JSON instead of a table")
+    p.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs (e.g. to time a run)")
+    p.add_argument("--engine", choices=("c", "python"), default=None,
+                   help="plan executor: the compiled stepper (default, where built) or the Python reference")
 
 
 def _cosim_run(a):
     from twist_fmi import cosim, experiment, report, twisting
     exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi,
                                                                          T=a.T)
-    results = cosim.run_all(exp, a.out, engine=a.engine)
+    results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
     rows = report.write(results, a.out)
     if a.json:
         print(json.dumps(rows, indent=2))
     else:
-        head = f"{exp.name}: FMI {exp.fmi}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s"
+        fmis = "/".join(str(v) for v in sorted({c.fmu.fmi for c in exp.system.components}))
+        head = f"{exp.name}: FMI {fmis}, {exp.ordering}, h = {exp.h:g} s, T = {exp.T:g} s"
         if twisting.controller_of(exp.system):
             mu1, mu2 = twisting.gains(exp)
             head += f", mu1 = {mu1:g}, mu2 = {mu2:g}, Ts = {twisting.parameters(exp)['Ts']:g} s"
@@ -166,8 +170,7 @@ def _sweep_args(p):
 
 
 def _sweep_run(a):
-    from twist_fmi import sweep
-    from twist_fmi import twisting
+    from twist_fmi import sweep, twisting
     spec = sweep.load(a.sweep, fmu_dir=a.fmu_dir)
     res = sweep.run(spec, a.out, mcap=not a.no_mcap)
     if a.json:
@@ -303,7 +306,7 @@ def _worst_case_run(a):
     print(f"  disturbance: {r.disturbance}")
     print(f"  best simple candidate: {r.best_simple:.6g} s ({r.best_simple_name})")
     print(f"  analytic bound for any |w| <= N: {r.upper_bound:.6g} s")
-    print(f"  T2 = {r.T2:.6g} s (eq. T2simplified), Ts = {r.Ts:g} s: worst found is "
+    print(f"  T2 = {r.T2:.6g} s (the settling-time estimate, eq. T2simplified), Ts = {r.Ts:g} s: worst found is "
           f"{r.settling_time / r.T2:.1%} of T2, {r.settling_time / r.Ts:.1%} of Ts")
     return 0
 

@@ -65,6 +65,11 @@ class RunResult:
     mcap : Path or None
     wall_time : float
         Seconds spent in the step loop.
+    engine : str
+        The plan executor that ran it (``"c"``: the compiled stepper; ``"python"``).
+    cpu_time : float
+        CPU seconds of this process in the step loop (what other processes on a
+        shared machine do not change; for benchmarks).
     """
 
     index: int
@@ -83,6 +88,8 @@ class RunResult:
     mcap: Path | None
     wall_time: float
     experiment: Experiment | None = None
+    engine: str = "python"
+    cpu_time: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -112,42 +119,61 @@ def _progress(n: int, enabled: bool | None):
 
 
 def record_set(exp: Experiment) -> dict:
-    """``{component: outputs}`` read every step: what the log and the analysis need."""
-    from twist_fmi import twisting
+    """``{component: outputs}`` read every step: what the log and the components' kinds need."""
+    from twist_fmi.system import model_outputs
     want = {c: set(v) for c, v in exp.log.items()}
-    for c, names in twisting.required_outputs(exp.system).items():
-        want.setdefault(c, set()).update(names)
+    for c in exp.system.components:
+        want.setdefault(c.name, set()).update(model_outputs(c))
     return want
 
 
-def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
-    """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``)."""
-    ex = algorithms.executor(plan, rec, h, engine)
+def resolve_engine(engine: str | None) -> str:
+    """``"c"`` where the compiled stepper is built, else ``"python"``; or check the one asked for."""
+    from twist_fmi import stepper   # registers algorithms.ENGINES["c"]
+    if engine is None:
+        return "c" if stepper.available() else "python"
+    if engine not in algorithms.ENGINES:
+        raise TwistFmiError(f"engine: expected one of {', '.join(sorted(algorithms.ENGINES))}, got {engine!r}")
+    if engine == "c" and not stepper.available():
+        raise TwistFmiError(f"engine c: the compiled stepper {stepper.default_path()} is not built "
+                            "(run `twist-fmi build`, or use --engine python)")
+    return engine
 
+
+def _execute(ex, plan, n, h, insts, warnings, progress) -> int:
+    """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``)."""
     def fail(ops, i, st, k):
         op = ops[i]
         insts[op.comp].fail(st, op.describe(insts[op.comp].fmi), k * h, warnings)
 
     i = 0
-    while True:   # init, at row 0
-        i, st = ex.run_from("init", 0, i)
-        if not st:
-            break
-        try:
-            fail(plan.init, i, st, 0)
-        except fmi.Stop as exc:
-            exc.recorded = 0
-            raise
-        i += 1
-    bar = _progress(n + 1, progress)
-    chunk = max(1, n // 200)
     done = 0
+    bar = _progress(n + 1, progress)
+    # one call for the whole run, or ~200 chunks when a progress bar shows them; an executor that
+    # runs outside Python (the compiled one: block_steps) gets blocks of ~50 ms of its measured
+    # speed, since signal handlers and the bar only run between its calls
+    chunk = n if bar is None else max(1, n // 200)
+    block_steps = getattr(ex, "block_steps", None)
     try:
-        for k0 in range(0, n, chunk):
+        while True:   # init, at row 0
+            i, st = ex.run_from("init", 0, i)
+            if not st:
+                break
+            fail(plan.init, i, st, 0)
+            i += 1
+        k1 = 0
+        while k1 < n:
+            k0 = k1
+            if block_steps is not None:
+                chunk = block_steps()
             k1 = min(k0 + chunk, n)
             k, i = k0, 0
             while True:
-                k, i, st = ex(k, k1, i)
+                try:
+                    k, i, st = ex(k, k1, i)
+                except KeyboardInterrupt as exc:
+                    done = getattr(exc, "step", k)
+                    raise
                 if not st:
                     break
                 done = k + 1 if i >= plan.first_step else k
@@ -178,7 +204,7 @@ def _execute(plan, rec, n, h, insts, warnings, progress, engine) -> int:
 
 def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = None,
         inputs: dict | None = None, extra_parameters: dict | None = None, observers: list | None = None,
-        progress: bool | None = None, engine: str = "python") -> RunResult:
+        progress: bool | None = None, engine: str | None = None) -> RunResult:
     """Co-simulate one run (initial state) of an experiment.
 
     Parameters
@@ -200,8 +226,10 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     progress : bool, optional
         Progress bar on stderr; default: only when stderr is a TTY (and then
         only after the run has lasted 2 s).
-    engine : str
-        The plan executor (:data:`twist_fmi.algorithms.ENGINES`).
+    engine : {"c", "python"}, optional
+        The plan executor (:data:`twist_fmi.algorithms.ENGINES`): the compiled
+        stepper (:mod:`twist_fmi.stepper`; the default wherever ``twist-fmi
+        build`` built it) or the Python reference. Both give bit-identical results.
 
     Returns
     -------
@@ -211,6 +239,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     """
     if not 0 <= index < len(exp.initial_states):
         raise TwistFmiError(f"initial state index {index} out of range (the experiment has {len(exp.initial_states)})")
+    engine = resolve_engine(engine)
     system = exp.system
     n, h = exp.n_steps, exp.h
     external = []
@@ -238,7 +267,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     obs = list(observers or [])
     if mcap is not None:
         obs.insert(0, McapObserver(mcap, exp.log))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     interrupted = None
     try:
         try:
@@ -261,8 +290,12 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                 exp.ordering, wiring,
                 [algorithms.PlanComponent(i.fmi, i.c, i.get_real, i.set_real, i.do_step, i.name)
                  for i in ctx.instances])
-            t0 = time.perf_counter()
-            recorded = _execute(plan, rec, n, h, ctx.instances, warnings, progress, engine)
+            ex = algorithms.executor(plan, rec, h, engine)
+            prepare = getattr(ex, "singles", None)   # bind init and final before the clock starts
+            if prepare is not None:
+                prepare("init"), prepare("final")
+            t0, c0 = time.perf_counter(), time.process_time()
+            recorded = _execute(ex, plan, n, h, ctx.instances, warnings, progress)
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
@@ -273,12 +306,12 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         except Exception as exc:  # e.g. a missing variable: log it as an error, then re-raise
             status, reason = "error", f"{type(exc).__name__}: {exc}"
             interrupted = exc
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         result = RunResult(index=index, state=exp.state(index), h=h, T=exp.T, ordering=exp.ordering, fmi=exp.fmi,
                            status=status, reason=reason, n_steps=n, t=np.arange(recorded) * h,
                            recording=Recording(rec[:recorded], columns), calculated=calculated,
                            warnings=warnings, mcap=Path(mcap) if mcap is not None else None,
-                           wall_time=wall, experiment=exp)
+                           wall_time=wall, experiment=exp, engine=engine, cpu_time=cpu)
     finally:
         for inst in ctx.instances:
             inst.close(terminate=True)
@@ -329,10 +362,10 @@ def experiment_metadata(exp: Experiment, index: int, calculated: dict) -> dict:
 
 
 def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, progress: bool | None = None,
-            engine: str = "python") -> list[RunResult]:
-    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None)."""
+            engine: str | None = None, mcap: bool = True) -> list[RunResult]:
+    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None or not mcap)."""
     results = []
     for i in range(len(exp.initial_states)):
-        mc = None if out_dir is None else Path(out_dir) / f"{exp.name}_{i}.mcap"
+        mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{i}.mcap"
         results.append(run(exp, i, mcap=mc, progress=progress, engine=engine))
     return results

@@ -62,10 +62,12 @@ _COMPONENT_KEYS = ("name", "fmu", "parameters")
 
 
 def orderings() -> tuple:
+    """Every registered algorithm (``run.ordering`` values)."""
     from twist_fmi.algorithms import ALGORITHMS
     return tuple(ALGORITHMS)
 
 
+#: The orderings the sweep's predictions model (any registered algorithm runs: :func:`orderings`).
 ORDERINGS = ("gauss-seidel", "jacobi")
 
 
@@ -244,6 +246,10 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
     """
     from twist_fmi import fmi as fmi_layer
     from twist_fmi.system import Component, Connection, System, check_model, check_parameters
+    for old in ("controller", "plant", "tuning", "disturbance"):
+        if old in data:
+            raise TwistFmiError(f"{old}: unknown key (the [controller], [tuning], [plant] and [disturbance] tables "
+                                f"are now [[components]] with parameters; see examples/paper.toml)")
     _unknown("", data, _TOP_KEYS)
     if "name" in data:
         name = data["name"]
@@ -281,7 +287,10 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
         if not isinstance(cname, str):
             raise TwistFmiError(f"{key}.name: expected a string, got {type(cname).__name__} {cname!r}")
         path = resolve_fmu(f"{key}.fmu", c["fmu"], fmi, base, fdir)
-        fmu = fmi_layer.load_fmu(path)
+        try:
+            fmu = fmi_layer.load_fmu(path)
+        except TwistFmiError as exc:
+            raise TwistFmiError(f"{key}.fmu: {exc}") from None
         comp = Component(name=cname, fmu=fmu, source=c["fmu"])
         params = check_parameters(comp, _table(f"{key}.parameters", c.get("parameters", {})))
         comps.append(replace(comp, parameters=params))

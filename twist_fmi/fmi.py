@@ -26,7 +26,8 @@ import os
 import shutil
 import zipfile
 from ctypes import POINTER, byref, c_bool, c_double, c_int, c_uint, c_void_p
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Sequence
 
@@ -181,25 +182,35 @@ def _fmi2_callbacks():
     global, so a struct per FMU would send every FMU's messages to the last
     one. Instead all FMI 2 instances share this struct and the logger routes
     each message by its instance name.
+
+    Anything else in the process that instantiates an FMI 2 FMU through fmpy
+    (``FMU2Slave.instantiate``, ``simulate_fmu``) moves that global to its own
+    logger, after which our FMUs' messages would be lost; so every call re-arms
+    the proxy with our logger (once per instantiation, not per step).
     """
-    if not _FMI2_CALLBACKS:
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
-
-        def logger(env, instance_name, status, category, message):
-            sink = _SINKS.get(instance_name or b"")
-            if sink is not None:
-                sink.append((int(status), (category or b"").decode("utf-8", "replace"),
-                             (message or b"").decode("utf-8", "replace")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    from fmpy.logging import addLoggerProxy
+    if _FMI2_CALLBACKS:
+        cb, _, c_logger = _FMI2_CALLBACKS
+        cb.logger = c_logger          # our Python logger back in the struct, then the proxy over it
         addLoggerProxy(byref(cb))
-        _FMI2_CALLBACKS[:] = [cb, logger]
+        return cb
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    def logger(env, instance_name, status, category, message):
+        sink = _SINKS.get(instance_name or b"")
+        if sink is not None:
+            sink.append((int(status), (category or b"").decode("utf-8", "replace"),
+                         (message or b"").decode("utf-8", "replace")))
+
+    cb = fmi2CallbackFunctions()
+    c_logger = fmi2CallbackLoggerTYPE(logger)
+    cb.logger = c_logger
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(cb))
+    _FMI2_CALLBACKS[:] = [cb, logger, c_logger]
     return _FMI2_CALLBACKS[0]
 
 
@@ -389,6 +400,15 @@ def fmi3_step_flags():
     term = c_bool()
     return (ctypes.pointer(c_bool()), ctypes.pointer(term), ctypes.pointer(c_bool()),
             ctypes.pointer(c_double())), term
+
+
+def bind_values(fmi_version: int, fn, instance: int, vrs, buffer):
+    """``fn`` (fmi2GetReal/SetReal or fmi3GetFloat64/SetFloat64) bound to all its arguments: a
+    zero-argument call returning the status. ``buffer``: a ctypes array or a movable pointer."""
+    n = len(vrs)
+    if fmi_version == 3:
+        return partial(fn, instance, vrs, n, buffer, n)
+    return partial(fn, instance, vrs, n, buffer)
 
 
 def address(array) -> int:

@@ -37,18 +37,32 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT_TYPES = ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt8", "UInt16", "UInt32", "UInt64", "Enumeration")
 
 
-def check_start_value(component: str, variable, value) -> None:
-    """Raise if ``value`` lies outside the ``min``/``max`` of ``variable`` (an fmpy ModelVariable).
+def check_start_value(component, variable, value) -> None:
+    """Raise if ``value`` lies outside the range of ``variable`` (an fmpy ModelVariable) of ``component``.
 
-    One place for the range rule, so that it can give exactly the FMU's own
-    message once the modelDescription carries strict bounds too.
+    The one place for the range rule. A Real variable's range and message are
+    the FMU's own, read from its modelDescription by :func:`twist_fmi.ranges.violation`
+    (``min``/``max`` and twist-fmi's strict-bound annotation): the file is refused
+    with the text the FMU would log (``plant.J: J must be > 0, got 0``). Other
+    variables use ``min``/``max`` as the inclusive bounds of the FMI standard.
     """
+    from twist_fmi import ranges
+    name = getattr(component, "name", component)
+    path = getattr(getattr(component, "fmu", None), "path", None)
+    if path is not None and variable.type in REAL_TYPES:
+        try:
+            problem = ranges.violation(path, variable.name, value)
+        except KeyError:
+            problem = None
+        if problem:
+            raise TwistFmiError(f"{name}.{variable.name}: {problem}")
+        return
     lo = _bound(variable.min)
     hi = _bound(variable.max)
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         rng = " and ".join(s for s in ((f">= {lo:g}" if lo is not None else ""),
                                        (f"<= {hi:g}" if hi is not None else "")) if s)
-        raise TwistFmiError(f"{component}.{variable.name}: expected a value {rng} (the FMU's min/max), got {value!r}")
+        raise TwistFmiError(f"{name}.{variable.name}: expected a value {rng} (the FMU's min/max), got {value!r}")
 
 
 def _bound(b):
@@ -81,10 +95,15 @@ def check_type(component: str, variable, value):
     raise TwistFmiError(f"{where}: variables of type {t} cannot be given start values here")
 
 
+# --- component kinds: what a model adds to the generic rules -------------------------
 #: model name -> checks of a component's start values beyond each variable's own rules
 MODEL_CHECKS: dict = {}
-#: Modules that register model checks (imported by :func:`check_model`).
+#: model name -> outputs its analysis reads every step (recorded even when not logged)
+MODEL_OUTPUTS: dict = {}
+#: Built-in modules that register component kinds (imported on first use). A kind shipped elsewhere
+#: registers through the entry-point group ``twist_fmi.kinds`` (value: its module), with no edit here.
 KINDS = ("twist_fmi.twisting",)
+_LOADED: list = []
 
 
 def register_model_check(model: str):
@@ -95,13 +114,34 @@ def register_model_check(model: str):
     return register
 
 
-def check_model(component, values: Mapping) -> None:
-    """Run the registered checks of the component's model on its start values ``values``."""
+def register_model_outputs(model: str, names) -> None:
+    """Record ``names`` of every ``model`` component each step."""
+    MODEL_OUTPUTS.setdefault(model, set()).update(names)
+
+
+def _kinds() -> None:
+    if _LOADED:
+        return
     import importlib
+    from importlib.metadata import entry_points
     for k in KINDS:
         importlib.import_module(k)
+    for ep in entry_points(group="twist_fmi.kinds"):
+        importlib.import_module(ep.value)
+    _LOADED.append(True)
+
+
+def check_model(component, values: Mapping) -> None:
+    """Run the registered checks of the component's model on its start values ``values``."""
+    _kinds()
     for f in MODEL_CHECKS.get(component.model, ()):
         f(component, values)
+
+
+def model_outputs(component) -> set:
+    """The outputs the component's kind needs recorded."""
+    _kinds()
+    return set(MODEL_OUTPUTS.get(component.model, ()))
 
 
 @dataclass(frozen=True)
@@ -181,7 +221,10 @@ def check_parameters(component: Component, values: Mapping, what: str = "") -> d
                                 f"(expected fixed, tunable, discrete or continuous)")
         value = check_type(f"{what}{component.name}", v, value)
         if not isinstance(value, bool):
-            check_start_value(f"{what}{component.name}", v, value)
+            try:
+                check_start_value(component, v, value)
+            except TwistFmiError as exc:
+                raise TwistFmiError(f"{what}{exc}") from None
         out[name] = value
     return out
 

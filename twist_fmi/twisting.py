@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from analysis import tuning
 from twist_fmi.errors import TwistFmiError
-from twist_fmi.system import register_model_check
+from twist_fmi.system import register_model_check, register_model_outputs
 
 MODEL = "TwistingController"
 #: Outputs the analysis reads every step.
@@ -25,9 +25,7 @@ def controller_of(system) -> str | None:
     return next((c.name for c in system.components if c.model == MODEL), None)
 
 
-def required_outputs(system) -> dict:
-    c = controller_of(system)
-    return {c: set(OUTPUTS)} if c else {}
+register_model_outputs(MODEL, OUTPUTS)
 
 
 def parameters(exp, index: int = 0) -> dict:
@@ -47,9 +45,9 @@ def theorem1(p: dict, where: str = "") -> tuning.Tuning:
         res = tuning.check(p["mu1"], p["mu2"], p["R"], p["beta"], p["rho"], p["delta"], p["N"], p["Ts"])
     except ValueError as exc:
         raise TwistFmiError(f"{where}{exc}") from None
-    if not res.delta > res.delta_min:
-        raise TwistFmiError(f"{where}delta: expected > sqrt(2R)(beta+1)/(beta-1) = {res.delta_min:.6g} "
-                            f"(eq. Rbeta), got {res.delta!r}")
+    problem = tuning.delta_condition(p["R"], p["beta"], p["delta"], p["margin"])
+    if problem:   # worded as the FMU words it
+        raise TwistFmiError(f"{where}delta: {problem}")
     return res
 
 
