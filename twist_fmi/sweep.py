@@ -134,8 +134,23 @@ def _steady_band(mu1: float, mu2: float, delay_steps: int) -> sampled.SteadyBand
     return sampled.steady_band(mu1, mu2, h=H_REF, delay_steps=delay_steps)
 
 
-def predictions(mu1: float, mu2: float, h: float, ordering: str) -> dict:
-    """Predicted chattering for one (h, ordering): the DF and the exact sampled loop."""
+def predictions(mu1: float, mu2: float, h: float, ordering: str, sample_period: float = 0.0) -> dict:
+    """Predicted chattering for one (h, ordering): the DF and the exact sampled loop.
+
+    With the controller's ``sample_period`` > 0 (a whole multiple of h) the
+    predictions are those of :mod:`analysis.loop_prediction` for that loop
+    (period Tc, the master's delay), and ``df_error`` says why none applies.
+    """
+    if sample_period:
+        from analysis import loop_prediction
+        try:
+            p = loop_prediction.predict(mu1, mu2, loop_prediction.loop_of(h, ordering, sample_period))
+        except ValueError as exc:
+            return {"df_error": str(exc)}
+        out = {k: p[k] for k in ("df_a1", "df_a2", "df_period", "exact_x1_range", "exact_x2_range") if k in p}
+        if "df_none" in p:
+            out["df_error"] = p["df_none"]
+        return out
     out: dict = {}
     delay = h if ordering == "jacobi" else 0.0
     try:
@@ -164,7 +179,8 @@ class SweepResult:
         ``V_band_over_R``.
     fits : dict
         ordering -> {"x1": PowerFit as dict, "x2": ...} over the completed runs
-        (absent when fewer than two distinct h completed).
+        (absent when fewer than two distinct h completed, or when the controller has its own
+        sample_period: the band then does not follow h).
     guarantee : dict
         ordering -> the largest h at which every run completed, stayed in G_R
         and settled into V <= V_target R before Ts (None if none did), and the
@@ -261,9 +277,10 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *,
     exp0 = spec.experiment
     mu1, mu2 = twisting.gains(exp0)
     Ts = twisting.parameters(exp0)["Ts"]
+    sample_period = twisting.parameters(exp0).get("sample_period", 0.0)
     for ordering in spec.orderings:
         for h in spec.h:
-            pred = predictions(mu1, mu2, h, ordering)
+            pred = predictions(mu1, mu2, h, ordering, sample_period)
             for i in spec.initial_states:
                 state = exp0.state(i)
                 base = {"run": i, "state": state, **report._short_names(state), "h": h, "ordering": ordering,
@@ -285,7 +302,7 @@ def run(spec: SweepSpec, out_dir: str | os.PathLike | None = None, *,
     for ordering in spec.orderings:
         ok = [r for r in res.rows if r["ordering"] == ordering and r["status"] == "completed"
               and r.get("band_x1") and r.get("band_x2")]
-        if len({r["h"] for r in ok}) >= 2:
+        if len({r["h"] for r in ok}) >= 2 and not sample_period:   # a fixed controller rate: no h law
             fit = chattering.homogeneity_fit([r["h"] for r in ok], [r["band_x1"] for r in ok],
                                              [r["band_x2"] for r in ok])
             res.fits[ordering] = {k: {"slope": f.slope, "slope_stderr": f.slope_stderr,
