@@ -189,3 +189,29 @@ def test_dask_gives_the_local_pools_numbers(fmu_dir):
     assert [{k: v for k, v in r.items() if k not in drop} for r in dask] == \
         [{k: v for k, v in r.items() if k not in drop} for r in local]
     assert all(r["status"] == "completed" for r in local)
+
+
+def test_a_killed_report_resumes_with_only_the_missing_points(tmp_path, fmu_dir):
+    """SIGKILL the whole `twist-fmi report` mid-sweep; the rerun keeps every finished point's cache file."""
+    import signal
+    import subprocess
+    import sys
+    f = tmp_path / "r.toml"
+    f.write_text(f'[[grid]]\nname = "s"\nexperiment = "{EXAMPLES / "paper.toml"}"\n'
+                 'h = [2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3]\n')
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "twist_fmi.cli", "report", str(f), "--out", str(out), "--jobs", "1",
+           "--fmu-dir", str(fmu_dir), "--no-progress"]
+    p = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cache = out / "cache"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(cache.glob("*.json"))) < 2 and p.poll() is None:
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    first = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
+    assert 2 <= len(first) < 24, "the kill should land mid-sweep"
+    assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
+    after = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
+    assert len(after) == 24 and all(after[k] == v for k, v in first.items())
+    assert _strict_json((out / "summary.json").read_text())["n_points"] == 24
