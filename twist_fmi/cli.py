@@ -1,4 +1,4 @@
-"""The ``twist-fmi`` command line.
+"""The twist-fmi command line.
 
 Every sub-command is registered in :data:`COMMANDS` as ``(name, add_arguments, run)``.
 Bad input exits with status 2 and one line ``twist-fmi: error: ...``.
@@ -33,6 +33,18 @@ def _tune_args(p):
     p.add_argument("--mu1", type=float, default=None, help="check these gains instead of choosing them")
     p.add_argument("--mu2", type=float, default=None, help="check these gains instead of choosing them")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", metavar="FILE", default=None,
+                   help="draw the paper's Fig. 1 (G_R, B_r1, B_r2, B_delta, O4) for these parameters into FILE")
+
+
+def _plot_proof_sets(res, path):
+    from analysis import proof_sets
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    ax, _ = proof_sets.proof_sets(res.R, res.rho, res.delta, res.mu2).plot()
+    ax.figure.savefig(path, dpi=130)
+    plt.close(ax.figure)
 
 
 def _tune_run(a):
@@ -46,22 +58,52 @@ def _tune_run(a):
     else:
         margin = tuning.DEFAULT_MARGIN if a.margin is None else a.margin
         res = tuning.tune(a.R, a.beta, a.rho, a.N, a.Ts, delta=a.delta, margin=margin)
+    if a.plot is not None:
+        _plot_proof_sets(res, a.plot)
     if a.json:
         print(json.dumps(res.as_dict(), indent=2))
         return 0
+    return _tune_text(res, a)
+
+
+def _tune_text(res, a) -> int:
     print(f"Theorem 1 with R={res.R:g} beta={res.beta:g} rho={res.rho:g} delta={res.delta:.6g} N={res.N:g} Ts={res.Ts:g} s")
     print(f"  delta > {res.delta_min:.6g}   (the tuning conditions, eq. Rbeta)")
     print(f"  mu1   > {res.mu1_min:.6g}   (Theorem 1's gain condition on mu1, eq. C1)")
     print(f"  mu2   > {res.mu2_min:.6g}   (Theorem 1's gain condition on mu2, eq. C2, for mu1 = {res.mu1:.6g})")
     how = "given" if res.margin is None else f"chosen, margin {res.margin:g}"
     print(f"  gains ({how}): mu1 = {res.mu1:.6g}, mu2 = {res.mu2:.6g}")
-    print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time estimate, "
-          f"eq. T2simplified) <= {res.T2_simple:.6g} s (its simple bound, eq. ineqT2)")
+    rc = _tune_verdict(res)
+    if a.plot is not None:
+        print(f"Fig. 1 (the sets of the proof) -> {a.plot}")
+    return rc
+
+
+def _tune_verdict(res) -> int:
+    """The settling-time lines of the report; 0 if Theorem 1 holds, else 1."""
     if res.satisfied:
+        print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time "
+              f"estimate, eq. T2simplified) <= {res.T2_simple:.6g} s (its simple bound, eq. ineqT2)")
         print(f"  Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s")
+        return 0
+    # Without the theorem's conditions neither T2 nor eq. ineqT2 is a bound: say what fails and what T2 is.
+    print(f"  eta = {res.eta:.6g} (the ratio eta, eq. tau1param), T2 = {res.T2:.6g} s (the settling-time "
+          f"estimate, eq. T2simplified)")
+    print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
+    if res.T2 == float("inf"):
+        print(f"  T2 is infinite: eq. T2simplified needs mu1 > N and eta = (mu1 - N)/mu2 < 1, here mu1 = {res.mu1:.6g}, "
+              f"N = {res.N:g}, eta = {res.eta:.6g}")
+        return 1
+    print(f"  T2 = {res.T2:.6g} s is eq. T2simplified evaluated at these gains; without the theorem it bounds no "
+          "settling time")
+    if res.ineqT2_holds:
+        print(f"  eq. ineqT2 still holds as an inequality, T2 <= {res.T2_simple:.6g} s (eta < 1/beta = "
+              f"{1 / res.beta:.6g}), but it bounds no settling time either")
     else:
-        print("  Theorem 1 does NOT hold: " + "; ".join(res.violations))
-    return 0 if res.satisfied else 1
+        print(f"  eq. ineqT2 fails: it needs eta < 1/beta = {1 / res.beta:.6g} (eq. tau1param, implied by "
+              f"mu2 > beta mu1 in eq. C2), here eta = {res.eta:.6g}, and T2 = {res.T2:.6g} s "
+              f"{'>' if res.T2 > res.T2_simple else '<='} {res.T2_simple:.6g} s, its right-hand side")
+    return 1
 
 
 # --- build --------------------------------------------------------------------
@@ -330,7 +372,9 @@ COMMANDS = [
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from twist_fmi import __version__
     parser = _Parser(prog="twist-fmi", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"twist-fmi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, help_, add_args, run in COMMANDS:
         p = sub.add_parser(name, help=help_)
