@@ -421,8 +421,7 @@ def point_experiment(pt: Point):
         r = byname[ctrl]["parameters"].get("r", 0.0) if offset else 0.0
         data["initial_states"] = [{plant: {v1: pt.start[1] + r, v2: pt.start[2]}}]
         index = 0
-    data.pop("log", None)
-    data["log"] = {}
+    data["log"] = {ctrl: ["u"]}   # read only what the analysis needs each step (no MCAP log is written)
     e = experiment.parse(data, name=exp.name, source=exp.source, text=exp.text, base_dir=exp.base_dir,
                          fmu_dir=exp.fmu_dir)
     return e, index, (ctrl, plant)
