@@ -1,7 +1,7 @@
 """Report-sweep benchmark: the local worker pool with 2 workers against 1 (target: >= 1.8x).
 
-The same points (examples/paper.toml, both orderings, h = 5e-5 and 1e-4, the
-file's two starts and two on V = R: 16 co-simulations of 2 s) run through
+The same points (examples/paper.toml, both orderings, h = 1e-5 and 2e-5, the
+file's two starts and four on V = R: 24 co-simulations of 2 s) run through
 :func:`twist_fmi.workers.run_points` without a cache, with ``--jobs`` 1 and
 2, interleaved, best of ``--repeats``. The rows must be identical. Worker
 start-up (spawn, imports, loading the FMUs once per worker) is included: it is
@@ -28,8 +28,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--fmu-dir", default=str(ROOT / "build" / "fmus"))
     a = ap.parse_args()
-    spec = robustness.parse({"grid": [{"name": "bench", "experiment": "paper.toml", "h": [5e-5, 1e-4],
-                                       "starts": {"file": True, "boundary": 2}}]}, ROOT / "examples")
+    spec = robustness.parse({"grid": [{"name": "bench", "experiment": "paper.toml", "h": [1e-5, 2e-5],
+                                       "starts": {"file": True, "boundary": 4}}]}, ROOT / "examples")
     pts = robustness.points(spec, a.fmu_dir)
     best = {1: float("inf"), 2: float("inf")}
     rows = {}
