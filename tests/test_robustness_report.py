@@ -45,6 +45,10 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
     assert {r["h"] for r in s["rows"]} == {2e-3, 5e-3, 1e-2}
     assert s["versions"]["twist-fmi"] and "TwistingController" in s["fmus"]
     assert len(s["verdict"]) == 2
+    # the certified band (analysis.band) is drawn and used by the verdict: c1 h^2, c2 h within V_target R
+    c = s["certified_band"]["gauss-seidel"]
+    assert c["c1"] > 0 and c["c2"] > 0 and s["certified_band"]["jacobi"]["c1"] > c["c1"]
+    assert "certified band" in s["verdict"][0]   # at these h: "No h tried has a certified band within ..."
     for lp in s["loops"]:
         assert lp["largest_h_passing"] is None or lp["first_h_failing"] is None \
             or lp["largest_h_passing"] < lp["first_h_failing"]

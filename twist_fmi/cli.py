@@ -264,6 +264,7 @@ def _report_run(a):
     rows = workers.run_points(pts, jobs=a.jobs, dask=a.dask, timeout=a.timeout or spec.timeout,
                               cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
     meta = robustness.metadata(spec, a.fmu_dir)
+    meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
     meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
         f"twist-fmi report {a.report} --out {a.out}"
     s = robustness_report.build(spec, rows, a.out, meta=meta)

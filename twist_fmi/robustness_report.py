@@ -54,7 +54,6 @@ NULL_MEANS = {
     "largest_h_passing": "no h passed before the first failing one",
     "first_h_failing": "no h failed",
     "slope": "fewer than two h completed",
-    "certified_band": "analysis.band (branch i12) is not installed here",
     "T2": "the controller's T2 is infinite (Theorem 1's conditions fail) or the run did not start",
 }
 
@@ -126,12 +125,9 @@ def _fin(v):
 
 
 def certified(mu1: float, mu2: float, N: float, ordering: str, quick: bool = True):
-    """(c1, c2) of the certified band x1 <= c1 h^2, x2 <= c2 h for any |w| <= N (``analysis.band``,
-    branch i12), with one step of delay for Jacobi; None where that module is not installed."""
-    try:
-        from analysis import band
-    except ImportError:
-        return None
+    """(c1, c2) of the certified band x1 <= c1 h^2, x2 <= c2 h for any |w| <= N
+    (:func:`analysis.band.certified_band`, cached on disk), with one step of delay for Jacobi."""
+    from analysis import band
     return band.certified_band(mu1, mu2, N, 1 if ordering == "jacobi" else 0, 1.0, quick=quick)
 
 
@@ -417,11 +413,10 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
     N0, mu1_0 = twisting.parameters(exp0)["N"], ref.get("mu1", 1.0)
     cert = {}
     for lp in top:
-        c = certified(mu1_0, mu2, N0, lp["ordering"], quick=meta.get("quick", True))
-        if c is not None:
-            cert[lp["ordering"]] = c
-            lp["certified"] = {"c1": c[0], "c2": c[1]}
-            lp["certified_h"] = certified_h(c, mu2, R, spec.V_target, lp["h_values"])
+        c = certified(mu1_0, mu2, N0, lp["ordering"], quick=meta.get("quick", False))
+        cert[lp["ordering"]] = c
+        lp["certified"] = {"c1": c[0], "c2": c[1]}
+        lp["certified_h"] = certified_h(c, mu2, R, spec.V_target, lp["h_values"])
     sentences = [sentence(lp, spec.V_target) for lp in top]
     # equivalent disturbance of each mismatch (Pendulum grids)
     mism = []
@@ -461,7 +456,7 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
         "title": spec.title, "source": spec.source, "V_target": spec.V_target, "timeout": spec.timeout,
         **meta, "verdict": sentences, "loops": lps, "fits": fitd,
         "jacobi_over_gauss_seidel_band_x1_median": {f"{h:g}": v for h, v in sorted(gj.items())},
-        "certified_band": {o: {"c1": c[0], "c2": c[1]} for o, c in cert.items()} or None,
+        "certified_band": {o: {"c1": c[0], "c2": c[1]} for o, c in cert.items()},
         "mismatch": mism, "n_points": len(rows), "n_failed_runs": len(failed),
         "n_passed": sum(1 for r in rows if r.get("passed")),
         "null_means": NULL_MEANS, "rows": rows,
