@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.twist-fmi-installed
 
-.PHONY: all venv fmus cosim test bench fuzz clean
+.PHONY: all venv fmus cosim report test bench fuzz clean
 
 all: fmus
 
@@ -24,6 +24,10 @@ fmus: $(STAMP)
 cosim: fmus
 	$(BIN)/twist-fmi cosim examples/paper.toml --out build/cosim
 
+# The sampling-rate robustness report: build/report/index.html, points.csv, summary.json.
+report: fmus
+	$(BIN)/twist-fmi report examples/report.toml --out build/report
+
 test: fmus
 	$(BIN)/python -m pytest
 
@@ -33,6 +37,7 @@ bench: fmus
 	$(BIN)/python benchmarks/bench_step_loop.py
 	$(BIN)/python benchmarks/bench_mcap_log.py
 	$(BIN)/python benchmarks/bench_memory.py
+	$(BIN)/python benchmarks/bench_workers.py
 
 # libFuzzer + ASan + UBSan on every FMU (FMI 2 and 3) and the compiled stepper, FUZZ_SECONDS in all,
 # then llvm-cov line coverage.
