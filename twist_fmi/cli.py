@@ -266,6 +266,7 @@ def _sigterm(*_):
 def _report_run(a):
     import signal
     from twist_fmi import robustness, robustness_report, workers
+    from twist_fmi.output import OutputLock
     if a.jobs is not None and a.jobs < 1:
         raise TwistFmiError(f"--jobs: expected an integer >= 1, got {a.jobs}")
     if a.timeout is not None and not a.timeout > 0:
@@ -276,13 +277,14 @@ def _report_run(a):
     pts = robustness.points(spec, a.fmu_dir)
     # SIGTERM stops the sweep like Ctrl-C: finished points are already in the cache
     signal.signal(signal.SIGTERM, _sigterm)
-    rows = workers.run_points(pts, jobs=a.jobs, dask=a.dask, timeout=a.timeout or spec.timeout,
-                              cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
-    meta = robustness.metadata(spec, a.fmu_dir)
-    meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
-    meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
-        f"twist-fmi report {a.report} --out {a.out}"
-    s = robustness_report.build(spec, rows, a.out, meta=meta)
+    with OutputLock(a.out):   # a second report into the same folder stops here, naming this process
+        rows = workers.run_points(pts, jobs=a.jobs, dask=a.dask, timeout=a.timeout or spec.timeout,
+                                  cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
+        meta = robustness.metadata(spec, a.fmu_dir)
+        meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
+        meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
+            f"twist-fmi report {a.report} --out {a.out}"
+        s = robustness_report.build(spec, rows, a.out, meta=meta)
     for v in s["verdict"]:
         print(v)
     print(f"{s['n_points']} points, {s['n_passed']} passed, {s['n_failed_runs']} did not complete -> "

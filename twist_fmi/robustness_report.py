@@ -30,7 +30,8 @@ import numpy as np
 
 from analysis import chattering, mismatch as mismatch_mod, verdict
 from twist_fmi import robustness
-from twist_fmi.workers import _strict
+from twist_fmi import jsonout
+from twist_fmi.output import replacing, write_text_atomic
 
 #: columns of points.csv and of the HTML table, in order
 COLUMNS = ("grid", "ordering", "h", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
@@ -461,16 +462,17 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
         "n_passed": sum(1 for r in rows if r.get("passed")),
         "null_means": NULL_MEANS, "rows": rows,
     }
-    summary = _strict(summary)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
-    with open(out / "points.csv", "w", newline="") as f:
+    summary = jsonout.clean(summary)
+    write_text_atomic(out / "summary.json", jsonout.dumps(summary, indent=1) + "\n")
+    with replacing(out / "points.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(COLUMNS)
         for r in summary["rows"]:
             w.writerow(["" if r.get(c) is None else r.get(c) for c in COLUMNS])
     for k, (_title, png) in figs.items():   # the same figures as files, for documents that cite them
-        (out / f"{k}.png").write_bytes(base64.b64decode(png))
-    (out / "index.html").write_text(_html(spec, summary, figs, lps))
+        with replacing(out / f"{k}.png") as tmp:
+            tmp.write_bytes(base64.b64decode(png))
+    write_text_atomic(out / "index.html", _html(spec, summary, figs, lps))
     return summary
 
 

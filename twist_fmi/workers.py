@@ -35,20 +35,8 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Callable, Sequence
 
+from twist_fmi import jsonout
 from twist_fmi.errors import TwistFmiError
-
-
-def _strict(o):
-    """JSON-safe copy: non-finite floats become None."""
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _strict(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_strict(v) for v in o]
-    if hasattr(o, "item"):
-        return _strict(o.item())
-    return o
 
 
 class Cache:
@@ -71,7 +59,7 @@ class Cache:
         if self.root is None:
             return
         tmp = self.root / f".{key}.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(_strict(row), allow_nan=False))
+        tmp.write_text(jsonout.dumps(row))
         os.replace(tmp, self.root / f"{key}.json")
 
 
