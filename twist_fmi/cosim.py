@@ -208,9 +208,9 @@ def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None)
                 fail(plan.ops, i, st, k)
                 i += 1
             done = k1
-            feed(k1)
-            if bar is not None:
+            if bar is not None:   # before feed: a signal deferred over the feed is raised at its end
                 bar.update(k1 - k0)
+            feed(k1)
         i = 0
         prefill(n, n)
         while True:   # t_n: the exchange without the steps
