@@ -251,9 +251,10 @@ def main() -> None:
                   f"{(rp - 1) * (comp + calls):7.3f}")
     lt, pt = statistics.median(log_total), statistics.median(plain_total)
     step_t = med[S[0], "stepper"]
-    print(f"logging ({S[0]}, FMI 2; CPU time of whole runs with and without the log): the MCAP log adds "
-          f"{(lt - pt) / n * 1e6:.3f} us/step, {(lt - pt) / step_t * 100:.0f} % of the stepping "
-          f"({step_t / n * 1e6:.3f} us/step); the durable-logs issue's target is <= 25 %")
+    print(f"logging ({S[0]}, FMI 2; CPU time of whole runs with and without the log, every thread, the log's "
+          f"opening, attachments and summary included): the MCAP log adds {(lt - pt) / n * 1e6:.3f} us/step, "
+          f"{(lt - pt) / step_t * 100:.0f} % of the stepping ({step_t / n * 1e6:.3f} us/step) in CPU; the wall "
+          f"time the log adds to the loop (the durable-logs issue's <= 25 %) is bench_mcap_log.py's last lines")
     print("trajectories: stepper == Python loop == C master, bit for bit, on every run")
 
 
