@@ -924,7 +924,7 @@ def _code_version() -> str:
 
 
 def _cache_key(*inputs) -> str:
-    text = json.dumps([repr(x) for x in inputs] + [_code_version()])
+    text = json.dumps([repr(x) for x in inputs] + [_code_version()], allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -935,7 +935,10 @@ _SCALARS = ("mu1", "mu2", "N", "d", "c1", "c2", "c1_samples", "worst_c1", "worst
 
 def _save(path: Path, band: Band) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    meta = json.dumps({k: getattr(band, k) for k in _SCALARS})
+    try:   # strict JSON: a result with a non-finite number is not cached (computed again next time)
+        meta = json.dumps({k: getattr(band, k) for k in _SCALARS}, allow_nan=False)
+    except ValueError:
+        return
     V, I, Jc = band._cells
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez_compressed(tmp, meta=np.array(meta), V=V.astype(np.int8), I=I.astype(np.int32),

@@ -79,8 +79,7 @@ def test_a_finding_fails_the_run(tmp_path):
 def test_every_exported_function_is_driven(drivers):
     """Each fmi2*/fmi3* function the FMU sources define is called somewhere in the driver."""
     nm = shutil.which("nm")
-    if nm is None:
-        pytest.skip("nm (binutils) is not installed")
+    assert nm is not None, "nm (binutils, which the C compiler comes with) is needed to list the exported symbols"
     objs = sorted((drivers["controller"].parent / "obj" / "sanitize").glob("*/fmi[23].o"))
     assert objs
     out = subprocess.run([nm, "--defined-only", "-g", *map(str, objs)], capture_output=True, text=True,

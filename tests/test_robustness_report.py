@@ -184,7 +184,7 @@ def test_an_interrupted_sweep_resumes_from_its_cache(tmp_path, monkeypatch):
 
 
 def test_dask_gives_the_local_pools_numbers(fmu_dir):
-    pytest.importorskip("distributed")
+    import distributed  # noqa: F401  (in the test extra: the Dask path is tested by default)
     spec = _spec({"h": [2e-3, 5e-3], "starts": {"file": False, "boundary": 1}})
     pts = robustness.points(spec, str(fmu_dir))
     local = workers.run_points(pts, jobs=2, timeout=60, progress=False)

@@ -44,8 +44,7 @@ def _sanitizer_works(cc: str, tmp_path) -> bool:
 
 def test_stepper_runs_clean_under_asan_and_ubsan(tmp_path):
     cc = build.compiler()
-    if not _sanitizer_works(cc, tmp_path):
-        pytest.skip(f"{cc} cannot link -fsanitize=address,undefined on this machine")
+    assert _sanitizer_works(cc, tmp_path), f"{cc} cannot link -fsanitize=address,undefined (test_fuzz needs it too)"
     exe = tmp_path / "stepper_driver"
     cmd = [cc, "-std=c99", "-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
            "-fno-omit-frame-pointer", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wconversion", "-Werror",
@@ -154,15 +153,14 @@ def test_the_real_fmus_run_clean_through_a_sanitized_stepper(fmus, tmp_path):
     import os
     import sys
     cc = build.compiler()
-    if not _sanitizer_works(cc, tmp_path):
-        pytest.skip(f"{cc} cannot link -fsanitize=address,undefined on this machine")
+    assert _sanitizer_works(cc, tmp_path), f"{cc} cannot link -fsanitize=address,undefined (test_fuzz needs it too)"
     lib = tmp_path / "libtwist_stepper_asan.so"
     build.compile_stepper(lib, ("-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
                                 "-fno-omit-frame-pointer"))
     runtimes = [subprocess.run([cc, f"-print-file-name={n}"], capture_output=True, text=True).stdout.strip()
                 for n in ("libasan.so", "libubsan.so")]
-    if not all(os.path.isabs(r) and os.path.exists(r) for r in runtimes):
-        pytest.skip(f"{cc} has no shared ASan/UBSan runtimes to preload")
+    assert all(os.path.isabs(r) and os.path.exists(r) for r in runtimes), \
+        f"{cc} has no shared ASan/UBSan runtimes to preload: {runtimes}"
     env = dict(os.environ, LD_PRELOAD=":".join(runtimes), ASAN_OPTIONS="detect_leaks=0",
                UBSAN_OPTIONS="print_stacktrace=1", TWIST_FMI_STEPPER=str(lib))
     src = _CHILD.format(lib=str(lib), toml=str(ROOT / "examples" / "paper.toml"))

@@ -160,7 +160,7 @@ def describe(model_dir: Path, gen_dir: Path, work_dir: Path | None = None) -> Mo
                                     r["variability"], float(r["start"]), r["unit"], r["min"], r["max"], r["strict"],
                                     r["deps"], der, r["description"]))
     digest = hashlib.sha256(json.dumps([GENERATION_TOOL, m.name, [v.__dict__ for v in m.variables]],
-                                       sort_keys=True).encode()).hexdigest()
+                                       sort_keys=True, allow_nan=False).encode()).hexdigest()
     m.guid = "{" + str(uuid.UUID(digest[:32])) + "}"
     return m
 
