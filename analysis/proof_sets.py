@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis.tuning import _finite
+
 
 @dataclass(frozen=True)
 class ProofSets:
@@ -172,15 +174,7 @@ def proof_sets(R: float, rho: float, delta: float, mu2: float) -> ProofSets:
     >>> s.r1, round(s.r2, 5), s.O4
     (2.0, 0.03008, (0.0, 3.1))
     """
-    vals = {}
-    for name, v in (("R", R), ("rho", rho), ("delta", delta), ("mu2", mu2)):
-        try:
-            vals[name] = float(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a real number, got {v!r}") from None
-        if not math.isfinite(vals[name]):
-            raise ValueError(f"{name} must be finite, got {v!r}")
-    R, rho, delta, mu2 = vals["R"], vals["rho"], vals["delta"], vals["mu2"]
+    R, rho, delta, mu2 = (_finite(n, v) for n, v in (("R", R), ("rho", rho), ("delta", delta), ("mu2", mu2)))
     if R <= 0:
         raise ValueError(f"R must be > 0 (eq. Rbeta), got {R!r}")
     if not 0 < rho < 1:

@@ -283,49 +283,48 @@ def fig_maxV(rows, grid) -> str:
     return _png(fig)
 
 
-def fig_period(rows) -> str:
+def _measured_against_predicted(groups, pred, meas, diagonal, xlabel, ylabel, title, colors=None) -> str:
+    """One log-log scatter of ``meas`` against ``pred`` per group of rows, with the line measured = predicted."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    sel = [r for r in rows if r.get("period_x1_median") and r.get("df_period")]
-    for o in sorted({r["ordering"] for r in sel}):
-        rs = [r for r in sel if r["ordering"] == o]
-        ax.loglog([r["df_period"] for r in rs], [r["period_x1_median"] for r in rs], "o", ms=4, alpha=0.6,
-                  color=_COLORS.get(o, "C2"), label=o)
+    for label, rs in groups.items():
+        ax.loglog([r[pred] for r in rs], [r[meas] for r in rs], "o", ms=4, alpha=0.6, label=label,
+                  **({"color": colors.get(label, "C2")} if colors else {}))
+    sel = [r for rs in groups.values() for r in rs]
     if sel:
-        lo = min(min(r["df_period"], r["period_x1_median"]) for r in sel)
-        hi = max(max(r["df_period"], r["period_x1_median"]) for r in sel)
-        ax.loglog([lo, hi], [lo, hi], "k-", lw=0.8, label="measured = predicted")
-    ax.set_xlabel("describing-function period of the point's loop [s]")
-    ax.set_ylabel("measured chattering period of x1 (median) [s]")
+        lo = min(min(r[pred], r[meas]) for r in sel)
+        hi = max(max(r[pred], r[meas]) for r in sel)
+        ax.loglog([lo, hi], [lo, hi], "k-", lw=0.8, label=diagonal)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title("Chattering period: measured against predicted, every point", fontsize=9)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return _png(fig)
+
+
+def fig_period(rows) -> str:
+    sel = [r for r in rows if r.get("period_x1_median") and r.get("df_period")]
+    groups = {o: [r for r in sel if r["ordering"] == o] for o in sorted({r["ordering"] for r in sel})}
+    return _measured_against_predicted(groups, "df_period", "period_x1_median", "measured = predicted",
+                                       "describing-function period of the point's loop [s]",
+                                       "measured chattering period of x1 (median) [s]",
+                                       "Chattering period: measured against predicted, every point", _COLORS)
 
 
 def fig_predicted(rows) -> str:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    sel = [r for r in rows if r.get("band_x1") and r.get("df_a1")]
-    kinds = {}
-    for r in sel:
-        k = ("sample period" if r["sample_period"] else "") or ("delay" if r["delay_samples"] else "") or \
-            ("actuator" if r["actuator_T"] else "") or "h only"
-        kinds.setdefault(k, []).append(r)
-    for k, rs in kinds.items():
-        ax.loglog([r["df_a1"] for r in rs], [r["band_x1"] for r in rs], "o", ms=4, alpha=0.6, label=k)
-    if sel:
-        lo = min(min(r["df_a1"], r["band_x1"]) for r in sel)
-        hi = max(max(r["df_a1"], r["band_x1"]) for r in sel)
-        ax.loglog([lo, hi], [lo, hi], "k-", lw=0.8, label="band = DF a1")
-    ax.set_xlabel("DF amplitude a1 of the point's own loop [rad]")
-    ax.set_ylabel("measured band max |x1| [rad]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title("Each point against the prediction for its loop (sample period, delay, actuator)", fontsize=9)
-    fig.tight_layout()
-    return _png(fig)
+    groups = {}
+    for r in rows:
+        if r.get("band_x1") and r.get("df_a1"):
+            k = ("sample period" if r["sample_period"] else "") or ("delay" if r["delay_samples"] else "") or \
+                ("actuator" if r["actuator_T"] else "") or "h only"
+            groups.setdefault(k, []).append(r)
+    return _measured_against_predicted(groups, "df_a1", "band_x1", "band = DF a1",
+                                       "DF amplitude a1 of the point's own loop [rad]",
+                                       "measured band max |x1| [rad]",
+                                       "Each point against the prediction for its loop (sample period, delay, "
+                                       "actuator)")
 
 
 def fig_portraits(raw_rows, R, mu2, grid, hs) -> str:
