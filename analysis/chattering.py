@@ -337,7 +337,7 @@ def fit_power(h, band, expected: float | None = None) -> PowerFit:
     expected : float, optional
         Predicted slope to carry along (2 for x1, 1 for x2 by Levant's homogeneity).
     """
-    from scipy import stats
+    from scipy import special   # stdtrit: Student's t quantile (scipy.stats's t.ppf, without its 0.5 s import)
     lh = np.log(np.asarray(h, dtype=float))
     lb = np.log(np.asarray(band, dtype=float))
     n = len(lh)
@@ -349,7 +349,7 @@ def fit_power(h, band, expected: float | None = None) -> PowerFit:
         resid = lb - (slope * lh + icpt)
         s2 = float(resid @ resid) / (n - 2)
         se = math.sqrt(s2 / float(((lh - lh.mean()) ** 2).sum()))
-        q = float(stats.t.ppf(0.975, n - 2))
+        q = float(special.stdtrit(n - 2, 0.975))
         ci = (float(slope - q * se), float(slope + q * se))
     else:
         se, ci = math.nan, (math.nan, math.nan)

@@ -56,6 +56,7 @@ import control as ct
 import numpy as np
 
 from analysis import paper
+from analysis.closed_form import delay_closed_form, zoh_closed_form  # noqa: F401  (part of this module's API)
 
 
 #: Smallest amplitude [rad] the prediction may reach: far above the smallest normal float (2.2e-308).
@@ -139,18 +140,6 @@ def linear_part(omega, h: float | None = None, delay: float = 0.0,
     if actuator_T:
         H = H * actuator_lag(actuator_T, actuator_order, omega)
     return H
-
-
-def zoh_closed_form(mu1: float, mu2: float, h: float) -> tuple[float, float]:
-    """(Omega [rad/s], a) = (2 theta/h, mu1 h^2/(pi theta^3)) for the ZOH loop."""
-    theta = math.atan2(mu1, mu2)
-    return 2.0 * theta / h, mu1 * h * h / (math.pi * theta**3)
-
-
-def delay_closed_form(mu1: float, mu2: float, tau: float) -> tuple[float, float]:
-    """(Omega [rad/s], a) = (theta/tau, 4 M tau^2/(pi theta^2)) for a pure delay."""
-    theta = math.atan2(mu1, mu2)
-    return theta / tau, 4.0 * math.hypot(mu1, mu2) * tau * tau / (math.pi * theta**2)
 
 
 @dataclass(frozen=True)

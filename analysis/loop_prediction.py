@@ -32,6 +32,20 @@ What applies
 
 Where a prediction does not apply, :func:`predict` says why (``df_none``,
 ``exact_none``) and gives no number.
+
+Parts
+-----
+:func:`predict` is :func:`assemble` over :func:`parts`: the independent
+computations behind it (:class:`DFPart`, :class:`ExactPart`), each a pure,
+hashable function of its fields. Many loops share one part (every h shares the
+exact loop's :class:`ExactPart`; every start and disturbance of one loop its
+:class:`DFPart`), so a sweep computes each distinct part once, wherever it
+runs, and assembles the predictions of every point from them.
+
+python-control is imported only by :class:`DFPart` (through
+:mod:`analysis.describing_function`), when it is computed: the import takes
+about a second, which a process that assembles predictions, co-simulates or
+computes the exact loop does not need.
 """
 from __future__ import annotations
 
@@ -41,7 +55,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from analysis import describing_function, sampled
 
 TC_REF = 1e-3
 
@@ -93,6 +106,7 @@ def simulate(x0, mu1: float, mu2: float, loop: Loop, samples: int):
     x = np.array(x0, dtype=float)
     xs = np.empty((steps + 1,) + x.shape)
     xs[0] = x
+    from analysis import sampled
     law = sampled._law
     c = np.empty((steps,) + x.shape[:-1])
     cur = law(x[..., 0], x[..., 1], mu1, mu2)
@@ -118,13 +132,97 @@ def steady_band(mu1: float, mu2: float, hold: int, jacobi: bool, extra: int, sta
     amplitudes of Tc (from there the loop settles within a few hundred samples); the band is measured at the master steps over the last
     ``window`` samples, as the co-simulation master sees x.
     """
+    from analysis import closed_form
     loop = Loop(TC_REF / hold, hold, jacobi, extra)
-    omega, a1 = describing_function.zoh_closed_form(mu1, mu2, TC_REF)
+    omega, a1 = closed_form.zoh_closed_form(mu1, mu2, TC_REF)
     rng = np.random.default_rng(seed)
     x = simulate(rng.uniform(-1, 1, (starts, 2)) * (box * np.array([a1, a1 * omega])), mu1, mu2, loop, samples)
     tail = np.abs(x[-window * hold:])
     b1, b2 = tail[..., 0].max(axis=0), tail[..., 1].max(axis=0)
     return (float(b1.min()), float(b1.max())), (float(b2.min()), float(b2.max()))
+
+
+@dataclass(frozen=True)
+class DFPart:
+    """The describing function of ZOH(Tc) behind a pure delay and a lag (module docstring).
+
+    Attributes: the gains ``mu1``, ``mu2``; ``Tc`` [s]; the total pure
+    ``delay`` [s] the DF sees (including the lag's master step); ``actuator_T`` [s].
+    """
+
+    mu1: float
+    mu2: float
+    Tc: float
+    delay: float
+    actuator_T: float
+
+    def compute(self) -> dict:
+        """``df_a1`` [rad], ``df_a2`` [rad/s], ``df_period`` [s], or ``df_none`` (why not)."""
+        from analysis import describing_function
+        try:
+            p = describing_function.predict(self.mu1, self.mu2, h=self.Tc, delay=self.delay,
+                                            actuator_T=self.actuator_T)
+        except ValueError as exc:
+            return {"df_none": f"no describing-function prediction applies: {exc}"}
+        return {"df_a1": p.a1, "df_a2": p.a2, "df_period": p.period}
+
+
+@dataclass(frozen=True)
+class ExactPart:
+    """The exact sampled loop's steady band at Tc = TC_REF (:func:`steady_band`), for every h."""
+
+    mu1: float
+    mu2: float
+    hold: int
+    jacobi: bool
+    extra: int
+
+    def compute(self) -> dict:
+        """``x1`` and ``x2``: (min, max) of the steady max |x1| [rad], |x2| [rad/s] at Tc = TC_REF."""
+        b1, b2 = steady_band(self.mu1, self.mu2, self.hold, self.jacobi, self.extra)
+        return {"x1": list(b1), "x2": list(b2)}
+
+
+_NO_DF = ("no describing-function prediction applies: behind a Jacobi master the controller "
+          "re-samples one step after each sample instant (not a ZOH behind a pure delay)")
+_NO_EXACT = "no exact sampled-loop prediction applies with an actuator lag"
+
+
+def parts(mu1: float, mu2: float, loop: Loop) -> dict:
+    """The parts behind :func:`predict` for ``loop``: ``{"df": DFPart, "exact": ExactPart}``,
+    each present only where that prediction applies (module docstring)."""
+    mu1, mu2 = float(mu1), float(mu2)
+    out = {}
+    d = loop.pure_delay_steps
+    if d is not None:
+        out["df"] = DFPart(mu1, mu2, loop.Tc, (d + (1 if loop.actuator_T else 0)) * loop.h, loop.actuator_T)
+    if not loop.actuator_T:
+        out["exact"] = ExactPart(mu1, mu2, int(loop.hold), bool(loop.jacobi), int(loop.extra))
+    return out
+
+
+def assemble(loop: Loop, results: dict) -> dict:
+    """The predictions for ``loop`` from its parts' results: ``{name: part.compute()}`` for the
+    ``{name: part}`` of :func:`parts`. A result ``{"df_none": why}`` or ``{"exact_none": why}``
+    (a part that could not be computed) gives that reason and no number."""
+    out: dict = {"pred_Tc": loop.Tc, "pred_actuator_T": loop.actuator_T}
+    d = loop.pure_delay_steps
+    if d is None:
+        out["df_none"] = _NO_DF
+    else:
+        out["pred_delay"] = d * loop.h
+        out.update(results["df"])
+    if loop.actuator_T:
+        out["exact_none"] = _NO_EXACT
+        return out
+    b = results["exact"]
+    if "exact_none" in b:
+        out.update(b)
+        return out
+    s = loop.Tc / TC_REF
+    out["exact_x1_range"] = [b["x1"][0] * s * s, b["x1"][1] * s * s]
+    out["exact_x2_range"] = [b["x2"][0] * s, b["x2"][1] * s]
+    return out
 
 
 def predict(mu1: float, mu2: float, loop: Loop) -> dict:
@@ -138,27 +236,7 @@ def predict(mu1: float, mu2: float, loop: Loop) -> dict:
         ``exact_none``; ``pred_Tc``, ``pred_delay`` (the pure delay the DF
         used, without the lag's step) [s], ``pred_actuator_T`` [s].
     """
-    out: dict = {"pred_Tc": loop.Tc, "pred_actuator_T": loop.actuator_T}
-    d = loop.pure_delay_steps
-    if d is None:
-        out["df_none"] = ("no describing-function prediction applies: behind a Jacobi master the controller "
-                          "re-samples one step after each sample instant (not a ZOH behind a pure delay)")
-    else:
-        out["pred_delay"] = d * loop.h
-        try:
-            p = describing_function.predict(mu1, mu2, h=loop.Tc, delay=(d + (1 if loop.actuator_T else 0)) * loop.h,
-                                            actuator_T=loop.actuator_T)
-            out.update({"df_a1": p.a1, "df_a2": p.a2, "df_period": p.period})
-        except ValueError as exc:
-            out["df_none"] = f"no describing-function prediction applies: {exc}"
-    if loop.actuator_T:
-        out["exact_none"] = "no exact sampled-loop prediction applies with an actuator lag"
-        return out
-    b1, b2 = steady_band(float(mu1), float(mu2), int(loop.hold), bool(loop.jacobi), int(loop.extra))
-    s = loop.Tc / TC_REF
-    out["exact_x1_range"] = [b1[0] * s * s, b1[1] * s * s]
-    out["exact_x2_range"] = [b2[0] * s, b2[1] * s]
-    return out
+    return assemble(loop, {name: part.compute() for name, part in parts(mu1, mu2, loop).items()})
 
 
 def loop_of(h: float, ordering: str, sample_period: float = 0.0, delay_samples: int = 0,

@@ -45,7 +45,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy import optimize
 
-from analysis import describing_function as dfm
+from analysis import closed_form
 from analysis import paper
 
 
@@ -157,7 +157,7 @@ def steady_band(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3,
     ``delay_steps`` (in steps h) are those of :func:`simulate`.
     """
     mu1, mu2, h = _check(mu1, mu2, h)
-    omega, a1 = dfm.zoh_closed_form(mu1, mu2, h * hold)
+    omega, a1 = closed_form.zoh_closed_form(mu1, mu2, h * hold)
     rng = np.random.default_rng(seed)
     x, _ = simulate(rng.uniform(-1, 1, (starts, 2)) * (100 * np.array([a1, a1 * omega])), mu1, mu2, h,
                     steps * hold, delay_steps, hold)
@@ -250,6 +250,7 @@ def symmetric_orbits(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 
 
 
 def _check(mu1, mu2, h):
+    from analysis import describing_function as dfm   # python-control: only where the DF is used
     mu1, mu2 = dfm._gains(mu1, mu2)
     h = float(h)
     if not (math.isfinite(h) and h > 0):
@@ -319,7 +320,7 @@ def delay_orbit(mu1: float = paper.MU1, mu2: float = paper.MU2, tau: float = 1e-
         If the solution is not consistent with the assumed switching order.
     """
     mu1, mu2, tau = _check(mu1, mu2, tau)
-    w0, a0 = dfm.delay_closed_form(mu1, mu2, tau)
+    w0, a0 = closed_form.delay_closed_form(mu1, mu2, tau)
 
     def eqs(z):
         v, t_a, P = z
@@ -416,6 +417,7 @@ def analyze(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3,
     orbits = symmetric_orbits(mu1, mu2, h)
     if not orbits:
         raise ValueError(f"no symmetric orbit found for mu1={mu1!r}, mu2={mu2!r}")
+    from analysis import describing_function as dfm
     df = dfm.predict(mu1, mu2, h=h)
     p1 = [o.peak_x1 for o in orbits]
     p2 = [o.peak_x2 for o in orbits]
