@@ -2,15 +2,18 @@
 
 :func:`run_points` runs ``fn(point)`` (default
 :func:`twist_fmi.robustness.run_point`) for every point and returns one row
-dict per point, in the points' order.
+dict per point, in the points' order. A "point" is any picklable task with a
+``key()``: a co-simulation, a prediction part, a figure.
 
 * **Local pool** (default): ``jobs`` worker processes (default: one per
   core), started once; each loads the FMUs once (the loader caches per
-  process) and runs one point at a time. A point that takes longer than
-  ``timeout`` seconds has its worker killed and restarted and is recorded as
-  ``status = "timeout"``; a worker that dies (a crash in an FMU) is restarted
-  and its point recorded as ``"crashed"`` with the exit code. The other
-  points go on.
+  process) and runs one point at a time, with one BLAS thread (the pool is
+  the parallelism). A point that takes longer than ``timeout`` seconds has
+  its worker killed and restarted and is recorded as ``status = "timeout"``;
+  a worker that dies (a crash in an FMU) is restarted and its point recorded
+  as ``"crashed"`` with the exit code. The other points go on. A
+  :class:`Pool` keeps its workers, and what they loaded, across calls
+  (``pool=``): the report draws its figures in the workers of its sweep.
 * **Dask** (``dask = "tcp://host:port"`` or ``"local"``, which starts a
   ``LocalCluster`` of ``jobs`` single-threaded worker processes): the same
   ``fn`` as tasks; a task seen processing for longer than ``timeout`` is
@@ -21,7 +24,16 @@ dict per point, in the points' order.
   experiment file and the FMUs, so a change to any of them reruns it. An
   interrupted sweep (Ctrl-C, SIGTERM, SIGKILL) therefore resumes with only
   what is missing.
-* **Progress**: a tqdm bar on stderr with points done, failed, and the time left.
+* **Warm-up groups** (``group``): a task may need a costly one-time set-up
+  in its process (a heavy import: the describing function's python-control
+  takes about a second). ``group(point)`` names it (None: nothing). A free
+  local worker takes the first queued task that needs no set-up it lacks
+  (none, one it has made, or one no other worker has made). When only tasks
+  that other workers are set up for remain, it sets up too if that ends them
+  sooner by the durations measured so far (:class:`_GroupTimes`), and
+  otherwise waits. So with two workers one pays each set-up while the other
+  has other work. The rows do not depend on it.
+* **Progress**: a tqdm bar on stderr with tasks done, failed, and the time left.
 """
 from __future__ import annotations
 
@@ -73,8 +85,8 @@ def _bar(total: int, initial: int, enabled: bool | None):
     if not enabled:
         return None
     from tqdm import tqdm
-    return tqdm(total=total, initial=initial, unit="point", file=sys.stderr, dynamic_ncols=True,
-                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} points [{elapsed}<{remaining}{postfix}]")
+    return tqdm(total=total, initial=initial, unit="task", file=sys.stderr, dynamic_ncols=True,
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} tasks [{elapsed}<{remaining}{postfix}]")
 
 
 def _default_fn():
@@ -90,7 +102,8 @@ def _identity(pt) -> dict:
 def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = None,
                timeout: float = 300.0, cache_dir: str | os.PathLike | None = None,
                progress: bool | None = None, fn: Callable | None = None,
-               identity: Callable | None = None) -> list[dict]:
+               identity: Callable | None = None, group: Callable | None = None,
+               pool: "Pool | None" = None) -> list[dict]:
     """Run every point (module docstring); returns the rows in the points' order.
 
     Parameters
@@ -109,10 +122,14 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
         ``fn(point) -> row`` and ``identity(point) -> row`` (the fields
         naming a point, for a timeout or crash row); the robustness sweep's
         by default.
+    group : callable, optional
+        ``group(point)``: the warm-up group of a point, or None (module docstring).
+    pool : Pool, optional
+        Local workers already started (kept after the call); ``jobs`` is then theirs.
     """
     fn = fn or _default_fn()
     identity = identity or _identity
-    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    jobs = pool.jobs if pool is not None else max(1, int(jobs or os.cpu_count() or 1))
     cache = Cache(cache_dir)
     keys = [p.key() for p in points]
     rows: list = [cache.get(k) for k in keys]
@@ -136,11 +153,14 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
         if todo:
             if dask:
                 _run_dask(points, todo, dask, jobs, timeout, fn, identity, done)
-            elif jobs == 1 and timeout is None:
+            elif pool is None and jobs == 1 and timeout is None:
                 for i in todo:
                     done(i, fn(points[i]))
+            elif pool is not None:
+                _run_local(pool, points, todo, timeout, fn, identity, done, group)
             else:
-                _run_local(points, todo, min(jobs, len(todo)), timeout, fn, identity, done)
+                with Pool(min(jobs, len(todo))) as own:
+                    _run_local(own, points, todo, timeout, fn, identity, done, group)
     finally:
         if bar is not None:
             bar.close()
@@ -148,7 +168,7 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
 
 
 # --- local pool ------------------------------------------------------------------
-def _worker(conn, fn) -> None:  # pragma: no cover - runs in the child
+def _worker(conn) -> None:  # pragma: no cover - runs in the child
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C and stops us
     try:
@@ -160,9 +180,10 @@ def _worker(conn, fn) -> None:  # pragma: no cover - runs in the child
             msg = conn.recv()
         except (EOFError, OSError):
             return
-        if msg is None:
-            return
-        i, pt = msg
+        if msg is None:   # done: exit now, without the interpreter's teardown of what the tasks imported
+            conn.close()
+            os._exit(0)
+        i, fn, pt = msg
         try:
             row = fn(pt)
         except Exception as exc:  # recorded, so that the other points still run
@@ -174,18 +195,25 @@ def _worker(conn, fn) -> None:  # pragma: no cover - runs in the child
 
 
 class _Slot:
-    def __init__(self, ctx, fn):
+    def __init__(self, ctx):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker, args=(child, fn), daemon=True)
-        self.proc.start()
+        with _single_threaded_blas():   # the pool is the parallelism: one BLAS thread per worker
+            self.proc = ctx.Process(target=_worker, args=(child,), daemon=True)
+            self.proc.start()
         child.close()
+        self.born = time.monotonic()
         self.ready = False
         self.task = None
         self.started = 0.0
+        self.warm: set = set()   # the warm-up groups this process has run
+        self.warming = False     # its current task is its first of that group
 
-    def give(self, i, pt):
+    def give(self, i, fn, pt, group=None):
         self.task, self.started = i, time.monotonic()
-        self.conn.send((i, pt))
+        self.warming = group is not None and group not in self.warm
+        if group is not None:
+            self.warm.add(group)   # warming up now: the others leave this group to it
+        self.conn.send((i, fn, pt))
 
     def kill(self):
         if self.proc.is_alive():
@@ -198,13 +226,100 @@ class _Slot:
 STARTUP_TIMEOUT = 120.0
 
 
-def _run_local(points, todo, jobs, timeout, fn, identity, done) -> None:
-    ctx = mp.get_context("spawn")
-    queue = list(reversed(todo))
-    slots = [_Slot(ctx, fn) for _ in range(jobs)]
-    born = {id(s): time.monotonic() for s in slots}
+class Pool:
+    """Local worker processes kept for several :func:`run_points` calls (``pool=``).
+
+    The workers are started at once (they import while the caller goes on),
+    and each keeps what it loaded (the FMUs, python-control) from one call to
+    the next. A call interrupted by an exception stops them all.
+
+        with workers.Pool(2) as pool:
+            rows = workers.run_points(points, pool=pool)
+            more = workers.run_points(others, fn=other_fn, pool=pool)
+    """
+
+    def __init__(self, jobs: int | None = None):
+        self.jobs = max(1, int(jobs or os.cpu_count() or 1))
+        self._ctx = mp.get_context("spawn")
+        self.slots = [_Slot(self._ctx) for _ in range(self.jobs)]
+
+    def restart(self, k: int) -> _Slot:
+        self.slots[k] = _Slot(self._ctx)
+        return self.slots[k]
+
+    def close(self) -> None:
+        for s in self.slots:
+            try:
+                if s.task is None and s.proc.is_alive():
+                    s.conn.send(None)
+            except OSError:
+                pass
+        for s in self.slots:
+            s.proc.join(1 if s.task is None else 0)
+            s.kill()
+        self.slots = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class _GroupTimes:
+    """Measured durations per warm-up group: of a worker's first task of it, and of the others [s]."""
+
+    def __init__(self):
+        self.first: dict = {}
+        self.rest: dict = {}
+
+    def add(self, g, seconds: float, first: bool) -> None:
+        (self.first if first else self.rest).setdefault(g, []).append(seconds)
+
+    def worth_warming(self, g, queued: int, warm_workers: int) -> bool:
+        """Whether one more worker warming up for ``g`` finishes its ``queued`` tasks sooner:
+        queued t / n > w + t, with t the mean task time and w the warm-up's extra time.
+        Before anything is measured: yes (better work than idle on a guess)."""
+        if not self.rest.get(g) or not self.first.get(g):
+            return True
+        t = sum(self.rest[g]) / len(self.rest[g])
+        w = max(0.0, sum(self.first[g]) / len(self.first[g]) - t)
+        return queued * t / max(1, warm_workers) > w + t
+
+
+def _pick(queue: list, slot: _Slot, slots: list, groups: dict, times: _GroupTimes) -> int | None:
+    """Position in ``queue`` of the next task for a free slot (module docstring: warm-up groups),
+    or None: wait, the workers warm for what is left finish it sooner."""
+    if not queue:
+        return None
+    others = [o for o in slots if o is not slot]
+    held = set().union(*(o.warm for o in others))
+    for pos, i in enumerate(queue):
+        g = groups[i]
+        if g is None or g in slot.warm or g not in held:
+            return pos
+    # only tasks other workers are warm for are left
+    g = groups[queue[0]]
+    queued = sum(1 for i in queue if groups[i] == g)
+    return 0 if times.worth_warming(g, queued, sum(1 for o in others if g in o.warm)) else None
+
+
+def _run_local(pool: Pool, points, todo, timeout, fn, identity, done, group=None) -> None:
+    queue = list(todo)
+    groups = {i: (group(points[i]) if group else None) for i in todo}
+    times = _GroupTimes()
+    slots = pool.slots
+    if not slots:
+        raise TwistFmiError("the worker pool is closed (an earlier run was interrupted)")
+    ok = False
     try:
         while queue or any(s.task is not None for s in slots):
+            for s in slots:   # every free worker (ready and idle) takes its next task
+                if s.ready and s.task is None:
+                    pos = _pick(queue, s, slots, groups, times)
+                    if pos is not None:
+                        j = queue.pop(pos)
+                        s.give(j, fn, points[j], groups[j])
             live = [s for s in slots if s.task is not None or (not s.ready and queue)]
             if not live:
                 break
@@ -231,35 +346,46 @@ def _run_local(points, todo, jobs, timeout, fn, identity, done) -> None:
                     i = s.task
                     done(i, {**identity(points[i]), "status": "crashed",
                              "reason": f"the worker process died (exit code {code}) running this point"})
-                    slots[k] = s = _Slot(ctx, fn)
-                    born[id(s)] = time.monotonic()
+                    s = pool.restart(k)
                 elif msg is None and s.task is not None and timeout is not None \
                         and time.monotonic() - s.started > timeout:
                     i = s.task
                     s.kill()
                     done(i, {**identity(points[i]), "status": "timeout",
                              "reason": f"no result within the per-point timeout of {timeout:g} s (worker stopped)"})
-                    slots[k] = s = _Slot(ctx, fn)
-                    born[id(s)] = time.monotonic()
-                elif msg is None and not s.ready and time.monotonic() - born[id(s)] > STARTUP_TIMEOUT:
+                    s = pool.restart(k)
+                elif msg is None and not s.ready and time.monotonic() - s.born > STARTUP_TIMEOUT:
                     raise TwistFmiError(f"a worker process did not start within {STARTUP_TIMEOUT:g} s")
                 elif msg is not None:
                     i = s.task
                     s.task = None
+                    if groups[i] is not None:
+                        times.add(groups[i], time.monotonic() - s.started, s.warming)
                     done(i, msg[1])
-                if s.ready and s.task is None and queue:
-                    j = queue.pop()
-                    s.give(j, points[j])
+        ok = True
     finally:
-        for s in slots:
-            try:
-                if s.task is None and s.proc.is_alive():
-                    s.conn.send(None)
-            except OSError:
-                pass
-        for s in slots:
-            s.proc.join(1 if s.task is None else 0)
-            s.kill()
+        if not ok:   # interrupted (Ctrl-C, SIGTERM, an error): the workers' tasks are abandoned
+            pool.close()
+
+
+class _single_threaded_blas:
+    """Start child processes with one BLAS/OpenMP thread each, unless the user chose a number.
+
+    With two single-process workers on two cores, each worker's own BLAS
+    threads would only contend with the other worker (and OpenBLAS threads
+    spin while they wait). A spawned child reads these at its numpy import.
+    """
+
+    VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+    def __enter__(self):
+        self.set = [v for v in self.VARS if v not in os.environ]
+        for v in self.set:
+            os.environ[v] = "1"
+
+    def __exit__(self, *exc):
+        for v in self.set:
+            os.environ.pop(v, None)
 
 
 # --- dask ----------------------------------------------------------------------------
