@@ -214,8 +214,11 @@ def test_a_killed_report_resumes_with_only_the_missing_points(tmp_path, fmu_dir)
     os.killpg(p.pid, signal.SIGKILL)
     p.wait()
     first = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
-    assert 2 <= len(first) < 24, "the kill should land mid-sweep"
+    spec = robustness.load(f)
+    pts = robustness.points(spec, str(fmu_dir))
+    tasks = [*robustness.shared_tasks(spec, pts), *pts]   # the prediction parts are cached too
+    assert len(pts) == 24 and 2 <= len(first) < len(tasks), "the kill should land mid-sweep"
     assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
     after = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
-    assert len(after) == 24 and all(after[k] == v for k, v in first.items())
+    assert set(after) == {f"{t.key()}.json" for t in tasks} and all(after[k] == v for k, v in first.items())
     assert _strict_json((out / "summary.json").read_text())["n_points"] == 24

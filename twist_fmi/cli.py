@@ -265,6 +265,7 @@ def _sigterm(*_):
 
 def _report_run(a):
     import signal
+    import contextlib
     from twist_fmi import robustness, robustness_report, workers
     from twist_fmi.output import OutputLock
     if a.jobs is not None and a.jobs < 1:
@@ -274,17 +275,20 @@ def _report_run(a):
     spec = robustness.load(a.report)
     if a.quick:
         spec = robustness.quick(spec)
-    pts = robustness.points(spec, a.fmu_dir)
     # SIGTERM stops the sweep like Ctrl-C: finished points are already in the cache
     signal.signal(signal.SIGTERM, _sigterm)
-    with OutputLock(a.out):   # a second report into the same folder stops here, naming this process
-        rows = workers.run_points(pts, jobs=a.jobs, dask=a.dask, timeout=a.timeout or spec.timeout,
-                                  cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
+    with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
+        # local workers, started now and kept for the figures; Dask draws them here
+        pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
+        rows, cert = robustness.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
+                                    timeout=a.timeout or spec.timeout,
+                                    cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
         meta = robustness.metadata(spec, a.fmu_dir)
         meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
         meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
             f"twist-fmi report {a.report} --out {a.out}"
-        s = robustness_report.build(spec, rows, a.out, meta=meta)
+        s = robustness_report.build(spec, rows, a.out, meta=meta, certified_bands=cert,
+                                    render=robustness_report.pool_renderer(pool) if pool else None)
     for v in s["verdict"]:
         print(v)
     print(f"{s['n_points']} points, {s['n_passed']} passed, {s['n_failed_runs']} did not complete -> "

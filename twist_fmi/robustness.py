@@ -39,6 +39,18 @@ step of delay each; m = sample_period / h); the plant's start values of the
 disturbance and of the mismatch (the controller keeps the nominal values);
 the initial state. x1, x2 are the plant's outputs connected to the
 controller's q (minus r) and qd, at every communication point.
+
+How a report's sweep runs (:func:`run`)
+---------------------------------------
+The predictions of a point depend on its loop, not on its start, and many
+loops share their parts (:func:`analysis.loop_prediction.parts`): every start
+of a loop shares its describing function, every h its exact sampled loop. So
+the sweep's tasks are the certified bands the verdict uses (:class:`Certified`),
+each distinct prediction part once (:class:`PartTask`), and the points; all
+run together in the workers, and the predictions are attached to the rows
+afterwards. The describing-function parts are a warm-up group
+(:func:`task_group`): one worker imports python-control for them while the
+other co-simulates. A part that fails gives its rows a reason and no number.
 """
 from __future__ import annotations
 
@@ -63,7 +75,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 #: Bumped when a point's computation changes, so cached points are recomputed.
-POINT_VERSION = "2"
+POINT_VERSION = "3"
 DEFAULT_TIMEOUT = 300.0
 _TOP = ("title", "V_target", "timeout", "grid")
 _GRID = ("name", "experiment", "h", "orderings", "sample_periods", "delay_samples", "actuator_T",
@@ -486,8 +498,7 @@ def run_point(pt: Point) -> dict:
     if row["status"] != "completed":
         row["passed"] = False
         row["why"] = f"{row['status']}: {row.get('reason')}"
-    if row["status"] == "completed":
-        row.update(predictions(row))   # in the worker: cached per process and per point
+    # the predictions are attached by the parent (:func:`attach_predictions`): each part is computed once
     row["wall_time"] = _time.perf_counter() - t0
     return row
 
@@ -503,16 +514,155 @@ def _decimate(x1, x2, n: int = 600, tail: int = 400) -> dict:
             "tail_x1": x1[-tail:].tolist(), "tail_x2": x2[-tail:].tolist()}
 
 
-def predictions(row: dict) -> dict:
-    """The predictions for a row's loop (:mod:`analysis.loop_prediction`), or why none applies."""
+def _loop(row: dict):
+    return loop_prediction.loop_of(row["h"], row["ordering"], row["sample_period"], row["delay_samples"],
+                                   row["actuator_T"])
+
+
+def predictions(row: dict, results: dict | None = None) -> dict:
+    """The predictions for a row's loop (:mod:`analysis.loop_prediction`), or why none applies.
+
+    ``results`` maps parts to what computing them gave (:func:`run`'s
+    :class:`PartTask` rows); a part not in it is computed here.
+    """
     if row.get("mu1") is None:
         return {"df_none": "no prediction: the run did not start", "exact_none": "no prediction: the run did not start"}
     try:
-        loop = loop_prediction.loop_of(row["h"], row["ordering"], row["sample_period"], row["delay_samples"],
-                                       row["actuator_T"])
+        loop = _loop(row)
     except ValueError as exc:
         return {"df_none": f"no prediction applies: {exc}", "exact_none": f"no prediction applies: {exc}"}
-    return loop_prediction.predict(row["mu1"], row["mu2"], loop)
+    got = {}
+    for name, part in loop_prediction.parts(row["mu1"], row["mu2"], loop).items():
+        r = (results or {}).get(part)
+        if r is None:
+            got[name] = part.compute()
+        elif r.get("status") == "completed":
+            got[name] = r["result"]
+        else:   # its task timed out or crashed: say so, and give no number
+            got[name] = {f"{name}_none": f"no prediction: computing it failed ({r.get('status')}: {r.get('reason')})"}
+    return loop_prediction.assemble(loop, got)
+
+
+# --- the shared computations of a sweep ----------------------------------------------
+@dataclass(frozen=True)
+class PartTask:
+    """One prediction part (:func:`analysis.loop_prediction.parts`), computed once for every point sharing it."""
+
+    part: object
+
+    def key(self) -> str:
+        return hashlib.sha256(f"{POINT_VERSION} part {self.part!r}".encode()).hexdigest()[:32]
+
+    def run(self) -> dict:
+        return {"status": "completed", "result": self.part.compute()}
+
+
+@dataclass(frozen=True)
+class Certified:
+    """The certified band of a Gauss-Seidel (d = 0) or Jacobi (d = 1) loop for any |w| <= N
+    (:func:`analysis.band.certified_band` at h = 1, cached on disk): (c1, c2) of x1 <= c1 h^2, x2 <= c2 h."""
+
+    mu1: float
+    mu2: float
+    N: float
+    ordering: str
+    quick: bool = True
+
+    def compute(self) -> tuple:
+        from analysis import band
+        return band.certified_band(self.mu1, self.mu2, self.N, 1 if self.ordering == "jacobi" else 0, 1.0,
+                                   quick=self.quick)
+
+    def key(self) -> str:
+        return hashlib.sha256(f"{POINT_VERSION} certified {self!r}".encode()).hexdigest()[:32]
+
+    def run(self) -> dict:
+        return {"status": "completed", "result": list(self.compute())}
+
+
+def run_task(task) -> dict:
+    """A worker's entry point: co-simulate a :class:`Point`, or compute a shared task."""
+    if isinstance(task, Point):
+        return run_point(task)
+    import time as _time
+    t0 = _time.perf_counter()
+    row = task.run()
+    row["wall_time"] = _time.perf_counter() - t0
+    return row
+
+
+def task_identity(task) -> dict:
+    """The fields naming a task (the whole row of one that timed out or crashed)."""
+    if isinstance(task, Point):
+        return base_row(task)
+    return {"key": task.key(), "task": type(task).__name__}
+
+
+def task_group(task) -> str | None:
+    """The warm-up group of a task (:func:`twist_fmi.workers.run_points`): a describing-function
+    part imports python-control; nothing else does."""
+    if isinstance(task, PartTask) and isinstance(task.part, loop_prediction.DFPart):
+        return "python-control"
+    return None
+
+
+def certified_tasks(spec: ReportSpec, fmu_dir: str, quick: bool) -> list:
+    """The certified bands the report draws: one per ordering of the first grid."""
+    from twist_fmi import twisting
+    g = spec.grids[0]
+    exp = base_experiment(g.experiment, fmu_dir)
+    mu1, mu2 = twisting.gains(exp)
+    N = twisting.parameters(exp)["N"]
+    return [Certified(float(mu1), float(mu2), float(N), o, bool(quick)) for o in g.orderings]
+
+
+def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False) -> list:
+    """The computations many points share, each once: the certified bands (the longest when not
+    cached), then every distinct prediction part."""
+    from twist_fmi import twisting
+    gains, seen, dfs, exacts = {}, set(), [], []
+    for pt in pts:
+        k = (pt.experiment, pt.start[1] if pt.start[0] == "file" else None)
+        if k not in gains:   # the controller keeps its parameters in every point of one start
+            gains[k] = twisting.gains(base_experiment(pt.experiment, pt.fmu_dir), k[1] or 0)
+        mu1, mu2 = gains[k]
+        try:
+            loop = loop_prediction.loop_of(pt.h, pt.ordering, pt.sample_period, pt.delay_samples, pt.actuator_T)
+        except ValueError:
+            continue
+        for name, part in loop_prediction.parts(mu1, mu2, loop).items():
+            if part not in seen:
+                seen.add(part)
+                (dfs if name == "df" else exacts).append(PartTask(part))
+    # an exact part simulates hold * 3000 steps: the largest hold first
+    exacts.sort(key=lambda t: -t.part.hold * (1 + t.part.extra))
+    cert = certified_tasks(spec, pts[0].fmu_dir, quick) if pts else []
+    # the DF parts before the exact ones: one worker warms up for them (python-control) while
+    # the others take the exact parts, and the points, short, fill the end evenly
+    return [*cert, *dfs, *exacts]
+
+
+def run(spec: ReportSpec, fmu_dir: str = "build/fmus", *, quick_band: bool = False, **kw) -> tuple[list, dict]:
+    """Run a report's sweep: (one row per point, with its predictions; ``{Certified: (c1, c2)}``).
+
+    The shared tasks (:func:`shared_tasks`) and the points run together
+    through :func:`twist_fmi.workers.run_points` (``kw``: jobs, dask,
+    timeout, cache_dir, progress), so every core stays busy and each
+    prediction part is computed once. A shared task that fails costs only
+    its predictions, and says so in the rows.
+    """
+    from twist_fmi import workers
+    pts = points(spec, fmu_dir)
+    shared = shared_tasks(spec, pts, quick=quick_band)
+    rows = workers.run_points([*shared, *pts], fn=run_task, identity=task_identity, group=task_group, **kw)
+    done = dict(zip(shared, rows[:len(shared)]))
+    parts = {t.part: r for t, r in done.items() if isinstance(t, PartTask)}
+    cert = {t: tuple(r["result"]) for t, r in done.items() if isinstance(t, Certified) and r.get("status") == "completed"}
+    out = rows[len(shared):]
+    for r in out:
+        if r.get("status") == "completed":
+            r.update(predictions(r, parts))
+    return out, cert
 
 
 def quick(spec: ReportSpec) -> ReportSpec:

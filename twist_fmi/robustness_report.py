@@ -31,6 +31,7 @@ import numpy as np
 from analysis import chattering, mismatch as mismatch_mod, verdict
 from twist_fmi import robustness
 from twist_fmi import jsonout
+from twist_fmi.errors import TwistFmiError
 from twist_fmi.output import replacing, write_text_atomic
 
 #: columns of points.csv and of the HTML table, in order
@@ -127,9 +128,8 @@ def _fin(v):
 
 def certified(mu1: float, mu2: float, N: float, ordering: str, quick: bool = True):
     """(c1, c2) of the certified band x1 <= c1 h^2, x2 <= c2 h for any |w| <= N
-    (:func:`analysis.band.certified_band`, cached on disk), with one step of delay for Jacobi."""
-    from analysis import band
-    return band.certified_band(mu1, mu2, N, 1 if ordering == "jacobi" else 0, 1.0, quick=quick)
+    (:class:`twist_fmi.robustness.Certified`), with one step of delay for Jacobi."""
+    return robustness.Certified(float(mu1), float(mu2), float(N), ordering, bool(quick)).compute()
 
 
 def certified_h(c: tuple, mu2: float, R: float, V_target: float, hs) -> float | None:
@@ -179,6 +179,11 @@ def _png(fig) -> str:
 
 
 _COLORS = {"gauss-seidel": "C0", "jacobi": "C3"}
+#: Per-figure limit when drawn in a worker [s].
+DRAW_TIMEOUT = 300.0
+#: The figures in the page, and in the order they are drawn (longest first, as measured).
+_SHOW_ORDER = ("band", "settling", "maxV", "period", "predicted", "portraits", "gs_jacobi")
+_DRAW_ORDER = ("band", "portraits", "gs_jacobi", "predicted", "period", "maxV", "settling")
 
 
 def _base_rows(rows, spec, grid):
@@ -394,8 +399,53 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
-    """Write index.html, points.csv and summary.json into ``out_dir``; returns the summary dict."""
+class Figure:
+    """One figure of the report: ``fn(*args)`` gives its PNG (base64), drawn wherever ``render`` runs it."""
+
+    def __init__(self, name: str, title: str, fn, args: tuple):
+        self.name, self.title, self.fn, self.args = name, title, fn, args
+
+    def key(self) -> str:
+        return f"figure-{self.name}"
+
+    def draw(self) -> dict:
+        return {"status": "completed", "result": self.fn(*self.args)}
+
+
+def _render_here(calls: list) -> list:
+    return [c.fn(*c.args) for c in calls]
+
+
+def _draw(fig: Figure) -> dict:   # a worker's entry point
+    return fig.draw()
+
+
+def pool_renderer(pool, timeout: float = DRAW_TIMEOUT):
+    """A ``render`` for :func:`build` that draws the figures in the worker processes of ``pool``
+    (:class:`twist_fmi.workers.Pool`) at once, instead of one after another here."""
+    from twist_fmi import workers
+
+    def render(calls: list) -> list:
+        rows = workers.run_points(calls, fn=_draw, identity=lambda c: {"figure": c.name},
+                                  group=lambda c: "matplotlib", pool=pool, timeout=timeout, progress=False)
+        bad = next((r for r in rows if r.get("status") != "completed"), None)
+        if bad is not None:
+            raise TwistFmiError(f"figure {bad.get('figure')}: could not be drawn ({bad.get('status')}: "
+                                f"{bad.get('reason')})")
+        return [r["result"] for r in rows]
+    return render
+
+
+def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_bands: dict | None = None,
+          render=None) -> dict:
+    """Write index.html, points.csv and summary.json into ``out_dir``; returns the summary dict.
+
+    ``certified_bands``: ``{robustness.Certified: (c1, c2)}`` already computed
+    (:func:`twist_fmi.robustness.run`); any other is computed here.
+    ``render(figures)``: draws a list of :class:`Figure` and returns their
+    results in order; default here, one after the other (:func:`pool_renderer`:
+    in worker processes).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = _enrich(raw_rows)
@@ -413,7 +463,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
     N0, mu1_0 = twisting.parameters(exp0)["N"], ref.get("mu1", 1.0)
     cert = {}
     for lp in top:
-        c = certified(mu1_0, mu2, N0, lp["ordering"], quick=meta.get("quick", False))
+        task = robustness.Certified(float(mu1_0), float(mu2), float(N0), lp["ordering"], bool(meta.get("quick", False)))
+        c = (certified_bands or {}).get(task) or task.compute()
         cert[lp["ordering"]] = c
         lp["certified"] = {"c1": c[0], "c2": c[1]}
         lp["certified_h"] = certified_h(c, mu2, R, spec.V_target, lp["h_values"])
@@ -437,20 +488,24 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None) -> dict:
             runs = [r for r in rows if r["grid"] == g.name and r["mismatch"] == label]
             mism.append({"grid": g.name, "mismatch": label, **eq,
                          "runs_passed": sum(1 for r in runs if r.get("passed")), "runs": len(runs)})
-    figs = {}
     b0 = _base_rows(rows, spec, grid0)
     raw_b0 = [r for r in raw_rows if r.get("grid") == grid0 and _loop_key(r)[2:] == base]
-    figs["band"] = ("Band of x1 and x2 against h", fig_band(b0, fitd, R, mu2, grid0, cert))
-    figs["settling"] = ("Settling time of record against h", fig_settling(b0, Ts, grid0))
-    figs["maxV"] = ("max V against h", fig_maxV(b0, grid0))
-    figs["period"] = ("Chattering period, measured against predicted", fig_period(rows))
-    figs["predicted"] = ("Band against the prediction for each point's loop", fig_predicted(rows))
     hs_all = sorted({r["h"] for r in b0 if r.get("status") == "completed"})
     picks = sorted({hs_all[0], hs_all[len(hs_all) // 2], hs_all[-1]}) if hs_all else []
+    calls = [Figure("band", "Band of x1 and x2 against h", fig_band, (b0, fitd, R, mu2, grid0, cert)),
+             Figure("settling", "Settling time of record against h", fig_settling, (b0, Ts, grid0)),
+             Figure("maxV", "max V against h", fig_maxV, (b0, grid0)),
+             Figure("period", "Chattering period, measured against predicted", fig_period, (rows,)),
+             Figure("predicted", "Band against the prediction for each point's loop", fig_predicted, (rows,))]
     if picks:
-        figs["portraits"] = ("Phase portraits", fig_portraits(raw_b0, R, mu2, grid0, picks))
-    png, gj = fig_gs_jacobi(b0, grid0)
-    figs["gs_jacobi"] = ("Gauss-Seidel against Jacobi", png)
+        calls.append(Figure("portraits", "Phase portraits", fig_portraits, (raw_b0, R, mu2, grid0, picks)))
+    calls.append(Figure("gs_jacobi", "Gauss-Seidel against Jacobi", fig_gs_jacobi, (b0, grid0)))
+    # drawn longest first (measured: band, portraits, then the rest), so two workers end together
+    calls.sort(key=lambda c: _DRAW_ORDER.index(c.name))
+    drawn = dict(zip((c.name for c in calls), (render or _render_here)(calls)))
+    figs = {c.name: (c.title, drawn[c.name]) for c in sorted(calls, key=lambda c: _SHOW_ORDER.index(c.name))}
+    png, gj = figs["gs_jacobi"][1]
+    figs["gs_jacobi"] = (figs["gs_jacobi"][0], png)
     failed = [r for r in rows if r.get("status") != "completed"]
     summary = {
         "title": spec.title, "source": spec.source, "V_target": spec.V_target, "timeout": spec.timeout,

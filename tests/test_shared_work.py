@@ -1,0 +1,142 @@
+"""The report's work done once and spread well: shared prediction parts, warm-up groups, a kept pool."""
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from analysis import loop_prediction
+from twist_fmi import robustness, robustness_report, workers
+from twist_fmi.errors import TwistFmiError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+MU1, MU2 = 6.63, 33.24
+
+
+def _spec(grid: dict):
+    return robustness.parse({"grid": [{"name": "g", "experiment": "paper.toml", **grid}]}, EXAMPLES)
+
+
+# --- prediction parts -----------------------------------------------------------------
+def test_predict_is_its_parts_assembled():
+    for args in [(1e-3, "gauss-seidel"), (1e-3, "jacobi"), (2e-4, "gauss-seidel", 1e-3), (2e-4, "jacobi", 1e-3),
+                 (5e-4, "gauss-seidel", 0.0, 1), (5e-4, "gauss-seidel", 0.0, 0, 2e-3)]:
+        loop = loop_prediction.loop_of(*args)
+        ps = loop_prediction.parts(MU1, MU2, loop)
+        assert loop_prediction.assemble(loop, {n: p.compute() for n, p in ps.items()}) == \
+            loop_prediction.predict(MU1, MU2, loop)
+    # which parts apply: no DF behind Jacobi with a slower controller, no exact loop with a lag
+    assert set(loop_prediction.parts(MU1, MU2, loop_prediction.loop_of(2e-4, "jacobi", 1e-3))) == {"exact"}
+    assert set(loop_prediction.parts(MU1, MU2, loop_prediction.loop_of(5e-4, "gauss-seidel", 0, 0, 2e-3))) == {"df"}
+
+
+def test_every_h_shares_one_exact_part_and_every_start_one_df_part(fmu_dir):
+    spec = _spec({"h": [1e-3, 2e-3, 5e-3], "starts": {"file": True, "boundary": 2}})
+    pts = robustness.points(spec, str(fmu_dir))
+    assert len(pts) == 3 * 2 * 4
+    shared = robustness.shared_tasks(spec, pts)
+    kinds = [type(getattr(t, "part", t)).__name__ for t in shared]
+    # two certified bands, a DF part per (h, ordering), one exact part per ordering whatever h
+    assert kinds.count("Certified") == 2 and kinds.count("DFPart") == 6 and kinds.count("ExactPart") == 2
+    assert len({t.key() for t in shared}) == len(shared)
+
+
+def test_the_sweep_attaches_what_each_row_alone_would_be_predicted(fmu_dir):
+    spec = _spec({"h": [2e-3, 5e-3], "starts": {"file": True, "boundary": 1}, "sample_periods": [0.0, 1e-2]})
+    rows, cert = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=120, progress=False)
+    assert len(rows) == 2 * 2 * 2 * 3 and {type(t).__name__ for t in cert} == {"Certified"}
+    done = [r for r in rows if r["status"] == "completed"]
+    assert len(done) == len(rows)
+    for r in done:
+        alone = robustness.predictions({k: v for k, v in r.items() if not k.startswith(("df_", "exact_", "pred_"))})
+        assert {k: r[k] for k in alone} == alone
+    assert any("df_a1" in r for r in done) and any("df_none" in r for r in done)   # Jacobi at 1e-2: no DF
+
+
+def test_a_failed_part_gives_its_reason_and_no_number():
+    row = {"mu1": MU1, "mu2": MU2, "h": 1e-3, "ordering": "gauss-seidel", "sample_period": 0.0,
+           "delay_samples": 0, "actuator_T": 0.0}
+    ps = loop_prediction.parts(MU1, MU2, loop_prediction.loop_of(1e-3, "gauss-seidel"))
+    p = robustness.predictions(row, {ps["df"]: {"status": "timeout", "reason": "no result within 5 s"},
+                                     ps["exact"]: {"status": "completed", "result": ps["exact"].compute()}})
+    assert "df_a1" not in p and "df_period" not in p and "timeout: no result within 5 s" in p["df_none"]
+    whole = loop_prediction.predict(MU1, MU2, loop_prediction.loop_of(1e-3, "gauss-seidel"))
+    assert p["exact_x1_range"] == whole["exact_x1_range"]
+    p = robustness.predictions(row, {ps["exact"]: {"status": "crashed", "reason": "exit code 3"}})
+    assert "exact_x1_range" not in p and "exit code 3" in p["exact_none"]
+    assert p["df_a1"] == whole["df_a1"]   # a part not in the results is computed here
+
+
+# --- warm-up groups and the kept pool ---------------------------------------------------
+@dataclass(frozen=True)
+class Task:
+    name: str
+    group: str | None = None
+    seconds: float = 0.02
+
+    def key(self):
+        return f"task-{self.name}"
+
+
+_WARM: set = set()
+
+
+def run_task(t: Task) -> dict:
+    if t.group is not None and t.group not in _WARM:
+        time.sleep(0.5)   # the set-up, once per process
+        _WARM.add(t.group)
+    time.sleep(t.seconds)
+    return {"status": "completed", "pid": os.getpid()}
+
+
+def _group(t):
+    return t.group
+
+
+def test_one_worker_warms_up_while_the_other_has_other_work():
+    tasks = [Task(f"g{i}", "heavy") for i in range(15)] + [Task(f"p{i}", seconds=0.03) for i in range(100)]
+    rows = workers.run_points(tasks, jobs=2, timeout=60, fn=run_task, identity=lambda t: {}, group=_group,
+                              progress=False)
+    assert all(r["status"] == "completed" for r in rows)
+    assert len({r["pid"] for r in rows[:15]}) == 1          # only one process paid the set-up
+    assert len({r["pid"] for r in rows[15:]}) == 2          # and both did the rest
+    # with nothing else to do, the second worker warms up too rather than idle
+    rows = workers.run_points([Task(f"g{i}", "heavy", 0.1) for i in range(30)], jobs=2, timeout=60, fn=run_task,
+                              identity=lambda t: {}, group=_group, progress=False)
+    assert len({r["pid"] for r in rows}) == 2
+
+
+def test_warming_up_is_worth_it_only_when_it_ends_sooner():
+    t = workers._GroupTimes()
+    assert t.worth_warming("g", 1, 1)          # nothing measured yet: work rather than idle
+    t.add("g", 1.1, first=True)                # warm-up 1.0 s + a 0.1 s task
+    t.add("g", 0.1, first=False)
+    assert not t.worth_warming("g", 5, 1)      # 5 tasks left: 0.5 s for the warm worker < 1.1 s
+    assert t.worth_warming("g", 30, 1)         # 30 left: 3 s > 1.1 s
+    assert not t.worth_warming("g", 30, 3)     # shared by three warm workers: 1 s < 1.1 s
+
+
+def test_a_pool_keeps_its_workers_between_calls_and_refuses_work_once_closed():
+    with workers.Pool(2) as pool:
+        a = workers.run_points([Task(f"a{i}") for i in range(10)], fn=run_task, identity=lambda t: {},
+                               pool=pool, timeout=60, progress=False)
+        b = workers.run_points([Task(f"b{i}") for i in range(10)], fn=run_task, identity=lambda t: {},
+                               pool=pool, timeout=60, progress=False)
+        pids = {s.proc.pid for s in pool.slots}
+        assert {r["pid"] for r in a} | {r["pid"] for r in b} <= pids and len(pids) == 2
+    with pytest.raises(TwistFmiError, match="pool is closed"):
+        workers.run_points([Task("c")], fn=run_task, identity=lambda t: {}, pool=pool, timeout=60, progress=False)
+
+
+def test_figures_drawn_in_the_workers_are_those_drawn_here(fmu_dir, tmp_path):
+    spec = _spec({"h": [2e-3, 5e-3, 1e-2], "starts": {"file": True}})
+    rows, cert = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=1, timeout=None, progress=False)
+    meta = {"fmu_dir": str(fmu_dir), "quick": True}
+    here = robustness_report.build(spec, rows, tmp_path / "here", meta=meta, certified_bands=cert)
+    with workers.Pool(2) as pool:
+        there = robustness_report.build(spec, rows, tmp_path / "there", meta=meta, certified_bands=cert,
+                                        render=robustness_report.pool_renderer(pool))
+    assert here == there
+    for name in ("index.html", "band.png", "portraits.png", "gs_jacobi.png", "points.csv"):
+        assert (tmp_path / "here" / name).read_bytes() == (tmp_path / "there" / name).read_bytes(), name
