@@ -61,7 +61,19 @@ def clean(obj, reasons: Mapping[str, str] | None = None):
     return obj
 
 
+def _not_plain(obj):
+    raise TypeError(f"{type(obj).__name__} needs clean()")
+
+
 def dumps(obj, reasons: Mapping[str, str] | None = None, **kw) -> str:
-    """``json.dumps(clean(obj), allow_nan=False)``; other objects by ``str`` (``default=str``)."""
-    kw.setdefault("default", str)
-    return json.dumps(clean(obj, reasons), allow_nan=False, **kw)
+    """``json.dumps(clean(obj), allow_nan=False)``; other objects by ``str`` (``default=str``).
+
+    An object that is already plain JSON (finite floats, no numpy, no Path) is
+    encoded as it is, all in C: :func:`clean` would return it unchanged, and
+    walking it in Python costs a sweep's parent process about 3 ms a row.
+    """
+    default = kw.pop("default", str)
+    try:
+        return json.dumps(obj, allow_nan=False, default=_not_plain, **kw)
+    except (ValueError, TypeError):   # a non-finite float, or a value clean() converts
+        return json.dumps(clean(obj, reasons), allow_nan=False, default=default, **kw)
