@@ -193,6 +193,13 @@ def test_dask_gives_the_local_pools_numbers(fmu_dir):
     assert [{k: v for k, v in r.items() if k not in drop} for r in dask] == \
         [{k: v for k, v in r.items() if k not in drop} for r in local]
     assert all(r["status"] == "completed" for r in local)
+    # the whole sweep too: its shared tasks (prediction parts, certified bands) as Dask tasks
+    local, cert_l = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=60, progress=False)
+    dask, cert_d = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, dask="local", timeout=60,
+                                  progress=False)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in dask] == \
+        [{k: v for k, v in r.items() if k not in drop} for r in local]
+    assert cert_d == cert_l and len(cert_l) == 2 and all("df_a1" in r for r in local)
 
 
 def test_a_killed_report_resumes_with_only_the_missing_points(tmp_path, fmu_dir):
