@@ -140,3 +140,49 @@ def test_figures_drawn_in_the_workers_are_those_drawn_here(fmu_dir, tmp_path):
     assert here == there
     for name in ("index.html", "band.png", "portraits.png", "gs_jacobi.png", "points.csv"):
         assert (tmp_path / "here" / name).read_bytes() == (tmp_path / "there" / name).read_bytes(), name
+
+
+def flaky_task(t: Task) -> dict:
+    if t.name == "hang" and Path(os.environ["TWIST_HANG_FLAG"]).exists():
+        time.sleep(60)
+    if t.name == "bad":
+        raise ValueError("bad input")
+    time.sleep(t.seconds)
+    return {"status": "completed", "pid": os.getpid()}
+
+
+def test_a_timeout_is_not_cached_and_a_rerun_tries_it_again(tmp_path, monkeypatch):
+    flag = tmp_path / "hang"
+    flag.write_text("")
+    monkeypatch.setenv("TWIST_HANG_FLAG", str(flag))
+    cache = tmp_path / "cache"
+    tasks = [Task("ok"), Task("bad"), Task("hang")]
+    rows = workers.run_points(tasks, jobs=2, timeout=2.0, cache_dir=cache, fn=flaky_task, identity=lambda t: {},
+                              progress=False)
+    assert [r["status"] for r in rows] == ["completed", "error", "timeout"]
+    # the error is the task's own result; the timeout is what the machine did
+    assert {p.name for p in cache.glob("*.json")} == {"task-ok.json", "task-bad.json"}
+    kept = {p.name: p.stat().st_mtime_ns for p in cache.glob("*.json")}
+    flag.unlink()
+    rows = workers.run_points(tasks, jobs=2, timeout=2.0, cache_dir=cache, fn=flaky_task, identity=lambda t: {},
+                              progress=False)
+    assert [r["status"] for r in rows] == ["completed", "error", "completed"] and "bad input" in rows[1]["reason"]
+    assert all((cache / n).stat().st_mtime_ns == m for n, m in kept.items())   # not run again
+    assert (cache / "task-hang.json").exists()
+
+
+def test_a_worker_restarted_after_the_last_task_was_given_does_not_stop_the_sweep(tmp_path, monkeypatch):
+    """A worker restarted after a timeout, with nothing left to give it, is not waited for: its start-up
+    limit does not apply while the other worker finishes."""
+    flag = tmp_path / "hang"
+    flag.write_text("")
+    monkeypatch.setenv("TWIST_HANG_FLAG", str(flag))
+    with workers.Pool(2) as pool:
+        workers.run_points([Task(f"w{i}", seconds=0.2) for i in range(10)], fn=flaky_task, identity=lambda t: {},
+                           pool=pool, timeout=60, progress=False)
+        assert all(s.ready for s in pool.slots)
+        monkeypatch.setattr(workers, "STARTUP_TIMEOUT", 0.0)   # any worker watched while starting: too slow
+        # one worker: w, then slow (1.5 s to 5 s); the other: hang, stopped at 4 s and restarted, idle
+        rows = workers.run_points([Task("w", seconds=1.5), Task("hang"), Task("slow", seconds=3.5)], fn=flaky_task,
+                                  identity=lambda t: {}, pool=pool, timeout=4.0, progress=False)
+    assert [r["status"] for r in rows] == ["completed", "timeout", "completed"]

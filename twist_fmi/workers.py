@@ -23,7 +23,10 @@ dict per point, in the points' order. A "point" is any picklable task with a
   point whose file exists is not run again. The key hashes the point, the
   experiment file and the FMUs, so a change to any of them reruns it. An
   interrupted sweep (Ctrl-C, SIGTERM, SIGKILL) therefore resumes with only
-  what is missing.
+  what is missing. A timeout or a crash (:data:`TRANSIENT`) says what the
+  machine did, not what the point gives: it is reported but not cached, so
+  a rerun (say with a longer ``timeout``) tries that point again. An error
+  or a divergence is the point's own result, and is cached.
 * **Warm-up groups** (``group``): a task may need a costly one-time set-up
   in its process (a heavy import: the describing function's python-control
   takes about a second). ``group(point)`` names it (None: nothing). A free
@@ -73,6 +76,11 @@ class Cache:
         tmp = self.root / f".{key}.{os.getpid()}.tmp"
         tmp.write_text(jsonout.dumps(row))
         os.replace(tmp, self.root / f"{key}.json")
+
+
+# what the machine did to a task, not what the task gave: not cached, so a rerun tries it again
+# (with a longer --timeout, on a quieter machine, after the OOM killer)
+TRANSIENT = ("timeout", "crashed")
 
 
 def _failed(row: dict) -> bool:
@@ -142,7 +150,8 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
         row = {**identity(points[i]), **row}
         row.setdefault("key", keys[i])
         rows[i] = row
-        cache.put(keys[i], row)
+        if row.get("status") not in TRANSIENT:
+            cache.put(keys[i], row)
         if _failed(row):
             failed += 1
         if bar is not None:
@@ -328,7 +337,7 @@ def _run_local(pool: Pool, points, todo, timeout, fn, identity, done, group=None
             ready = wait([s.conn for s in live] + [s.proc.sentinel for s in live],
                          max(0.05, min(limits)) if limits else 1.0)
             for k, s in enumerate(slots):
-                if s.task is None and s.ready:
+                if s not in live:   # idle, or starting with nothing left for it: not watched
                     continue
                 msg = None
                 if s.conn in ready:
