@@ -219,6 +219,9 @@ def assemble(loop: Loop, results: dict) -> dict:
     if "exact_none" in b:
         out.update(b)
         return out
+    if not all(v is not None and math.isfinite(v) for v in (*b["x1"], *b["x2"])):
+        out["exact_none"] = "no exact sampled-loop prediction: its steady band is not finite"
+        return out
     s = loop.Tc / TC_REF
     out["exact_x1_range"] = [b["x1"][0] * s * s, b["x1"][1] * s * s]
     out["exact_x2_range"] = [b["x2"][0] * s, b["x2"][1] * s]

@@ -45,6 +45,8 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
     assert {r["h"] for r in s["rows"]} == {2e-3, 5e-3, 1e-2}
     assert s["versions"]["twist-fmi"] and "TwistingController" in s["fmus"]
     assert len(s["verdict"]) == 2
+    # each distinct part once: a DF per (h, ordering), an exact loop per ordering, a band per ordering
+    assert s["shared_tasks"] == {"describing_functions": 3 * 2, "exact_loops": 2, "certified_bands": 2}
     # the certified band (analysis.band) is drawn and used by the verdict: c1 h^2, c2 h within V_target R
     c = s["certified_band"]["gauss-seidel"]
     assert c["c1"] > 0 and c["c2"] > 0 and s["certified_band"]["jacobi"]["c1"] > c["c1"]
@@ -209,23 +211,26 @@ def test_a_killed_report_resumes_with_only_the_missing_points(tmp_path, fmu_dir)
     import sys
     f = tmp_path / "r.toml"
     f.write_text(f'[[grid]]\nname = "s"\nexperiment = "{EXAMPLES / "paper.toml"}"\n'
-                 'h = [2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3]\n')
+                 'h = [1e-5, 2e-5, 5e-5]\n')
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "twist_fmi.cli", "report", str(f), "--out", str(out), "--jobs", "1",
-           "--fmu-dir", str(fmu_dir), "--no-progress"]
+           "--fmu-dir", str(fmu_dir), "--no-progress", "--quick"]   # --quick: the coarse certified bands
+    spec = robustness.quick(robustness.load(f))
+    pts = robustness.points(spec, str(fmu_dir))
+    tasks = [*robustness.shared_tasks(spec, pts, quick=True), *pts]   # the prediction parts are cached too
+    point_files = {f"{pt.key()}.json" for pt in pts}
     p = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cache = out / "cache"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(cache.glob("*.json"))) < 2 and p.poll() is None:
+    deadline = time.monotonic() + 240
+    # the shared tasks run first: kill once two points are done too
+    while time.monotonic() < deadline and len({c.name for c in cache.glob("*.json")} & point_files) < 2 \
+            and p.poll() is None:
         time.sleep(0.05)
     os.killpg(p.pid, signal.SIGKILL)
     p.wait()
     first = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
-    spec = robustness.load(f)
-    pts = robustness.points(spec, str(fmu_dir))
-    tasks = [*robustness.shared_tasks(spec, pts), *pts]   # the prediction parts are cached too
-    assert len(pts) == 24 and 2 <= len(first) < len(tasks), "the kill should land mid-sweep"
+    assert len(pts) == 12 and 2 <= len(set(first) & point_files) < len(pts), "the kill should land mid-sweep"
     assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
     after = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
     assert set(after) == {f"{t.key()}.json" for t in tasks} and all(after[k] == v for k, v in first.items())
-    assert _strict_json((out / "summary.json").read_text())["n_points"] == 24
+    assert _strict_json((out / "summary.json").read_text())["n_points"] == 12

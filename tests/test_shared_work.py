@@ -19,16 +19,43 @@ def _spec(grid: dict):
 
 
 # --- prediction parts -----------------------------------------------------------------
-def test_predict_is_its_parts_assembled():
-    for args in [(1e-3, "gauss-seidel"), (1e-3, "jacobi"), (2e-4, "gauss-seidel", 1e-3), (2e-4, "jacobi", 1e-3),
-                 (5e-4, "gauss-seidel", 0.0, 1), (5e-4, "gauss-seidel", 0.0, 0, 2e-3)]:
-        loop = loop_prediction.loop_of(*args)
-        ps = loop_prediction.parts(MU1, MU2, loop)
-        assert loop_prediction.assemble(loop, {n: p.compute() for n, p in ps.items()}) == \
-            loop_prediction.predict(MU1, MU2, loop)
+def test_each_part_is_the_analysis_of_its_own_loop():
+    """The parts' wiring (Tc, delay, lag step, the Tc^2 / Tc scaling), checked against
+    analysis.describing_function and analysis.sampled called directly on each loop."""
+    from analysis import describing_function, sampled
+    for h, o, sp, d, Ta in [(1e-3, "gauss-seidel", 0.0, 0, 0.0), (2e-3, "jacobi", 0.0, 0, 0.0),
+                            (2e-4, "gauss-seidel", 1e-3, 0, 0.0), (5e-4, "gauss-seidel", 0.0, 1, 0.0),
+                            (5e-4, "gauss-seidel", 0.0, 0, 2e-3), (2e-4, "jacobi", 1e-3, 0, 0.0)]:
+        loop = loop_prediction.loop_of(h, o, sp, d, Ta)
+        p = loop_prediction.predict(MU1, MU2, loop)
+        m = round(sp / h) if sp else 1
+        delay = (1 if o == "jacobi" else 0) + d * m
+        if o == "jacobi" and m > 1:
+            assert "df_a1" not in p and "re-samples" in p["df_none"]
+        else:   # ZOH(m h) behind the pure delay, plus one master step for a lag
+            df = describing_function.predict(MU1, MU2, h=m * h, delay=(delay + (1 if Ta else 0)) * h, actuator_T=Ta)
+            assert (p["df_a1"], p["df_a2"], p["df_period"]) == pytest.approx((df.a1, df.a2, df.period), rel=1e-12)
+        if Ta:
+            assert "exact_x1_range" not in p and "actuator lag" in p["exact_none"]
+            continue
+        if o == "jacobi" and m > 1:   # no ZOH behind a delay: analysis.sampled has no such loop
+            assert p["exact_x1_range"][0] > 0
+            continue
+        # the lower end of the steady band: the smallest orbit the random starts settle on
+        sb = sampled.steady_band(MU1, MU2, h, delay_steps=delay, hold=m, steps=3000, window=1000)
+        assert p["exact_x1_range"][0] == pytest.approx(sb.x1_range[0], rel=0.03), (h, o, sp, d)
+        assert p["exact_x2_range"][0] == pytest.approx(sb.x2_range[0], rel=0.03), (h, o, sp, d)
     # which parts apply: no DF behind Jacobi with a slower controller, no exact loop with a lag
     assert set(loop_prediction.parts(MU1, MU2, loop_prediction.loop_of(2e-4, "jacobi", 1e-3))) == {"exact"}
     assert set(loop_prediction.parts(MU1, MU2, loop_prediction.loop_of(5e-4, "gauss-seidel", 0, 0, 2e-3))) == {"df"}
+
+
+def test_an_exact_part_that_is_not_finite_gives_no_number():
+    loop = loop_prediction.loop_of(1e-3, "gauss-seidel")
+    ps = loop_prediction.parts(MU1, MU2, loop)
+    got = {"df": ps["df"].compute(), "exact": {"x1": [None, 1e-3], "x2": [0.1, 0.2]}}   # NaN, through JSON
+    p = loop_prediction.assemble(loop, got)
+    assert "exact_x1_range" not in p and "not finite" in p["exact_none"] and p["df_a1"] > 0
 
 
 def test_every_h_shares_one_exact_part_and_every_start_one_df_part(fmu_dir):
@@ -42,9 +69,19 @@ def test_every_h_shares_one_exact_part_and_every_start_one_df_part(fmu_dir):
     assert len({t.key() for t in shared}) == len(shared)
 
 
-def test_the_sweep_attaches_what_each_row_alone_would_be_predicted(fmu_dir):
+def _refuse(self):
+    raise AssertionError(f"{type(self).__name__} computed in the parent, not as a shared task")
+
+
+def test_the_sweep_attaches_what_each_row_alone_would_be_predicted(fmu_dir, monkeypatch, tmp_path):
     spec = _spec({"h": [2e-3, 5e-3], "starts": {"file": True, "boundary": 1}, "sample_periods": [0.0, 1e-2]})
-    rows, cert = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=120, progress=False)
+    with monkeypatch.context() as mp:   # the workers (spawned) compute every part; the parent none
+        for cls in (loop_prediction.DFPart, loop_prediction.ExactPart, robustness.Certified):
+            mp.setattr(cls, "compute", _refuse)
+        rows, cert = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=120, progress=False)
+        s = robustness_report.build(spec, rows, tmp_path, meta={"fmu_dir": str(fmu_dir), "quick": True},
+                                    certified_bands=cert)
+    assert set(s["certified_band"]) == {"gauss-seidel", "jacobi"}
     assert len(rows) == 2 * 2 * 2 * 3 and {type(t).__name__ for t in cert} == {"Certified"}
     done = [r for r in rows if r["status"] == "completed"]
     assert len(done) == len(rows)
@@ -66,6 +103,35 @@ def test_a_failed_part_gives_its_reason_and_no_number():
     p = robustness.predictions(row, {ps["exact"]: {"status": "crashed", "reason": "exit code 3"}})
     assert "exact_x1_range" not in p and "exit code 3" in p["exact_none"]
     assert p["df_a1"] == whole["df_a1"]   # a part not in the results is computed here
+
+
+def test_gains_tuned_in_c_find_the_parts_made_with_pythons(monkeypatch):
+    """The FMU's Theorem 1 in C may differ from Python's in the last bit: the row still gets the
+    shared parts (robustness.point_gains), and computes none of its own."""
+    loop = loop_prediction.loop_of(1e-3, "gauss-seidel")
+    ps = loop_prediction.parts(MU1, MU2, loop)
+    results = {p: {"status": "completed", "result": p.compute()} for p in ps.values()}
+    row = {"mu1": MU1 * (1 + 2e-16), "mu2": MU2 * (1 - 2e-16), "h": 1e-3, "ordering": "gauss-seidel",
+           "sample_period": 0.0, "delay_samples": 0, "actuator_T": 0.0}
+    assert row["mu1"] != MU1
+    monkeypatch.setattr(loop_prediction.DFPart, "compute", _refuse)
+    monkeypatch.setattr(loop_prediction.ExactPart, "compute", _refuse)
+    p = robustness.predictions(row, results, gains=(MU1, MU2))
+    assert p["df_a1"] == results[ps["df"]]["result"]["df_a1"]
+    # gains that really differ are the row's own: its parts are not the shared ones
+    with pytest.raises(AssertionError, match="computed in the parent"):
+        robustness.predictions({**row, "mu1": 7.0}, results, gains=(MU1, MU2))
+
+
+def test_a_certified_band_the_sweep_could_not_compute_is_said_not_recomputed(fmu_dir, tmp_path, monkeypatch):
+    spec = _spec({"h": [5e-3, 1e-2], "starts": {"file": True}})
+    rows = workers.run_points(robustness.points(spec, str(fmu_dir)), jobs=1, timeout=None, progress=False)
+    monkeypatch.setattr(robustness.Certified, "compute", _refuse)
+    s = robustness_report.build(spec, rows, tmp_path, meta={"fmu_dir": str(fmu_dir), "quick": True},
+                                certified_bands={})   # both bands' tasks failed
+    assert s["certified_band"] == {} and all("No certified band: " in v for v in s["verdict"])
+    assert all(lp["certified"] is None for lp in s["loops"] if lp["grid"] == "g")
+    assert "No certified band" in (tmp_path / "index.html").read_text()
 
 
 # --- warm-up groups and the kept pool ---------------------------------------------------

@@ -285,6 +285,7 @@ def _report_run(a):
                                     cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
         meta = robustness.metadata(spec, a.fmu_dir)
         meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
+        meta["shared_tasks"] = robustness.shared_counts(spec, a.fmu_dir)
         meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
             f"twist-fmi report {a.report} --out {a.out}"
         s = robustness_report.build(spec, rows, a.out, meta=meta, certified_bands=cert,
@@ -293,6 +294,9 @@ def _report_run(a):
         print(v)
     print(f"{s['n_points']} points, {s['n_passed']} passed, {s['n_failed_runs']} did not complete -> "
           f"{a.out}/index.html, points.csv, summary.json")
+    n = meta["shared_tasks"]
+    print(f"computed once for all points: {n['describing_functions']} describing functions, "
+          f"{n['exact_loops']} exact sampled loops, {n['certified_bands']} certified bands")
     return 0
 
 

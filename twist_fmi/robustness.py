@@ -519,11 +519,14 @@ def _loop(row: dict):
                                    row["actuator_T"])
 
 
-def predictions(row: dict, results: dict | None = None) -> dict:
+def predictions(row: dict, results: dict | None = None, gains: tuple | None = None) -> dict:
     """The predictions for a row's loop (:mod:`analysis.loop_prediction`), or why none applies.
 
     ``results`` maps parts to what computing them gave (:func:`run`'s
-    :class:`PartTask` rows); a part not in it is computed here.
+    :class:`PartTask` rows); a part not in it is computed here. ``gains``:
+    the (mu1, mu2) those parts were made with (:func:`point_gains`), used
+    for the row when they are its own to 1e-12 (the FMU's tuning in C may
+    differ from Python's in the last bit).
     """
     if row.get("mu1") is None:
         return {"df_none": "no prediction: the run did not start", "exact_none": "no prediction: the run did not start"}
@@ -531,8 +534,11 @@ def predictions(row: dict, results: dict | None = None) -> dict:
         loop = _loop(row)
     except ValueError as exc:
         return {"df_none": f"no prediction applies: {exc}", "exact_none": f"no prediction applies: {exc}"}
+    mu1, mu2 = row["mu1"], row["mu2"]
+    if gains is not None and all(math.isclose(a, b, rel_tol=1e-12) for a, b in zip(gains, (mu1, mu2))):
+        mu1, mu2 = gains
     got = {}
-    for name, part in loop_prediction.parts(row["mu1"], row["mu2"], loop).items():
+    for name, part in loop_prediction.parts(mu1, mu2, loop).items():
         r = (results or {}).get(part)
         if r is None:
             got[name] = part.compute()
@@ -616,16 +622,24 @@ def certified_tasks(spec: ReportSpec, fmu_dir: str, quick: bool) -> list:
     return [Certified(float(mu1), float(mu2), float(N), o, bool(quick)) for o in g.orderings]
 
 
+def point_gains(pts: list) -> list:
+    """The (mu1, mu2) each point's controller runs with (eqs. C1-C2 when it tunes), from its
+    experiment: what the shared prediction parts are made with."""
+    from twist_fmi import twisting
+    memo, out = {}, []
+    for pt in pts:
+        k = (pt.experiment, pt.fmu_dir, pt.start[1] if pt.start[0] == "file" else None)
+        if k not in memo:   # the controller keeps its parameters in every point of one start
+            memo[k] = tuple(float(g) for g in twisting.gains(base_experiment(pt.experiment, pt.fmu_dir), k[2] or 0))
+        out.append(memo[k])
+    return out
+
+
 def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False) -> list:
     """The computations many points share, each once: the certified bands (the longest when not
     cached), then every distinct prediction part."""
-    from twist_fmi import twisting
-    gains, seen, dfs, exacts = {}, set(), [], []
-    for pt in pts:
-        k = (pt.experiment, pt.start[1] if pt.start[0] == "file" else None)
-        if k not in gains:   # the controller keeps its parameters in every point of one start
-            gains[k] = twisting.gains(base_experiment(pt.experiment, pt.fmu_dir), k[1] or 0)
-        mu1, mu2 = gains[k]
+    seen, dfs, exacts = set(), [], []
+    for pt, (mu1, mu2) in zip(pts, point_gains(pts)):
         try:
             loop = loop_prediction.loop_of(pt.h, pt.ordering, pt.sample_period, pt.delay_samples, pt.actuator_T)
         except ValueError:
@@ -657,12 +671,22 @@ def run(spec: ReportSpec, fmu_dir: str = "build/fmus", *, quick_band: bool = Fal
     rows = workers.run_points([*shared, *pts], fn=run_task, identity=task_identity, group=task_group, **kw)
     done = dict(zip(shared, rows[:len(shared)]))
     parts = {t.part: r for t, r in done.items() if isinstance(t, PartTask)}
-    cert = {t: tuple(r["result"]) for t, r in done.items() if isinstance(t, Certified) and r.get("status") == "completed"}
+    cert = {t: tuple(r["result"]) for t, r in done.items() if isinstance(t, Certified)
+            and r.get("status") == "completed" and all(_finite(c) is not None for c in r["result"])}
     out = rows[len(shared):]
-    for r in out:
+    for r, g in zip(out, point_gains(pts)):
         if r.get("status") == "completed":
-            r.update(predictions(r, parts))
+            r.update(predictions(r, parts, gains=g))
     return out, cert
+
+
+def shared_counts(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
+    """How many of each shared task (:func:`shared_tasks`) a report's points need, each computed once."""
+    names = {"DFPart": "describing_functions", "ExactPart": "exact_loops", "Certified": "certified_bands"}
+    out = dict.fromkeys(names.values(), 0)
+    for t in shared_tasks(spec, points(spec, fmu_dir)):
+        out[names[type(getattr(t, "part", t)).__name__]] += 1
+    return out
 
 
 def quick(spec: ReportSpec) -> ReportSpec:

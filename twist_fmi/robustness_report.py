@@ -155,6 +155,8 @@ def sentence(lp: dict, V_target: float) -> str:
         hc = lp.get("certified_h")
         cert = (f" The certified band (any |w| <= N) stays within V <= {V_target:g} R up to h = {hc:g} s."
                 if hc is not None else f" No h tried has a certified band within V <= {V_target:g} R.")
+    elif lp.get("certified_none"):
+        cert = f" No certified band: {lp['certified_none']}."
     if hf is None:
         tail = " (the largest h tried)" if hp is not None else ""
         return f"{what}, {ok}{tail}.{cert}"
@@ -463,8 +465,14 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     N0, mu1_0 = twisting.parameters(exp0)["N"], ref.get("mu1", 1.0)
     cert = {}
     for lp in top:
-        task = robustness.Certified(float(mu1_0), float(mu2), float(N0), lp["ordering"], bool(meta.get("quick", False)))
-        c = (certified_bands or {}).get(task) or task.compute()
+        if certified_bands is None:   # built on its own: compute it here
+            c = certified(mu1_0, mu2, N0, lp["ordering"], bool(meta.get("quick", False)))
+        else:   # the sweep's (robustness.run): a band it could not compute is not computed here
+            c = next((v for t, v in certified_bands.items() if t.ordering == lp["ordering"]), None)
+        if c is None or not all(_fin(v) is not None for v in c):
+            lp["certified"] = None
+            lp["certified_none"] = "the certified band was not computed (its task failed) or is not finite"
+            continue
         cert[lp["ordering"]] = c
         lp["certified"] = {"c1": c[0], "c2": c[1]}
         lp["certified_h"] = certified_h(c, mu2, R, spec.V_target, lp["h_values"])
