@@ -134,6 +134,18 @@ def test_a_certified_band_the_sweep_could_not_compute_is_said_not_recomputed(fmu
     assert "No certified band" in (tmp_path / "index.html").read_text()
 
 
+def test_every_cache_key_follows_the_code(fmu_dir, monkeypatch):
+    """A change to the sources that compute a point or a part recomputes it (robustness.code_version)."""
+    spec = _spec({"h": [5e-3], "starts": {"file": True}})
+    pts = robustness.points(spec, str(fmu_dir))
+    tasks = [*robustness.shared_tasks(spec, pts, quick=True), *pts]
+    before = [t.key() for t in tasks]
+    assert len(robustness.code_version()) == 16 and len(set(before)) == len(before)
+    monkeypatch.setattr(robustness, "code_version", lambda: "edited")
+    after = [t.key() for t in tasks]
+    assert all(a != b for a, b in zip(before, after))
+
+
 # --- warm-up groups and the kept pool ---------------------------------------------------
 @dataclass(frozen=True)
 class Task:

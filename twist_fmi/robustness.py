@@ -74,7 +74,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-#: Bumped when a point's computation changes, so cached points are recomputed.
+#: Part of every cache key (:func:`code_version`, with the sources' digest).
 POINT_VERSION = "3"
 DEFAULT_TIMEOUT = 300.0
 _TOP = ("title", "V_target", "timeout", "grid")
@@ -304,8 +304,20 @@ def _digest(path: str) -> str:
     return _file_digest(path, st.st_size, st.st_mtime_ns)
 
 
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """POINT_VERSION and a digest of the Python sources of ``analysis`` and ``twist_fmi``: every
+    cache key holds it, so a change to the code that computes a point or a part recomputes it."""
+    h = hashlib.sha256(POINT_VERSION.encode())
+    for pkg in ("analysis", "twist_fmi"):
+        root = Path(__file__).resolve().parents[1] / pkg
+        for f in sorted(root.rglob("*.py")):
+            h.update(f.relative_to(root.parent).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def _point_key(text: str, experiment: str, fmu_dir: str) -> str:
-    h = hashlib.sha256((POINT_VERSION + text).encode())
+    h = hashlib.sha256((code_version() + text).encode())
     h.update(_digest(experiment).encode())
     for fmi in ("fmi2", "fmi3"):
         d = Path(fmu_dir) / fmi
@@ -557,7 +569,7 @@ class PartTask:
     part: object
 
     def key(self) -> str:
-        return hashlib.sha256(f"{POINT_VERSION} part {self.part!r}".encode()).hexdigest()[:32]
+        return hashlib.sha256(f"{code_version()} part {self.part!r}".encode()).hexdigest()[:32]
 
     def run(self) -> dict:
         return {"status": "completed", "result": self.part.compute()}
@@ -580,7 +592,7 @@ class Certified:
                                    quick=self.quick)
 
     def key(self) -> str:
-        return hashlib.sha256(f"{POINT_VERSION} certified {self!r}".encode()).hexdigest()[:32]
+        return hashlib.sha256(f"{code_version()} certified {self!r}".encode()).hexdigest()[:32]
 
     def run(self) -> dict:
         return {"status": "completed", "result": list(self.compute())}

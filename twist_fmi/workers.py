@@ -21,7 +21,9 @@ dict per point, in the points' order. A "point" is any picklable task with a
 * **Cache** (``cache_dir``): each row is written as ``<point key>.json``
   (atomically: a temporary file, then a rename) as soon as it arrives, and a
   point whose file exists is not run again. The key hashes the point, the
-  experiment file and the FMUs, so a change to any of them reruns it. An
+  experiment file, the FMUs and the Python sources
+  (:func:`twist_fmi.robustness.code_version`), so a change to any of them
+  reruns it. An
   interrupted sweep (Ctrl-C, SIGTERM, SIGKILL) therefore resumes with only
   what is missing. A timeout or a crash (:data:`TRANSIENT`) says what the
   machine did, not what the point gives: it is reported but not cached, so
