@@ -61,6 +61,17 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
     assert "settling_time_band_relative" in rows[0] and "settling_time" in rows[0]
 
 
+@pytest.mark.parametrize("grid, match", [
+    ({"disturbances": [{"label": "w", "w0": float("inf")}]}, r"^grid\.g\.disturbances\[0\]\.w0: expected a finite"),
+    ({"disturbances": [{"w0": 0.1}]}, r"^grid\.g\.disturbances\[0\]: expected a table with a label"),
+    ({"h": [float("nan")]}, r"^grid\.g\.h\[0\]: expected a finite number"),
+])
+def test_a_bad_report_table_names_its_key(grid, match):
+    from twist_fmi.errors import TwistFmiError
+    with pytest.raises(TwistFmiError, match=match):
+        _spec(grid)
+
+
 # --- predictions follow the loop ------------------------------------------------------
 def _pred(h, ordering, sp=0.0, d=0, ta=0.0):
     return loop_prediction.predict(6.63, 33.24, loop_prediction.loop_of(h, ordering, sp, d, ta))

@@ -159,8 +159,8 @@ def describe(model_dir: Path, gen_dir: Path, work_dir: Path | None = None) -> Mo
         m.variables.append(Variable(f"der({der})" if der else r["id"], r["id"], i, r["type"], r["causality"],
                                     r["variability"], float(r["start"]), r["unit"], r["min"], r["max"], r["strict"],
                                     r["deps"], der, r["description"]))
-    digest = hashlib.sha256(json.dumps([GENERATION_TOOL, m.name, [v.__dict__ for v in m.variables]],
-                                       sort_keys=True, allow_nan=False).encode()).hexdigest()
+    identity = [GENERATION_TOOL, m.name, [v.__dict__ for v in m.variables]]
+    digest = hashlib.sha256(json.dumps(identity, allow_nan=False, sort_keys=True).encode()).hexdigest()
     m.guid = "{" + str(uuid.UUID(digest[:32])) + "}"
     return m
 

@@ -201,6 +201,9 @@ def _disturbance(k, v):
     if not isinstance(v, dict) or not isinstance(v.get("label"), str):
         raise TwistFmiError(f"{k}: expected a table with a label and plant start values, got {v!r}")
     values = {n: x for n, x in v.items() if n != "label"}
+    for n, x in values.items():   # TOML allows inf and nan; no plant start value is either
+        if isinstance(x, float) and not math.isfinite(x):
+            raise TwistFmiError(f"{k}.{n}: expected a finite number, got {x!r}")
     return (v["label"], tuple(sorted(values.items())))
 
 
@@ -291,7 +294,8 @@ class Point:
 
     def key(self) -> str:
         """Content hash: the point, the experiment file's text and the FMUs' bytes."""
-        return _point_key(json.dumps(asdict(self), sort_keys=True, default=str), self.experiment, self.fmu_dir)
+        text = json.dumps(asdict(self), allow_nan=False, sort_keys=True, default=str)   # parse() keeps it finite
+        return _point_key(text, self.experiment, self.fmu_dir)
 
 
 @lru_cache(maxsize=64)
@@ -647,11 +651,11 @@ def point_gains(pts: list) -> list:
     return out
 
 
-def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False) -> list:
+def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False, gains: list | None = None) -> list:
     """The computations many points share, each once: the certified bands (the longest when not
-    cached), then every distinct prediction part."""
+    cached), then every distinct prediction part. ``gains``: :func:`point_gains` of ``pts``, if known."""
     seen, dfs, exacts = set(), [], []
-    for pt, (mu1, mu2) in zip(pts, point_gains(pts)):
+    for pt, (mu1, mu2) in zip(pts, gains or point_gains(pts)):
         try:
             loop = loop_prediction.loop_of(pt.h, pt.ordering, pt.sample_period, pt.delay_samples, pt.actuator_T)
         except ValueError:
@@ -679,14 +683,15 @@ def run(spec: ReportSpec, fmu_dir: str = "build/fmus", *, quick_band: bool = Fal
     """
     from twist_fmi import workers
     pts = points(spec, fmu_dir)
-    shared = shared_tasks(spec, pts, quick=quick_band)
+    gains = point_gains(pts)
+    shared = shared_tasks(spec, pts, quick=quick_band, gains=gains)
     rows = workers.run_points([*shared, *pts], fn=run_task, identity=task_identity, group=task_group, **kw)
     done = dict(zip(shared, rows[:len(shared)]))
     parts = {t.part: r for t, r in done.items() if isinstance(t, PartTask)}
-    cert = {t: tuple(r["result"]) for t, r in done.items() if isinstance(t, Certified)
-            and r.get("status") == "completed" and all(_finite(c) is not None for c in r["result"])}
+    # the bands that completed (robustness_report.build says why one is missing or not finite)
+    cert = {t: tuple(r["result"]) for t, r in done.items() if isinstance(t, Certified) and r.get("status") == "completed"}
     out = rows[len(shared):]
-    for r, g in zip(out, point_gains(pts)):
+    for r, g in zip(out, gains):
         if r.get("status") == "completed":
             r.update(predictions(r, parts, gains=g))
     return out, cert

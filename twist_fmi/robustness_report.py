@@ -563,7 +563,7 @@ def _html(spec, s: dict, figs: dict, lps: list) -> str:
                      f"{', '.join(f'{x:g}' for x in g.sample_periods)} s; extra delay samples {list(g.delay_samples)}; "
                      f"actuator T_a {', '.join(f'{x:g}' for x in g.actuator_T)} s; disturbances "
                      f"{', '.join(d[0] for d in g.disturbances)}; mismatch {', '.join(m[0] for m in g.mismatch)}; "
-                     f"starts {e(json.dumps(g.starts))}</li>")
+                     f"starts {e(json.dumps(g.starts, allow_nan=False))}</li>")
     parts.append("</ul>")
     parts.append("<h3>Versions</h3><ul>")
     for k, v in (s.get("versions") or {}).items():
