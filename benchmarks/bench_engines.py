@@ -33,7 +33,9 @@ from pathlib import Path
 import fmpy
 import numpy as np
 
-from twist_fmi import build, cosim, experiment
+from twist_fmi import build
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
 
 ROOT = Path(__file__).resolve().parent.parent
 CTRL_OUT = ("x1", "x2", "u", "tau", "V")

@@ -12,7 +12,7 @@ best of ``--repeats``:
   message's CDR bytes (packed once with numpy), one ``add_message`` per message;
 * ``foxglove-sdk, pre-packed bytes`` - foxglove's Rust MCAP writer, one
   ``Channel.log`` per message (only if ``foxglove-sdk`` is installed);
-* ``LogWriter, numpy chunks, one thread`` - :class:`twist_fmi.mcap_log.LogWriter`
+* ``LogWriter, numpy chunks, one thread`` - :class:`twist_fmi.observer.mcap_log.LogWriter`
   with ``threaded=False``: whole chunks as one structured array, no
   per-message Python, compressed and written by the caller;
 * ``LogWriter, chunks written by its thread`` - the default: the caller packs
@@ -43,7 +43,10 @@ from pathlib import Path
 
 import numpy as np
 
-from twist_fmi import build, cosim, experiment, mcap_log
+from twist_fmi import build
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
+from twist_fmi.observer import mcap_log
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -206,7 +209,7 @@ def main() -> None:
                   f"{path.stat().st_size / n:6.1f} B/point  {'bit-exact' if exact else 'NOT EXACT'}")
         # end to end: the step loop with the streaming observer, against the same loop without a log,
         # for each engine (the compiled stepper, where built, is cosim's default)
-        from twist_fmi import stepper
+        from twist_fmi.stepper import stepper
         for engine in (["c"] if stepper.available() else []) + ["python"]:
             bare, logged = [], []
             for r in range(a.repeats):

@@ -1,4 +1,4 @@
-"""Peak memory of one long run: the bound of twist_fmi.buffer, measured.
+"""Peak memory of one long run: the bound of twist_fmi.orchestration.buffer, measured.
 
 Runs the paper's system for 1e6 steps (T = 100 s, h = 1e-4 s, one initial
 state) with the streaming MCAP log, in a fresh subprocess per setting, after a
@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 _CHILD = """
 import json, resource, sys
-from twist_fmi import cosim, experiment
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
 exp = experiment.load(sys.argv[1], fmu_dir=sys.argv[2])
 short = experiment.load(sys.argv[3], fmu_dir=sys.argv[2])
 cosim.run(short, 0, mcap=sys.argv[4] + "/short.mcap", progress=False)
@@ -44,7 +45,7 @@ def _experiment(d: Path, T: float) -> Path:
 
 def main() -> None:
     from twist_fmi import build
-    from twist_fmi.buffer import KEEP_ROWS
+    from twist_fmi.orchestration.buffer import KEEP_ROWS
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=1_000_000)
     a = ap.parse_args()
@@ -53,7 +54,7 @@ def main() -> None:
         d = Path(tmp)
         long, short = _experiment(d / "long", a.steps * 1e-4), _experiment(d / "short", 0.1)
         print(f"paper.toml, {a.steps:,} steps of h = 1e-4 s with the streaming MCAP log (peak RSS growth):")
-        from twist_fmi import stepper
+        from twist_fmi.stepper import stepper
         for engine in (["c"] if stepper.available() else []) + ["python"]:
             for keep in (4096, KEEP_ROWS):
                 r = subprocess.run([sys.executable, "-c", _CHILD, str(long), str(fmu_dir), str(short), tmp, str(keep),

@@ -4,7 +4,7 @@ All co-simulate the same FMUs and experiment (examples/paper.toml, first
 initial state), side by side in one process, interleaved, best of several
 repeats each:
 
-* ``plan``: :func:`twist_fmi.cosim.run` (Gauss-Seidel and Jacobi plans, Python executor);
+* ``plan``: :func:`twist_fmi.orchestration.cosim.run` (Gauss-Seidel and Jacobi plans, Python executor);
 * ``before``: the hand-written step loop of the master before the system
   format (commit d00a727, read from git history), same orderings;
 * ``naive``: the loop a user writes first on fmpy's wrapper methods (Gauss-Seidel);
@@ -33,7 +33,9 @@ import numpy as np
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
-from twist_fmi import build, cosim, experiment
+from twist_fmi import build
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
 
 ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "d00a727"
@@ -51,9 +53,10 @@ def old_master(tmp: Path):
         sys.modules[name] = mod
         exec(compile(src, f"<{BEFORE}:{name}>", "exec"), mod.__dict__)
         return mod
-    e = module("_old_experiment", _git_show("twist_fmi/experiment.py"))
-    c = module("_old_cosim", _git_show("twist_fmi/cosim.py").replace("from twist_fmi.experiment import",
-                                                                      "from _old_experiment import"))
+    moved = ("from twist_fmi.errors import", "from twist_fmi.core.errors import")   # issue 18's layers
+    e = module("_old_experiment", _git_show("twist_fmi/experiment.py").replace(*moved))
+    c = module("_old_cosim", _git_show("twist_fmi/cosim.py").replace(*moved).replace(
+        "from twist_fmi.experiment import", "from _old_experiment import"))
     toml = tmp / "paper_before.toml"
     toml.write_text(_git_show("examples/paper.toml"))
     return e.load(toml), c

@@ -4,12 +4,12 @@ Three workloads, each run with ``--jobs`` 1 and 2, interleaved, best of
 ``--repeats``:
 
 * **ceiling**: pure-Python arithmetic split into 40 equal tasks, through the
-  same pool (:func:`twist_fmi.workers.run_points`). Nothing is shared and
+  same pool (:func:`twist_fmi.studies.workers.run_points`). Nothing is shared and
   nothing is serial, so its speed-up is what this machine gives two
   processes at the moment of the run: the ceiling of any pool on it.
 * **sweep**: every task of ``examples/report.toml`` (the certified bands, the
-  prediction parts and the 304 co-simulations, :func:`twist_fmi.robustness.run`)
-  on a :class:`twist_fmi.workers.Pool`, worker start-up included, no point
+  prediction parts and the 304 co-simulations, :func:`twist_fmi.studies.sweep.run`)
+  on a :class:`twist_fmi.studies.workers.Pool`, worker start-up included, no point
   cache. The rows of the two runs must be identical.
 * **report**: the whole command, ``twist-fmi report examples/report.toml
   --no-cache``, in a new process: interpreter start, sweep, figures (drawn in
@@ -34,7 +34,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from twist_fmi import robustness, workers
+from twist_fmi.studies import report_file
+
+from twist_fmi.studies import sweep
+from twist_fmi.studies import workers
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORT = ROOT / "examples" / "report.toml"
@@ -64,10 +67,10 @@ def ceiling(jobs: int) -> float:
     return time.perf_counter() - t
 
 
-def sweep(jobs: int, spec) -> tuple[float, list]:
+def time_sweep(jobs: int, spec) -> tuple[float, list]:
     t = time.perf_counter()
     with workers.Pool(jobs) as pool:
-        rows, _cert = robustness.run(spec, str(ROOT / "build" / "fmus"), pool=pool, timeout=600, progress=False)
+        rows, _cert = sweep.run(spec, str(ROOT / "build" / "fmus"), pool=pool, timeout=600, progress=False)
     return time.perf_counter() - t, rows
 
 
@@ -84,7 +87,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cold-band", action="store_true", help="an empty certified-band cache for every run")
     a = ap.parse_args()
-    spec = robustness.load(REPORT)
+    spec = report_file.load(REPORT)
     tmp = Path(tempfile.mkdtemp(prefix="bench-workers-"))
     if not a.cold_band:
         report(2, tmp / "warm")   # the certified bands into their disk cache, as after a first report
@@ -95,7 +98,7 @@ def main() -> None:
             if a.cold_band:
                 os.environ["TWIST_FMI_CACHE"] = str(tmp / f"band-{rep}-{jobs}")
             best["ceiling"][jobs] = min(best["ceiling"][jobs], ceiling(jobs))
-            t, rows[jobs] = sweep(jobs, spec)
+            t, rows[jobs] = time_sweep(jobs, spec)
             best["sweep"][jobs] = min(best["sweep"][jobs], t)
             if a.cold_band:
                 os.environ["TWIST_FMI_CACHE"] = str(tmp / f"band-{rep}-{jobs}-report")

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from analysis import band as bd
-from twist_fmi import cosim, experiment
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 T = 10.0

@@ -12,7 +12,9 @@ import pytest
 from fmpy.build import build_platform_binary
 from fmpy.validation import validate_fmu
 
-from twist_fmi import __version__, build
+from twist_fmi import __version__
+from twist_fmi import build
+from twist_fmi.core.errors import TwistFmiError
 
 NAMES = ("TwistingController", "Pendulum", "DoubleIntegrator", "Actuator")
 ALL = [(name, fmi) for fmi in (2, 3) for name in NAMES]
@@ -129,5 +131,5 @@ def test_compiler_warnings_fail_the_build(tmp_path, monkeypatch):
     bad.write_text("#!/bin/sh\necho 'warning: something' >&2\nexec cc \"$@\"\n")
     bad.chmod(0o755)
     monkeypatch.setenv("CC", str(bad))
-    with pytest.raises(build.TwistFmiError, match="warning: something"):
+    with pytest.raises(TwistFmiError, match="warning: something"):
         build.build_all(out=tmp_path / "fmus", force=True)

@@ -23,8 +23,7 @@ def a_file(tmp_path_factory):
 
 @pytest.mark.parametrize("make_args, text", [
     (lambda f, d: ["cosim", PAPER, "--out", f, "--fmu-dir", d], "File exists"),
-    (lambda f, d: ["sweep", str(ROOT / "examples" / "sweep.toml"), "--out", f, "--no-mcap", "--fmu-dir", d],
-     "File exists"),
+    (lambda f, d: ["report", str(ROOT / "examples" / "sweep.toml"), "--out", f, "--fmu-dir", d], "File exists"),
     (lambda f, d: ["build", "--out", f], "Not a directory"),
     (lambda f, d: ["cosim", f + "_missing.toml"], "cannot read"),
     (lambda f, d: ["inspect", f], "cannot read as MCAP"),

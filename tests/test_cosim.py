@@ -25,7 +25,11 @@ from mcap_ros2.decoder import DecoderFactory
 from scipy.integrate import solve_ivp
 
 from analysis import paper, tuning
-from twist_fmi import cli, cosim, experiment, mcap_log, report
+from twist_fmi import cli
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
+from twist_fmi.observer import mcap_log
+from twist_fmi.orchestration import run_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL_REF = 1e-10
@@ -107,7 +111,7 @@ def test_paper_scenario_settles_before_Ts_from_both_initial_states(exp, gs_runs)
     t = exp.parameters(0)["controller"]
     bound = tuning.check(t["mu1"], t["mu2"], t["R"], t["beta"], t["rho"], t["delta"], t["N"], t["Ts"])
     for res in gs_runs[2]:
-        row = report.summarize(res)
+        row = run_summary.summarize(res)
         assert row["settled_before_Ts"], row
         assert row["settling_time"] <= paper.TUNING.Ts
         assert row["stayed_in_G_R"] and row["max_V"] <= paper.TUNING.R

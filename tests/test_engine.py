@@ -16,7 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twist_fmi import cli, cosim, experiment, stepper
+from twist_fmi import cli
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
+from twist_fmi.stepper import stepper
 from twist_fmi import fmi as fmi_layer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -308,7 +311,8 @@ def test_any_system_gives_bit_identical_trajectories(fmus, tmp_path, fmi, orderi
 
 CHILD = r"""
 import signal, sys
-from twist_fmi import cosim, experiment
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
 signal.signal(signal.SIGTERM, signal.default_int_handler)   # as the durable-logs issue's handler would
 class Bar:
     n = 0

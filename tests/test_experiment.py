@@ -9,9 +9,11 @@ from types import SimpleNamespace
 import pytest
 
 from analysis import paper, tuning
-from twist_fmi import experiment, system, twisting
-from twist_fmi.errors import TwistFmiError
-from twist_fmi.experiment import tomllib
+from twist_fmi.files import experiment
+from twist_fmi import system
+from twist_fmi.system import twisting
+from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.files.experiment import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_TOML = ROOT / "examples" / "paper.toml"
@@ -118,7 +120,7 @@ BAD = [
     ("[P]\nm = inf\n", "plant.m: expected a finite number"),
     ("[P]\nq = 0.1\n", "plant.q: causality output cannot be given a start value (expected a parameter or an input)"),
     ("[C]\nT2 = 1.0\n", "controller.T2: causality calculatedParameter cannot be given a start value"),
-    # ranges: the FMU's own, with its message (twist_fmi.ranges reads them from the modelDescription)
+    # ranges: the FMU's own, with its message (twist_fmi.fmi.ranges reads them from the modelDescription)
     ("[C]\nbeta = 1.0\n", "controller.beta: beta must be > 1, got 1"),
     ("[C]\nrho = 1.0\n", "controller.rho: rho must lie in (0, 1), got 1"),
     ("[C]\ndelta = 2.9\n", "controller.delta: delta must be > sqrt(2R)(beta+1)/(beta-1) = 3 (the tuning conditions, "

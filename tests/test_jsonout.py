@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twist_fmi import jsonout
+from twist_fmi.core import jsonout
 
 
 def _strict(text):

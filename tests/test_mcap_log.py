@@ -9,7 +9,7 @@ from mcap.reader import make_reader
 from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
-from twist_fmi import mcap_log
+from twist_fmi.observer import mcap_log
 
 #: the paper's log: /plant and /controller (the FMU's V is the field v)
 TOPICS = mcap_log.topics_for({"plant": ["q", "qd", "tau", "omega"], "controller": ["x1", "x2", "u", "tau", "V"]})
@@ -284,7 +284,8 @@ def test_logs_written_message_by_message_by_mcap_ros2_still_read_exactly(tmp_pat
 def _cosim_log(tmp_path, fmu_dir, ordering, sample_period=None):
     """A short real run of the paper's system, logged; returns (log, its schemas by topic, the experiment)."""
     from pathlib import Path
-    from twist_fmi import cosim, experiment
+    from twist_fmi.orchestration import cosim
+    from twist_fmi.files import experiment
     src = Path(__file__).resolve().parent.parent / "examples" / "paper.toml"
     text = src.read_text()
     if sample_period is not None:

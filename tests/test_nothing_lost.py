@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twist_fmi import buffer, mcap_log
+from twist_fmi.orchestration import buffer
+from twist_fmi.observer import mcap_log
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "examples" / "paper.toml"
@@ -103,7 +104,8 @@ def test_after_sigkill_every_flushed_chunk_reads_and_inspect_says_unfinished(tmp
 
 _MEMORY = """
 import json, resource, sys
-from twist_fmi import cosim, experiment
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
 exp = experiment.load(sys.argv[1], fmu_dir=sys.argv[2])
 short = experiment.load(sys.argv[3], fmu_dir=sys.argv[2])
 cosim.run(short, 0, mcap=sys.argv[4] + "/short.mcap", progress=False)       # imports, FMUs, caches
@@ -120,7 +122,7 @@ print(json.dumps({"grew": after - before, "width": res.recording.rec.shape[1], "
 @pytest.mark.parametrize("engine", ["c", "python"])
 def test_memory_stays_bounded_over_a_million_steps_and_the_log_has_every_point(tmp_path, fmu_dir, engine):
     """1e6 steps: an (n + 1)-row buffer alone would take n * width * 8 B (about 100 MB); the run takes
-    the bound of twist_fmi.buffer instead, and the MCAP log still holds all 1,000,001 points."""
+    the bound of twist_fmi.orchestration.buffer instead, and the MCAP log still holds all 1,000,001 points."""
     long = _long_experiment(tmp_path)
     d2 = tmp_path / "short"
     d2.mkdir()
@@ -143,9 +145,9 @@ def test_memory_stays_bounded_over_a_million_steps_and_the_log_has_every_point(t
 
 
 def test_a_signal_inside_a_deferred_block_waits_for_its_end():
-    """What keeps a signal from cutting a chunk or the summary in half (twist_fmi.signals)."""
+    """What keeps a signal from cutting a chunk or the summary in half (twist_fmi.core.signals)."""
     import os
-    from twist_fmi import signals
+    from twist_fmi.core import signals
     before = signal.getsignal(signal.SIGTERM)
     with signals.handled():
         assert signal.getsignal(signal.SIGTERM) is not before

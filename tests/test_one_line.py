@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twist_fmi import cli, mcap_log
+from twist_fmi import cli
+from twist_fmi.observer import mcap_log
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "examples" / "paper.toml"
@@ -183,10 +184,10 @@ def test_json_into_a_closed_pipe_is_silent_and_exits_0(tmp_path, fmu_dir):
 
 
 def test_a_second_run_into_a_held_folder_gets_one_line_naming_the_holder(tmp_path, fmu_dir):
-    from twist_fmi.output import OutputLock
+    from twist_fmi.core.output import OutputLock
     out = tmp_path / "o"
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
-                               "from twist_fmi.output import OutputLock\n"
+                               "from twist_fmi.core.output import OutputLock\n"
                                f"l = OutputLock({str(out)!r}).acquire()\n"
                                "print('held', flush=True)\n"
                                "time.sleep(60)\n"], stdout=subprocess.PIPE, text=True, cwd=ROOT)

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twist_fmi import cosim, experiment
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 BEFORE = "d00a727"   # the master before issue 7: its cosim.py, experiment.py and examples/paper.toml
@@ -38,9 +39,10 @@ def _module(name: str, source: str):
 @pytest.fixture(scope="module")
 def old(tmp_path_factory):
     """(old experiment, old cosim module) from git history."""
-    exp_mod = _module("_twist_fmi_old_experiment", _git_show("twist_fmi/experiment.py"))
-    cosim_src = _git_show("twist_fmi/cosim.py").replace("from twist_fmi.experiment import",
-                                                        "from _twist_fmi_old_experiment import")
+    moved = ("from twist_fmi.errors import", "from twist_fmi.core.errors import")   # issue 18's layers
+    exp_mod = _module("_twist_fmi_old_experiment", _git_show("twist_fmi/experiment.py").replace(*moved))
+    cosim_src = _git_show("twist_fmi/cosim.py").replace(*moved).replace("from twist_fmi.experiment import",
+                                                                        "from _twist_fmi_old_experiment import")
     cosim_mod = _module("_twist_fmi_old_cosim", cosim_src)
     toml = tmp_path_factory.mktemp("old") / "paper.toml"
     toml.write_text(_git_show("examples/paper.toml"))

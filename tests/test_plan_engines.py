@@ -14,7 +14,9 @@ from ctypes import CFUNCTYPE, POINTER, c_double, c_int, c_size_t, c_uint, c_void
 import numpy as np
 import pytest
 
-from twist_fmi import algorithms, fmi, stepper
+from twist_fmi.system import algorithms
+from twist_fmi import fmi
+from twist_fmi.stepper import stepper
 
 N, H = 1200, 1e-3
 CTRL_OUT = ("x1", "x2", "u", "tau", "V")

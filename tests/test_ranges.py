@@ -1,5 +1,5 @@
 """Issue 11, one table for every range: each parameter's range is declared once (its
-MODEL_VARIABLES row) and the FMU, its modelDescription.xml (read by twist_fmi.ranges)
+MODEL_VARIABLES row) and the FMU, its modelDescription.xml (read by twist_fmi.fmi.ranges)
 and the experiment file (a component's start value, twist_fmi.system.check_start_value)
 give the same verdict with the same message on each side of each bound."""
 import math
@@ -14,8 +14,10 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.fmi3 import FMU3Slave
 from fmpy.logging import addLoggerProxy
 
-from twist_fmi import build, experiment, ranges
-from twist_fmi.errors import TwistFmiError
+from twist_fmi import build
+from twist_fmi.files import experiment
+from twist_fmi.fmi import ranges
+from twist_fmi.core.errors import TwistFmiError
 
 ALL = [(name, fmi) for fmi in (2, 3) for name in build.MODELS.values()]
 

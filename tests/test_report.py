@@ -1,8 +1,10 @@
 """Summary entries: the settling definitions on trajectories whose answer is known."""
 import numpy as np
 
-from twist_fmi import cosim, experiment, report
-from twist_fmi.observers import Recording
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
+from twist_fmi.orchestration import run_summary
+from twist_fmi.observer.observers import Recording
 
 EXP = experiment.load("examples/paper.toml")
 
@@ -21,7 +23,7 @@ def test_a_decaying_run_settles_where_its_envelope_says():
     t = np.linspace(0, 2, 2001)
     env = np.maximum(0.05 * np.exp(-8 * t), 1e-4)  # reaches its floor 1e-4 at t = ln(500)/8
     x1, x2 = env * np.sin(300 * t), 20 * env * np.cos(300 * t)
-    row = report.summarize(_result(t, x1, x2))
+    row = run_summary.summarize(_result(t, x1, x2))
     assert row["band_x1"] <= 1e-4 and row["V_band_over_R"] < 0.01
     assert 0.0 < row["settling_time"] < np.log(500) / 8 + 0.01
     assert row["settled_before_Ts"] and row["stayed_in_G_R"]
@@ -35,7 +37,7 @@ def test_a_decaying_run_settles_where_its_envelope_says():
 def test_a_diverging_run_does_not_settle_against_its_own_band():
     t = np.linspace(0, 2, 2001)
     x1, x2 = 0.01 * np.exp(3 * t) * np.sin(50 * t), np.exp(3 * t)
-    row = report.summarize(_result(t, x1, x2))
+    row = run_summary.summarize(_result(t, x1, x2))
     assert row["V_band_over_R"] > 1
     assert row["settling_time"] is None and not row["settled_before_Ts"]
     assert row["settling_time_V"] is None and not row["stayed_in_G_R"]

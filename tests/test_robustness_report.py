@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from analysis import loop_prediction, verdict
-from twist_fmi import robustness, workers
+from twist_fmi.studies import report_file
+from twist_fmi.studies import sweep
+from twist_fmi.studies import workers
 from twist_fmi.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,7 +21,7 @@ EXAMPLES = ROOT / "examples"
 
 
 def _spec(grid: dict, **top):
-    return robustness.parse({**top, "grid": [{"name": "g", "experiment": "paper.toml", **grid}]}, EXAMPLES)
+    return report_file.parse({**top, "grid": [{"name": "g", "experiment": "paper.toml", **grid}]}, EXAMPLES)
 
 
 def _strict_json(text: str):
@@ -67,7 +69,7 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
     ({"h": [float("nan")]}, r"^grid\.g\.h\[0\]: expected a finite number"),
 ])
 def test_a_bad_report_table_names_its_key(grid, match):
-    from twist_fmi.errors import TwistFmiError
+    from twist_fmi.core.errors import TwistFmiError
     with pytest.raises(TwistFmiError, match=match):
         _spec(grid)
 
@@ -97,11 +99,11 @@ def test_sample_period_5h_is_predicted_like_step_5h():
 
 def test_sample_period_5h_is_measured_like_step_5h(fmu_dir):
     spec = _spec({"h": [2e-4, 1e-3], "orderings": ["gauss-seidel"], "sample_periods": [0.0, 1e-3]})
-    pts = [p for p in robustness.points(spec, str(fmu_dir)) if p.start == ("file", 0)]
-    rows = {(p.h, p.sample_period): robustness.run_point(p) for p in pts}
+    pts = [p for p in sweep.points(spec, str(fmu_dir)) if p.start == ("file", 0)]
+    rows = {(p.h, p.sample_period): sweep.run_point(p) for p in pts}
     slow, fast = rows[(2e-4, 1e-3)], rows[(1e-3, 0.0)]
     assert slow["band_x1"] == pytest.approx(fast["band_x1"], rel=0.1)
-    lo, hi = robustness.predictions(slow)["exact_x1_range"]
+    lo, hi = sweep.predictions(slow)["exact_x1_range"]
     assert 0.7 * lo <= slow["band_x1"] <= 1.3 * hi
 
 
@@ -109,9 +111,9 @@ def test_sample_period_5h_is_measured_like_step_5h(fmu_dir):
 def test_boundary_start_is_not_an_escape(fmu_dir):
     """x(0) = (0, sqrt(2R)) on V = R: sign(0) = 0 over the first step lets V grow by O(h)."""
     R, mu2 = 2.0, 33.24
-    p = robustness.Point("g", str(EXAMPLES / "paper.toml"), str(fmu_dir), "gauss-seidel", 1e-3, None, 0.0, 0, 0.0,
+    p = sweep.Point("g", str(EXAMPLES / "paper.toml"), str(fmu_dir), "gauss-seidel", 1e-3, None, 0.0, 0, 0.0,
                          ("file", ()), ("nominal", ()), ("V = R, phi = 90 deg", 0.0, math.sqrt(2 * R)), 0.05)
-    r = robustness.run_point(p)
+    r = sweep.run_point(p)
     assert r["status"] == "completed" and r["boundary_start"]
     assert r["max_V_over_R"] > 1.0                      # V did exceed R ...
     assert 0 < r["boundary_excursion"] < 0.1 * R       # ... by O(h): (mu2 - mu1) sqrt(2R) h = 0.053
@@ -126,7 +128,7 @@ def test_boundary_start_is_not_an_escape(fmu_dir):
 
 def test_too_short_is_neither_pass_nor_settled(fmu_dir):
     spec = _spec({"h": [1e-3], "orderings": ["gauss-seidel"], "T": 0.5})
-    r = robustness.run_point(robustness.points(spec, str(fmu_dir))[0])
+    r = sweep.run_point(sweep.points(spec, str(fmu_dir))[0])
     assert r["status"] == "completed" and r["settling"] == "too short" and not r["passed"]
     g = verdict.group_verdict([{**r, "start": "a"}])
     assert g["first_h_failing"] is None and g["largest_h_passing"] is None and g["h_too_short"] == [1e-3]
@@ -164,7 +166,7 @@ def test_a_failing_point_does_not_stop_the_sweep(tmp_path, fmu_dir):
     assert "boom" in rows[1]["reason"] and "timeout" in by["hang"]["reason"] and "exit code 3" in by["crash"]["reason"]
     # and a real co-simulation that fails (h does not divide T) is recorded beside the others
     spec = _spec({"h": [3e-3, 2e-3], "orderings": ["gauss-seidel"]})
-    rows = workers.run_points(robustness.points(spec, str(fmu_dir)), jobs=1, timeout=None, progress=False)
+    rows = workers.run_points(sweep.points(spec, str(fmu_dir)), jobs=1, timeout=None, progress=False)
     assert [r["status"] for r in rows] == ["error", "error", "completed", "completed"]
     assert "run.T" in rows[0]["reason"]
 
@@ -199,7 +201,7 @@ def test_an_interrupted_sweep_resumes_from_its_cache(tmp_path, monkeypatch):
 def test_dask_gives_the_local_pools_numbers(fmu_dir):
     import distributed  # noqa: F401  (in the test extra: the Dask path is tested by default)
     spec = _spec({"h": [2e-3, 5e-3], "starts": {"file": False, "boundary": 1}})
-    pts = robustness.points(spec, str(fmu_dir))
+    pts = sweep.points(spec, str(fmu_dir))
     local = workers.run_points(pts, jobs=2, timeout=60, progress=False)
     dask = workers.run_points(pts, jobs=2, dask="local", timeout=60, progress=False)
     drop = ("wall_time",)
@@ -207,8 +209,8 @@ def test_dask_gives_the_local_pools_numbers(fmu_dir):
         [{k: v for k, v in r.items() if k not in drop} for r in local]
     assert all(r["status"] == "completed" for r in local)
     # the whole sweep too: its shared tasks (prediction parts, certified bands) as Dask tasks
-    local, cert_l = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=60, progress=False)
-    dask, cert_d = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, dask="local", timeout=60,
+    local, cert_l = sweep.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=60, progress=False)
+    dask, cert_d = sweep.run(spec, str(fmu_dir), quick_band=True, jobs=2, dask="local", timeout=60,
                                   progress=False)
     assert [{k: v for k, v in r.items() if k not in drop} for r in dask] == \
         [{k: v for k, v in r.items() if k not in drop} for r in local]
@@ -226,9 +228,9 @@ def test_a_killed_report_resumes_with_only_the_missing_points(tmp_path, fmu_dir)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "twist_fmi.cli", "report", str(f), "--out", str(out), "--jobs", "1",
            "--fmu-dir", str(fmu_dir), "--no-progress", "--quick"]   # --quick: the coarse certified bands
-    spec = robustness.quick(robustness.load(f))
-    pts = robustness.points(spec, str(fmu_dir))
-    tasks = [*robustness.shared_tasks(spec, pts, quick=True), *pts]   # the prediction parts are cached too
+    spec = report_file.quick(report_file.load(f))
+    pts = sweep.points(spec, str(fmu_dir))
+    tasks = [*sweep.shared_tasks(spec, pts, quick=True), *pts]   # the prediction parts are cached too
     point_files = {f"{pt.key()}.json" for pt in pts}
     p = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cache = out / "cache"

@@ -7,15 +7,18 @@ from pathlib import Path
 import pytest
 
 from analysis import loop_prediction
-from twist_fmi import robustness, robustness_report, workers
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.studies import report_file
+from twist_fmi.studies import sweep
+from twist_fmi.studies import report_page
+from twist_fmi.studies import workers
+from twist_fmi.core.errors import TwistFmiError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 MU1, MU2 = 6.63, 33.24
 
 
 def _spec(grid: dict):
-    return robustness.parse({"grid": [{"name": "g", "experiment": "paper.toml", **grid}]}, EXAMPLES)
+    return report_file.parse({"grid": [{"name": "g", "experiment": "paper.toml", **grid}]}, EXAMPLES)
 
 
 # --- prediction parts -----------------------------------------------------------------
@@ -60,9 +63,9 @@ def test_an_exact_part_that_is_not_finite_gives_no_number():
 
 def test_every_h_shares_one_exact_part_and_every_start_one_df_part(fmu_dir):
     spec = _spec({"h": [1e-3, 2e-3, 5e-3], "starts": {"file": True, "boundary": 2}})
-    pts = robustness.points(spec, str(fmu_dir))
+    pts = sweep.points(spec, str(fmu_dir))
     assert len(pts) == 3 * 2 * 4
-    shared = robustness.shared_tasks(spec, pts)
+    shared = sweep.shared_tasks(spec, pts)
     kinds = [type(getattr(t, "part", t)).__name__ for t in shared]
     # two certified bands, a DF part per (h, ordering), one exact part per ordering whatever h
     assert kinds.count("Certified") == 2 and kinds.count("DFPart") == 6 and kinds.count("ExactPart") == 2
@@ -76,17 +79,17 @@ def _refuse(self):
 def test_the_sweep_attaches_what_each_row_alone_would_be_predicted(fmu_dir, monkeypatch, tmp_path):
     spec = _spec({"h": [2e-3, 5e-3], "starts": {"file": True, "boundary": 1}, "sample_periods": [0.0, 1e-2]})
     with monkeypatch.context() as mp:   # the workers (spawned) compute every part; the parent none
-        for cls in (loop_prediction.DFPart, loop_prediction.ExactPart, robustness.Certified):
+        for cls in (loop_prediction.DFPart, loop_prediction.ExactPart, sweep.Certified):
             mp.setattr(cls, "compute", _refuse)
-        rows, cert = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=120, progress=False)
-        s = robustness_report.build(spec, rows, tmp_path, meta={"fmu_dir": str(fmu_dir), "quick": True},
+        rows, cert = sweep.run(spec, str(fmu_dir), quick_band=True, jobs=2, timeout=120, progress=False)
+        s = report_page.build(spec, rows, tmp_path, meta={"fmu_dir": str(fmu_dir), "quick": True},
                                     certified_bands=cert)
     assert set(s["certified_band"]) == {"gauss-seidel", "jacobi"}
     assert len(rows) == 2 * 2 * 2 * 3 and {type(t).__name__ for t in cert} == {"Certified"}
     done = [r for r in rows if r["status"] == "completed"]
     assert len(done) == len(rows)
     for r in done:
-        alone = robustness.predictions({k: v for k, v in r.items() if not k.startswith(("df_", "exact_", "pred_"))})
+        alone = sweep.predictions({k: v for k, v in r.items() if not k.startswith(("df_", "exact_", "pred_"))})
         assert {k: r[k] for k in alone} == alone
     assert any("df_a1" in r for r in done) and any("df_none" in r for r in done)   # Jacobi at 1e-2: no DF
 
@@ -95,19 +98,19 @@ def test_a_failed_part_gives_its_reason_and_no_number():
     row = {"mu1": MU1, "mu2": MU2, "h": 1e-3, "ordering": "gauss-seidel", "sample_period": 0.0,
            "delay_samples": 0, "actuator_T": 0.0}
     ps = loop_prediction.parts(MU1, MU2, loop_prediction.loop_of(1e-3, "gauss-seidel"))
-    p = robustness.predictions(row, {ps["df"]: {"status": "timeout", "reason": "no result within 5 s"},
+    p = sweep.predictions(row, {ps["df"]: {"status": "timeout", "reason": "no result within 5 s"},
                                      ps["exact"]: {"status": "completed", "result": ps["exact"].compute()}})
     assert "df_a1" not in p and "df_period" not in p and "timeout: no result within 5 s" in p["df_none"]
     whole = loop_prediction.predict(MU1, MU2, loop_prediction.loop_of(1e-3, "gauss-seidel"))
     assert p["exact_x1_range"] == whole["exact_x1_range"]
-    p = robustness.predictions(row, {ps["exact"]: {"status": "crashed", "reason": "exit code 3"}})
+    p = sweep.predictions(row, {ps["exact"]: {"status": "crashed", "reason": "exit code 3"}})
     assert "exact_x1_range" not in p and "exit code 3" in p["exact_none"]
     assert p["df_a1"] == whole["df_a1"]   # a part not in the results is computed here
 
 
 def test_gains_tuned_in_c_find_the_parts_made_with_pythons(monkeypatch):
     """The FMU's Theorem 1 in C may differ from Python's in the last bit: the row still gets the
-    shared parts (robustness.point_gains), and computes none of its own."""
+    shared parts (sweep.point_gains), and computes none of its own."""
     loop = loop_prediction.loop_of(1e-3, "gauss-seidel")
     ps = loop_prediction.parts(MU1, MU2, loop)
     results = {p: {"status": "completed", "result": p.compute()} for p in ps.values()}
@@ -116,18 +119,18 @@ def test_gains_tuned_in_c_find_the_parts_made_with_pythons(monkeypatch):
     assert row["mu1"] != MU1
     monkeypatch.setattr(loop_prediction.DFPart, "compute", _refuse)
     monkeypatch.setattr(loop_prediction.ExactPart, "compute", _refuse)
-    p = robustness.predictions(row, results, gains=(MU1, MU2))
+    p = sweep.predictions(row, results, gains=(MU1, MU2))
     assert p["df_a1"] == results[ps["df"]]["result"]["df_a1"]
     # gains that really differ are the row's own: its parts are not the shared ones
     with pytest.raises(AssertionError, match="computed in the parent"):
-        robustness.predictions({**row, "mu1": 7.0}, results, gains=(MU1, MU2))
+        sweep.predictions({**row, "mu1": 7.0}, results, gains=(MU1, MU2))
 
 
 def test_a_certified_band_the_sweep_could_not_compute_is_said_not_recomputed(fmu_dir, tmp_path, monkeypatch):
     spec = _spec({"h": [5e-3, 1e-2], "starts": {"file": True}})
-    rows = workers.run_points(robustness.points(spec, str(fmu_dir)), jobs=1, timeout=None, progress=False)
-    monkeypatch.setattr(robustness.Certified, "compute", _refuse)
-    s = robustness_report.build(spec, rows, tmp_path, meta={"fmu_dir": str(fmu_dir), "quick": True},
+    rows = workers.run_points(sweep.points(spec, str(fmu_dir)), jobs=1, timeout=None, progress=False)
+    monkeypatch.setattr(sweep.Certified, "compute", _refuse)
+    s = report_page.build(spec, rows, tmp_path, meta={"fmu_dir": str(fmu_dir), "quick": True},
                                 certified_bands={})   # both bands' tasks failed
     assert s["certified_band"] == {} and all("No certified band: " in v for v in s["verdict"])
     assert all(lp["certified"] is None for lp in s["loops"] if lp["grid"] == "g")
@@ -135,13 +138,13 @@ def test_a_certified_band_the_sweep_could_not_compute_is_said_not_recomputed(fmu
 
 
 def test_every_cache_key_follows_the_code(fmu_dir, monkeypatch):
-    """A change to the sources that compute a point or a part recomputes it (robustness.code_version)."""
+    """A change to the sources that compute a point or a part recomputes it (sweep.code_version)."""
     spec = _spec({"h": [5e-3], "starts": {"file": True}})
-    pts = robustness.points(spec, str(fmu_dir))
-    tasks = [*robustness.shared_tasks(spec, pts, quick=True), *pts]
+    pts = sweep.points(spec, str(fmu_dir))
+    tasks = [*sweep.shared_tasks(spec, pts, quick=True), *pts]
     before = [t.key() for t in tasks]
-    assert len(robustness.code_version()) == 16 and len(set(before)) == len(before)
-    monkeypatch.setattr(robustness, "code_version", lambda: "edited")
+    assert len(sweep.code_version()) == 16 and len(set(before)) == len(before)
+    monkeypatch.setattr(sweep, "code_version", lambda: "edited")
     after = [t.key() for t in tasks]
     assert all(a != b for a, b in zip(before, after))
 
@@ -209,12 +212,12 @@ def test_a_pool_keeps_its_workers_between_calls_and_refuses_work_once_closed():
 
 def test_figures_drawn_in_the_workers_are_those_drawn_here(fmu_dir, tmp_path):
     spec = _spec({"h": [2e-3, 5e-3, 1e-2], "starts": {"file": True}})
-    rows, cert = robustness.run(spec, str(fmu_dir), quick_band=True, jobs=1, timeout=None, progress=False)
+    rows, cert = sweep.run(spec, str(fmu_dir), quick_band=True, jobs=1, timeout=None, progress=False)
     meta = {"fmu_dir": str(fmu_dir), "quick": True}
-    here = robustness_report.build(spec, rows, tmp_path / "here", meta=meta, certified_bands=cert)
+    here = report_page.build(spec, rows, tmp_path / "here", meta=meta, certified_bands=cert)
     with workers.Pool(2) as pool:
-        there = robustness_report.build(spec, rows, tmp_path / "there", meta=meta, certified_bands=cert,
-                                        render=robustness_report.pool_renderer(pool))
+        there = report_page.build(spec, rows, tmp_path / "there", meta=meta, certified_bands=cert,
+                                        render=report_page.pool_renderer(pool))
     assert here == there
     for name in ("index.html", "band.png", "portraits.png", "gs_jacobi.png", "points.csv"):
         assert (tmp_path / "here" / name).read_bytes() == (tmp_path / "there" / name).read_bytes(), name

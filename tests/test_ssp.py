@@ -27,8 +27,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twist_fmi import cosim, experiment, ssp
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.orchestration import cosim
+from twist_fmi import files
+from twist_fmi.files import experiment
+from twist_fmi.files import ssp
+from twist_fmi.core.errors import TwistFmiError
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "paper.toml"
@@ -50,7 +53,7 @@ def _bits(a):
 
 
 def test_export_round_trips_through_our_master(paper, exported):
-    back = experiment.load(exported[0])
+    back = files.load(exported[0])
     assert [c.name for c in back.system.components] == ["plant", "controller"]
     assert [str(c) for c in back.system.connections] == [str(c) for c in paper.system.connections]
     assert (back.h, back.T, back.ordering) == (paper.h, paper.T, paper.ordering)
@@ -74,7 +77,7 @@ def test_runs_overriding_different_start_values_round_trip(paper, tmp_path):
     data["components"] = [dict(data["components"][0], parameters={**data["components"][0]["parameters"],
                                                                   "q0": 0.02}), data["components"][1]]
     exp = experiment.parse(data, fmu_dir=paper.fmu_dir)
-    back = experiment.load(ssp.export(exp, tmp_path / "x.ssp", run=0))
+    back = files.load(ssp.export(exp, tmp_path / "x.ssp", run=0))
     assert back.parameters(1)["plant"]["q0"] == 0.02 and back.parameters(0)["plant"]["q0"] == 0.01
     assert [back.parameters(i) for i in (0, 1)] == [exp.parameters(i) for i in (0, 1)]
 
@@ -91,7 +94,7 @@ def test_libcosim_runs_our_ssp_and_matches_our_jacobi_run(exported):
     vr = {n: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for n, i in idx.items()}
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
-    ours = cosim.run(experiment.load(f).with_overrides(ordering="jacobi"), 1)
+    ours = cosim.run(files.load(f).with_overrides(ordering="jacobi"), 1)
     assert ours.ok
     n = ours.n_steps
     Q, U = np.zeros((n + 1, 2)), np.zeros(n + 1)
@@ -122,7 +125,7 @@ def test_fmpy_simulate_ssp_runs_our_ssp_and_matches_our_jacobi_run(paper, tmp_pa
                     ps.parameters.append(Parameter(name=f"{comp.name}.{p.name}", type=p.type, value=v))
     assert len(ps.parameters) == sum(len(v) for v in origin.parameters(0).values())
     r = simulate_ssp(str(f), stop_time=origin.T, step_size=origin.h, parameter_set=ps)
-    ours = cosim.run(experiment.load(f).with_overrides(ordering="jacobi"), 0)
+    ours = cosim.run(files.load(f).with_overrides(ordering="jacobi"), 0)
     assert ours.ok
     n = ours.n_steps
     # row i of simulate_ssp holds the values after its step from t_i: ours at t_{i+1}
@@ -228,7 +231,7 @@ def fmpy_style(paper, path: Path) -> Path:
 @pytest.mark.parametrize("style, ordering", [(libcosim_style, "jacobi"), (fmpy_style, "gauss-seidel")])
 def test_an_ssp_in_their_convention_runs_in_ours(paper, tmp_path, style, ordering):
     f = style(paper, tmp_path / f"{style.__name__}.ssp")
-    exp = experiment.load(f).with_overrides(ordering=ordering)
+    exp = files.load(f).with_overrides(ordering=ordering)
     assert exp.parameters(0) == paper.parameters(1) and (exp.h, exp.T) == (paper.h, paper.T)
     a = cosim.run(exp, 0)
     b = cosim.run(paper.with_overrides(ordering=ordering), 1)
@@ -297,7 +300,7 @@ def test_bad_ssp_gives_one_line(tmp_path, fmus, system, message):
         z.writestr("SystemStructure.ssd", _HEAD.format(name="bad") + system + "</ssd:SystemStructureDescription>")
         z.write(fmus[("Pendulum", 2)], "Pendulum.fmu")
     with pytest.raises(TwistFmiError) as ei:
-        experiment.load(f)
+        files.load(f)
     assert message in str(ei.value) and "\n" not in str(ei.value)
     assert str(ei.value).startswith(str(f))
 
@@ -306,6 +309,6 @@ def test_not_an_ssp(tmp_path):
     f = tmp_path / "x.ssp"
     f.write_text("hello")
     with pytest.raises(TwistFmiError, match=r"x.ssp: not an SSP archive"):
-        experiment.load(f)
+        files.load(f)
     with pytest.raises(TwistFmiError, match=r"cannot read SSP archive"):
-        experiment.load(tmp_path / "absent.ssp")
+        files.load(tmp_path / "absent.ssp")

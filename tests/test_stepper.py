@@ -1,4 +1,4 @@
-"""Issue 10: the compiled stepper (twist_fmi/_stepper/stepper.c) on its own.
+"""Issue 10: the compiled stepper (twist_fmi/stepper/c/stepper.c) on its own.
 
 - built by ``twist-fmi build`` with the FMUs' flags (C99, -Wall -Wextra -Wpedantic ... -Werror);
 - under AddressSanitizer and UndefinedBehaviorSanitizer, a C driver over mock FMI 2 and FMI 3
@@ -16,8 +16,10 @@ from ctypes import CFUNCTYPE, c_double, c_int, c_size_t, c_void_p, cast
 import numpy as np
 import pytest
 
-from twist_fmi import algorithms, build, stepper
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.system import algorithms
+from twist_fmi import build
+from twist_fmi.stepper import stepper
+from twist_fmi.core.errors import TwistFmiError
 
 ROOT = build.ROOT
 
@@ -130,7 +132,9 @@ def test_python_side_checks_name_the_operation(fmus):
 
 _CHILD = r"""
 import numpy as np
-from twist_fmi import cosim, experiment, stepper
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
+from twist_fmi.stepper import stepper
 assert str(stepper.default_path()) == {lib!r}
 e = experiment.load({toml!r})
 for fmi in (2, 3):

@@ -17,7 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twist_fmi import algorithms, cli, cosim, experiment, report
+from twist_fmi import cli
+from twist_fmi.system import algorithms
+from twist_fmi.orchestration import cosim
+from twist_fmi.files import experiment
+from twist_fmi.orchestration import run_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 DI = ROOT / "examples" / "double_integrator.toml"
@@ -50,7 +54,7 @@ def test_double_integrator_example_follows_the_exact_sampled_loop(di):
 
 def test_double_integrator_disturbances_and_the_paper_analysis(di):
     exp, runs = di
-    rows = [report.summarize(r) for r in runs]
+    rows = [run_summary.summarize(r) for r in runs]
     for r, row in zip(runs, rows):
         assert r.ok and row["controller"] == "controller"
         assert row["stayed_in_G_R"] and row["settled_before_Ts"], row
@@ -125,7 +129,7 @@ def test_a_users_own_fmu_plugs_in_with_a_toml_file_alone(tmp_path, fmus, fmu_dir
     assert r.returncode == 0, r.stderr
     rows = json.loads(r.stdout)
     exp, runs = di
-    ref = report.summarize(runs[1])   # the example's run with disturbance = 2 (A sin(w t))
+    ref = run_summary.summarize(runs[1])   # the example's run with disturbance = 2 (A sin(w t))
     assert rows[0]["settling_time"] == ref["settling_time"] and rows[0]["band_x1"] == ref["band_x1"]
     user = experiment.load(f, fmu_dir=fmu_dir)
     assert user.log == {"cart": ("position", "velocity", "omega"), "twister": ("x1", "x2", "u", "tau", "V")}

@@ -8,7 +8,7 @@ driver is linked with fmu_src/common/{fmu,fmi2,fmi3}.c and the model's model.c, 
 generated headers of twist_fmi/build.py (paper_defaults.h, guid.h) and fmpy's FMI headers.
 
 `run` needs clang with libFuzzer (Debian: clang, libclang-rt-14-dev) and llvm-cov/llvm-profdata
-(llvm). It fuzzes each target (every model, and the stepper where twist_fmi/_stepper/stepper.c exists)
+(llvm). It fuzzes each target (every model, and the stepper where twist_fmi/stepper/c/stepper.c exists)
 for an equal share of the time, one process at a time, with the corpus in fmu_src/fuzz/corpus/MODEL (new
 inputs are added there, then the corpus is minimized), the regression inputs of
 fmu_src/fuzz/regressions/MODEL replayed first, and findings saved in build/fuzz/findings/MODEL.
@@ -35,7 +35,7 @@ from twist_fmi import build as fmu_build  # noqa: E402  (the FMUs' own build: he
 
 MODELS = tuple(fmu_build.MODELS)  #: every model directory of fmu_src that the FMU build builds
 #: the master's compiled stepper (issue 10), fuzzed by fuzz_stepper.c; TWIST_STEPPER_DIR may point elsewhere
-STEPPER_DIR = Path(os.environ.get("TWIST_STEPPER_DIR", ROOT / "twist_fmi" / "_stepper"))
+STEPPER_DIR = Path(os.environ.get("TWIST_STEPPER_DIR", ROOT / "twist_fmi" / "stepper" / "c"))
 
 
 def targets() -> tuple[str, ...]:

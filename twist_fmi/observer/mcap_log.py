@@ -21,7 +21,7 @@ Layout of a log
   before the first message; record ``units`` (``/topic.field`` -> unit),
   record ``timestamps`` (the epoch, and for each ``/topic.field`` what its
   value at log time t_k is under the run's ordering:
-  :func:`twist_fmi.observers.timestamps`) and record ``result`` (how the run
+  :func:`twist_fmi.observer.observers.timestamps`) and record ``result`` (how the run
   ended: ``completed``, ``error``, ``interrupted``, ...), written last.
 * Attachments: the experiment file and the modelDescription.xml of each FMU.
 
@@ -177,7 +177,7 @@ def partial_path(path: str | os.PathLike) -> Path:
 
 def _metadata_strings(data: Mapping[str, object]) -> dict:
     """Metadata values as strings: str as is, dicts / lists / bools / None as strict JSON, numbers by repr."""
-    from twist_fmi.jsonout import dumps
+    from twist_fmi.core.jsonout import dumps
     out = {}
     for k, v in data.items():
         if isinstance(v, str):
@@ -886,8 +886,8 @@ def foxglove_layout(topic: str = CONTROLLER_TOPIC) -> dict:
 
 def write_foxglove_layout(path: str | os.PathLike, topic: str = CONTROLLER_TOPIC) -> Path:
     """Write :func:`foxglove_layout` of ``topic`` as JSON to ``path``."""
-    from twist_fmi.jsonout import dumps
-    from twist_fmi.output import write_text_atomic
+    from twist_fmi.core.jsonout import dumps
+    from twist_fmi.core.output import write_text_atomic
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     return write_text_atomic(p, dumps(foxglove_layout(topic), indent=2) + "\n")

@@ -19,7 +19,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.core.errors import TwistFmiError
 
 LOCK_NAME = ".twist-fmi.lock"
 

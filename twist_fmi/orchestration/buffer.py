@@ -1,6 +1,6 @@
 """The recording buffer of a run, in bounded memory whatever T/h is.
 
-The step loop (:mod:`twist_fmi.algorithms`) writes row k of one C-contiguous
+The step loop (:mod:`twist_fmi.system.algorithms`) writes row k of one C-contiguous
 float64 buffer at ``base + k * stride``. :class:`RowBuffer` gives it that
 buffer as an anonymous memory mapping of all n + 1 rows: address space only.
 Memory is taken page by page as rows are written, and :meth:`RowBuffer.release`
@@ -20,7 +20,7 @@ limit (``ulimit -v``) too small for it the run is refused with one line naming
 buffer of width w columns: ``KEEP_ROWS * w * 8`` (the kept rows, 24 MiB for the paper's w = 12)
 + about ``2 * MAX_BLOCK_ROWS * w * 8`` at most (the live rows: 8 MiB for w = 8 with the compiled
 stepper, 0.5 MiB with the Python executor) + the MCAP
-writer's one chunk (:data:`twist_fmi.mcap_log.CHUNK_ROWS` x 8 B per field plus
+writer's one chunk (:data:`twist_fmi.observer.mcap_log.CHUNK_ROWS` x 8 B per field plus
 22 B per topic: 0.6 MiB for the paper's log) + its chunk index (about 90 B per
 chunk: 2.2 MiB at the 1e8-step limit). ``tests/test_nothing_lost.py`` checks
 that a run of 1e6 steps stays within it.
@@ -58,7 +58,7 @@ class RowBuffer:
         try:
             self._mm = mmap.mmap(-1, size, flags=flags)
         except (OSError, OverflowError) as exc:   # e.g. an address-space limit (ulimit -v) below the size
-            from twist_fmi.errors import TwistFmiError
+            from twist_fmi.core.errors import TwistFmiError
             raise TwistFmiError(f"run.T: expected a run whose buffer ({self.n_rows} rows of {self.width} values: "
                                 f"{size / 2**30:.2f} GiB of address space, of which only a few blocks are ever "
                                 f"resident) fits this process's address-space limit (ulimit -v): {exc}") from None

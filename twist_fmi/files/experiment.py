@@ -7,7 +7,7 @@ An experiment file describes a system and how to run it::
     [run]
     h = 1e-3                        # communication step [s], > 0
     T = 2.0                         # stop time [s], > 0, an integer multiple of h
-    ordering = "gauss-seidel"       # or "jacobi" (twist_fmi.algorithms.ALGORITHMS)
+    ordering = "gauss-seidel"       # or "jacobi" (twist_fmi.system.algorithms.ALGORITHMS)
     fmi = 2                         # FMI version of the FMUs named by model (2 or 3)
 
     [[components]]                  # one or more, in the Gauss-Seidel order
@@ -32,7 +32,7 @@ Every start value (in ``parameters`` and in ``initial_states``) and every
 connection is checked against the FMU's modelDescription
 (:mod:`twist_fmi.system`); under Gauss-Seidel an algebraic loop is refused.
 Any unknown key, wrong type or broken rule raises
-:class:`~twist_fmi.errors.TwistFmiError` with one line naming the key, the
+:class:`~twist_fmi.core.errors.TwistFmiError` with one line naming the key, the
 component or the variable and what was expected, before anything runs.
 """
 from __future__ import annotations
@@ -49,11 +49,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.core.errors import TwistFmiError
 
 FMI_VERSIONS = (2, 3)
 #: Most communication steps in one run (a cap on run time: memory is bounded whatever the length,
-#: see twist_fmi.buffer).
+#: see twist_fmi.orchestration.buffer).
 MAX_STEPS = 10**8
 DEFAULT_FMU_DIR = "build/fmus"
 
@@ -64,7 +64,7 @@ _COMPONENT_KEYS = ("name", "fmu", "parameters")
 
 def orderings() -> tuple:
     """Every registered algorithm (``run.ordering`` values)."""
-    from twist_fmi.algorithms import ALGORITHMS
+    from twist_fmi.system.algorithms import ALGORITHMS
     return tuple(ALGORITHMS)
 
 
@@ -83,7 +83,7 @@ class Experiment:
     h, T : float
         Communication step and stop time [s]; ``T`` is ``n_steps * h``.
     ordering : str
-        An algorithm of :mod:`twist_fmi.algorithms` (``gauss-seidel``, ``jacobi``).
+        An algorithm of :mod:`twist_fmi.system.algorithms` (``gauss-seidel``, ``jacobi``).
     fmi : int
         FMI version of the components that name one of our FMUs.
     system : twist_fmi.system.System
@@ -154,7 +154,7 @@ class Experiment:
             T2 = new.T if T is None else _number("--T", T)
             _check_multiple(T2, h2, "run.T" if T is None else "--T", "run.h" if h is None else "--h")
             new = replace(new, h=h2, T=T2)
-            from twist_fmi import twisting
+            from twist_fmi.system import twisting
             twisting.check_scale(new, "run.h" if h is None else "--h")
         if ordering is not None:
             new = replace(new, ordering=_choice("--ordering", ordering, orderings()))
@@ -255,7 +255,7 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
         One line naming the offending key, component or variable and what was expected.
     """
     from twist_fmi import fmi as fmi_layer
-    from twist_fmi.system import Component, Connection, System, check_model, check_parameters
+    from twist_fmi.system.system import Component, Connection, System, check_model, check_parameters
     for old in ("controller", "plant", "tuning", "disturbance"):
         if old in data:
             raise TwistFmiError(f"{old}: unknown key (the [controller], [tuning], [plant] and [disturbance] tables "
@@ -356,7 +356,7 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
     exp = Experiment(name=name, h=h, T=T, ordering=ordering, fmi=fmi, system=system,
                      initial_states=tuple(states), log=log, source=source, text=text, data=data,
                      base_dir=str(base), fmu_dir=str(fdir))
-    from twist_fmi import twisting
+    from twist_fmi.system import twisting
     twisting.check_scale(exp, "run.h")
     return exp
 
@@ -368,7 +368,7 @@ def _list(key: str, value: Any) -> list:
 
 
 def _check_fields(cname: str, names) -> None:
-    from twist_fmi.mcap_log import field_name
+    from twist_fmi.observer.mcap_log import field_name
     seen: dict = {}
     for n in names:
         f = field_name(n)
@@ -378,7 +378,7 @@ def _check_fields(cname: str, names) -> None:
 
 
 def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) -> Experiment:
-    """Load and check an experiment file (TOML) or an SSP archive (``.ssp``).
+    """Load and check an experiment file (TOML); :func:`twist_fmi.files.load` also takes an SSP archive.
 
     Raises
     ------
@@ -387,9 +387,6 @@ def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) 
         message is one line naming the key and what was expected.
     """
     p = Path(path)
-    if p.suffix.lower() == ".ssp":
-        from twist_fmi import ssp
-        return ssp.load(p)
     try:
         raw = p.read_bytes()
     except OSError as exc:

@@ -1,13 +1,13 @@
 """Observers of a run: the recording buffer's views, and the MCAP log.
 
 The step loop writes every recorded value into one buffer (see
-:mod:`twist_fmi.algorithms`); :class:`Recording` names its columns. An
+:mod:`twist_fmi.system.algorithms`); :class:`Recording` names its columns. An
 observer is told when a run starts (:meth:`Observer.start`, before any FMU is
 instantiated), when the first step is about to run (:meth:`Observer.begin`),
 after every block of steps (:meth:`Observer.rows`, the rows just computed) and
 when it ends (:meth:`Observer.finish`, always, also after an error, Ctrl-C or
 SIGTERM). Add an observer by writing a class with any of these methods and
-passing it to :func:`twist_fmi.cosim.run`. An observer that keeps what it needs
+passing it to :func:`twist_fmi.orchestration.cosim.run`. An observer that keeps what it needs
 from :meth:`Observer.rows` never holds the whole run: the buffer's rows are
 given back to the system once every observer has had them.
 """
@@ -20,7 +20,7 @@ from typing import Mapping
 
 import numpy as np
 
-from twist_fmi.jsonout import dumps
+from twist_fmi.core.jsonout import dumps
 
 
 @dataclass
@@ -72,7 +72,7 @@ class Observer:
         """Rows k0 .. k0 + len(block) - 1 of the buffer (a view, valid during the call only)."""
 
     def finish(self, run, result, metadata: dict) -> None:
-        """After the run, whatever its outcome; ``result`` is the :class:`~twist_fmi.cosim.RunResult`."""
+        """After the run, whatever its outcome; ``result`` is the :class:`~twist_fmi.orchestration.cosim.RunResult`."""
 
 
 #: What log_time means, in every log (the ``timestamps`` metadata record's ``epoch``).
@@ -83,7 +83,7 @@ EPOCH = ("log_time = publish_time = round(k h 1e9) ns is the simulation time t_k
 
 def units(system, log: Mapping[str, list]) -> dict:
     """``{"/comp.field": unit}`` for the logged variables, from the FMUs' modelDescription ("" if none)."""
-    from twist_fmi import mcap_log
+    from twist_fmi.observer import mcap_log
     out = {}
     for comp, names in log.items():
         c = system.component(comp)
@@ -95,7 +95,7 @@ def units(system, log: Mapping[str, list]) -> dict:
 def schema_comments(system, log: Mapping[str, list]) -> dict:
     """``{topic: ["[unit] description", ...]}``: the comment of each field in the log's schemas."""
     u = units(system, log)
-    from twist_fmi import mcap_log
+    from twist_fmi.observer import mcap_log
     out = {}
     for comp, names in log.items():
         c = system.component(comp)
@@ -118,7 +118,7 @@ def timestamps(system, log: Mapping[str, list], ordering: str) -> dict:
     comes earlier in the [[components]] order (or is an external signal), else
     those of t_{k-1}.
     """
-    from twist_fmi import mcap_log
+    from twist_fmi.observer import mcap_log
     out = {}
     for comp, names in log.items():
         c = system.component(comp)
@@ -153,7 +153,7 @@ def timestamps(system, log: Mapping[str, list], ordering: str) -> dict:
 
 def _own_clocks(run, log) -> dict:
     """``{"/comp": text}`` for each logged TwistingController that samples on its own clock."""
-    from twist_fmi import twisting
+    from twist_fmi.system import twisting
     params = run.experiment.parameters(run.index)
     out = {}
     for c in run.experiment.system.components:
@@ -168,10 +168,10 @@ def _own_clocks(run, log) -> dict:
 
 
 class McapObserver(Observer):
-    """Streams the run's MCAP log (one topic per logged component; see :mod:`twist_fmi.mcap_log`).
+    """Streams the run's MCAP log (one topic per logged component; see :mod:`twist_fmi.observer.mcap_log`).
 
     The ``experiment`` metadata is written before the first step, each block
-    of rows as it is computed (a chunk every :data:`~twist_fmi.mcap_log.CHUNK_ROWS`
+    of rows as it is computed (a chunk every :data:`~twist_fmi.observer.mcap_log.CHUNK_ROWS`
     points), and the ``result`` record (completed, error, interrupted, ...)
     and the summary at the end. The file is ``<name>.partial.mcap`` until then.
 
@@ -187,7 +187,7 @@ class McapObserver(Observer):
     """
 
     def __init__(self, path: str | os.PathLike, log: Mapping[str, list], system=None):
-        from twist_fmi import mcap_log
+        from twist_fmi.observer import mcap_log
         self.path = Path(path)
         self.log = {c: list(v) for c, v in log.items()}
         self.system = system

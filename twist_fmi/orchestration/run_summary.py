@@ -12,8 +12,8 @@ Summary entry of one run (``summary.json`` holds a list of these)
 ``points``, ``stride``
     Communication points recorded (all in the MCAP log), and the spacing of
     those the metrics below are computed on: 1, or for a run longer than
-    :data:`twist_fmi.buffer.KEEP_ROWS` points every ``stride``-th point (the
-    bounded memory of a long run; :mod:`twist_fmi.buffer`).
+    :data:`twist_fmi.orchestration.buffer.KEEP_ROWS` points every ``stride``-th point (the
+    bounded memory of a long run; :mod:`twist_fmi.orchestration.buffer`).
 ``band_x1`` [rad], ``band_x2`` [rad/s]
     Steady chattering band: max |x1| and max |x2| over the last quarter of the
     run, ``t >= 0.75 T`` (:func:`analysis.chattering.steady_band`).
@@ -38,7 +38,7 @@ Summary entry of one run (``summary.json`` holds a list of these)
     Chattering cycles of x1 and the switching rate of u over the same window.
 
 x1, x2 and u are the TwistingController component's outputs at the
-communication points (:mod:`twist_fmi.twisting`): the state it sampled and
+communication points (:mod:`twist_fmi.system.twisting`): the state it sampled and
 its law. A system without that component gets the run's identity and status
 only.
 """
@@ -52,7 +52,7 @@ from typing import Sequence
 import numpy as np
 
 from analysis import chattering
-from twist_fmi import twisting
+from twist_fmi.system import twisting
 
 WINDOW = 0.25
 K_BAND = 2.0
@@ -66,7 +66,7 @@ def _short_names(state: dict) -> dict:
 
 
 def summarize(res, V_target: float = V_TARGET) -> dict:
-    """The summary entry of one :class:`twist_fmi.cosim.RunResult` (see the module docstring)."""
+    """The summary entry of one :class:`twist_fmi.orchestration.cosim.RunResult` (see the module docstring)."""
     exp = res.experiment
     row = {"run": res.index, "mcap": res.mcap.name if res.mcap else None, "state": dict(res.state),
            **_short_names(res.state), "h": res.h, "T": res.T,
@@ -194,7 +194,7 @@ def fig2(results: Sequence, path: str | os.PathLike) -> Path:
     fig.suptitle(f"Twisting controller on {plants or 'its plant'} ({exp.ordering}, FMI {exp.fmi}, h = {exp.h:g} s): "
                  f"$\\mu_1$ = {mu1:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
-    from twist_fmi.output import replacing
+    from twist_fmi.core.output import replacing
     p = Path(path)
     with replacing(p) as tmp:
         fig.savefig(tmp, dpi=130, format="png")
@@ -237,7 +237,7 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
     ax.legend(fontsize=8, loc="upper right")
     fig.suptitle(f"R = {R:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
-    from twist_fmi.output import replacing
+    from twist_fmi.core.output import replacing
     p = Path(path)
     with replacing(p) as tmp:
         fig.savefig(tmp, dpi=130, format="png")
@@ -260,12 +260,12 @@ def fig1(results: Sequence, path: str | os.PathLike) -> Path:
 
 def write(results: Sequence, out_dir: str | os.PathLike) -> list[dict]:
     """summary.json, fig1.png, fig2.png, fig3.png and foxglove_layout.json in ``out_dir``; returns the rows."""
-    from twist_fmi import mcap_log
+    from twist_fmi.observer import mcap_log
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = [summarize(r) for r in results]
-    from twist_fmi.jsonout import dumps
-    from twist_fmi.output import write_text_atomic
+    from twist_fmi.core.jsonout import dumps
+    from twist_fmi.core.output import write_text_atomic
     write_text_atomic(out / "summary.json", dumps(rows, indent=2) + "\n")
     ctrl = twisting.controller_of(results[0].experiment.system) if results else None
     if ctrl:

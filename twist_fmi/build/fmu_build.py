@@ -14,8 +14,8 @@ and each FMI version (2.0, 3.0) this
 4. zips binary, ``sources/`` (from which ``fmpy.build.build_platform_binary``
    rebuilds it) and ``documentation/index.html`` into ``build/fmus/fmi{2,3}/NAME.fmu``.
 
-It also compiles the master's stepper (``twist_fmi/_stepper/stepper.c``, not an
-FMU: the compiled step loop of :mod:`twist_fmi.stepper`) with the same flags
+It also compiles the master's stepper (``twist_fmi/stepper/c/stepper.c``, not an
+FMU: the compiled step loop of :mod:`twist_fmi.stepper.stepper`) with the same flags
 into ``build/fmus/stepper/``.
 
 The build is incremental: it hashes every input and does nothing when the hash
@@ -40,9 +40,9 @@ import fmpy
 
 from analysis import paper, tuning
 from twist_fmi import __version__
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.core.errors import TwistFmiError
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 FMU_SRC = ROOT / "fmu_src"
 COMMON = FMU_SRC / "common"
 #: model directory -> FMU name
@@ -54,7 +54,7 @@ CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall",
 CFLAGS_PROGRAM = ["-std=c99", "-O0", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wconversion", "-Werror"]
 GENERATION_TOOL = f"twist-fmi {__version__}"
 #: The compiled step loop (host code of the master, not an FMU).
-STEPPER_SRC = ROOT / "twist_fmi" / "_stepper"
+STEPPER_SRC = ROOT / "twist_fmi" / "stepper" / "c"
 
 
 def fmi_headers() -> Path:
@@ -167,7 +167,7 @@ def describe(model_dir: Path, gen_dir: Path, work_dir: Path | None = None) -> Mo
 
 # --- modelDescription.xml, written with xml.etree.ElementTree ------------------------
 #: The annotation that carries twist-fmi's range strictness: FMI 2 <VendorAnnotations><Tool name=...>,
-#: FMI 3 <Annotations><Annotation type=...>. Read by :mod:`twist_fmi.ranges`.
+#: FMI 3 <Annotations><Annotation type=...>. Read by :mod:`twist_fmi.fmi.ranges`.
 ANNOTATION = "twist-fmi"
 
 

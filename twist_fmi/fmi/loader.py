@@ -3,8 +3,8 @@
 This is the only module that touches ``ctypes`` and fmpy's private
 ``slave._functions`` (the ctypes function objects fmpy loaded from the FMU's
 shared library, which return the FMI status as an int instead of raising).
-Everything above it (:mod:`twist_fmi.system`, :mod:`twist_fmi.algorithms`,
-:mod:`twist_fmi.cosim`) speaks in value references, columns and statuses.
+Everything above it (:mod:`twist_fmi.system`, :mod:`twist_fmi.system.algorithms`,
+:mod:`twist_fmi.orchestration.cosim`) speaks in value references, columns and statuses.
 
 Each FMU file is extracted and its shared library loaded once per process
 (:func:`load_fmu` caches by path, size and mtime); runs instantiate and free
@@ -31,7 +31,7 @@ from functools import partial
 from pathlib import Path
 from typing import Sequence
 
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.core.errors import TwistFmiError
 
 STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending", 6: "terminate"}
 #: Not an FMI status: fmi3DoStep returned OK or Warning with terminateSimulation = true.

@@ -2,16 +2,16 @@
 
 Python's floor for an FMI call made through ctypes is the argument conversion
 (about 0.7 µs per call, six calls per step); the FMUs' own compute is a few
-per cent of that. So the loop runs in ``twist_fmi/_stepper/stepper.c``
+per cent of that. So the loop runs in ``twist_fmi/stepper/c/stepper.c``
 (compiled by ``twist-fmi build`` into ``build/fmus/stepper/``), and Python
-keeps everything else. :class:`CExecutor` is ``twist_fmi.algorithms.ENGINES["c"]``:
-it binds a :class:`twist_fmi.algorithms.Plan` to the recording buffer once,
+keeps everything else. :class:`CExecutor` is ``twist_fmi.system.algorithms.ENGINES["c"]``:
+it binds a :class:`twist_fmi.system.algorithms.Plan` to the recording buffer once,
 then each call runs a block of steps in C and returns at the first status
 other than OK, which cosim handles exactly as with the Python executor (a
 Warning is logged and the block resumed at the next operation; anything else
 ends the run with the FMU's own message).
 
-The operations (:class:`twist_fmi.algorithms.Op`), once per step k at ``t_k = k * h``:
+The operations (:class:`twist_fmi.system.algorithms.Op`), once per step k at ``t_k = k * h``:
 
 ``get``
     ``fmi2GetReal`` / ``fmi3GetFloat64`` of ``vrs`` into row k, columns ``cols``
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.core.errors import TwistFmiError
 
 ABI = 1
 KINDS = {"get": 0, "set": 1, "step": 2}
@@ -82,8 +82,8 @@ class _Stop(Structure):
 
 @dataclass(frozen=True)
 class OpList:
-    """What :class:`Compiled` runs: ``ops`` (:class:`twist_fmi.algorithms.Op`: kind, comp, vrs,
-    cols) over ``components`` (:class:`twist_fmi.algorithms.PlanComponent`: fmi, instance, get,
+    """What :class:`Compiled` runs: ``ops`` (:class:`twist_fmi.system.algorithms.Op`: kind, comp, vrs,
+    cols) over ``components`` (:class:`twist_fmi.system.algorithms.PlanComponent`: fmi, instance, get,
     set, step) into ``width`` columns. :class:`CExecutor` makes one each of a Plan's ops, init
     and final."""
 
@@ -118,7 +118,7 @@ def default_path() -> Path:
     env = os.environ.get("TWIST_FMI_STEPPER")
     if env:
         return Path(env)
-    from twist_fmi.build import stepper_path
+    from twist_fmi.build.fmu_build import stepper_path
     return stepper_path()
 
 
@@ -270,15 +270,15 @@ FIRST_BLOCK = 64
 GROWTH = 8
 
 
-# --- the executor interface of twist_fmi.algorithms ----------------------------------
+# --- the executor interface of twist_fmi.system.algorithms ----------------------------------
 #: algorithms' status for an fmi3DoStep that returned OK/Warning with terminateSimulation
 TERMINATE = 6
 
 
 class CExecutor:
-    """:class:`twist_fmi.algorithms.Plan` in the compiled stepper (``ENGINES["c"]``).
+    """:class:`twist_fmi.system.algorithms.Plan` in the compiled stepper (``ENGINES["c"]``).
 
-    Same interface as :class:`twist_fmi.algorithms.PythonExecutor`: ``ex(k0, k1, i0)``
+    Same interface as :class:`twist_fmi.system.algorithms.PythonExecutor`: ``ex(k0, k1, i0)``
     runs ``plan.ops`` over steps k0..k1-1 and returns ``(k, i, status)`` at the first
     status other than OK (6: an FMI 3 doStep asked to terminate), ``(k1, 0, 0)`` when
     all succeeded; ``run_from("init" | "final", k, i0)`` runs ``plan.init`` /
@@ -360,9 +360,9 @@ class CExecutor:
 
 
 def _register() -> None:
-    """Offer this executor to twist_fmi.algorithms as engine ``c`` (when that module exists)."""
+    """Offer this executor to twist_fmi.system.algorithms as engine ``c`` (when that module exists)."""
     try:
-        from twist_fmi import algorithms
+        from twist_fmi.system import algorithms
     except ImportError:  # pragma: no cover - before the systems split
         return
     algorithms.ENGINES.setdefault("c", CExecutor)

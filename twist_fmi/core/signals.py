@@ -10,7 +10,7 @@ record in half. The CLI exits with 128 + the signal number (130 for SIGINT,
 143 for SIGTERM), as a shell reports a process killed by it.
 
 SIGKILL cannot be handled: what it leaves is the ``.partial.mcap`` with every
-chunk written before it (see :mod:`twist_fmi.mcap_log`).
+chunk written before it (see :mod:`twist_fmi.observer.mcap_log`).
 """
 from __future__ import annotations
 

@@ -1,32 +1,4 @@
-"""Sampling-rate robustness sweeps: the points of a report file, and one point's co-simulation.
-
-A report file (``examples/report.toml``) holds one or more grids; each grid is
-the full product of its axes over an experiment file (a system with a
-``TwistingController`` component, :mod:`twist_fmi.twisting`)::
-
-    title = "..."                       # optional
-    V_target = 0.05                     # settling of record: V <= V_target R (default 0.05)
-    timeout = 120                       # per-point timeout [s] (default 300)
-
-    [[grid]]
-    name = "sampling"                   # required, unique
-    experiment = "paper.toml"           # required, relative to this file
-    h = {from = 1e-5, to = 1e-2, per_decade = 3}   # or a list [s]; default this grid
-    orderings = ["gauss-seidel", "jacobi"]          # default both
-    sample_periods = [0.0, 1e-3]        # controller sample_period [s]; 0: every point (default [0])
-    delay_samples = [0, 1]              # extra whole samples of computation delay (default [0])
-    actuator_T = [0.0, 2e-3]            # first-order actuator lag [s], 0: none (default [0])
-    disturbances = [{label = "none"}, {label = "sine", disturbance = 2, A = 0.2}]
-                                        # plant start values per disturbance (default: the file's)
-    mismatch = [0, 10, -10]             # plant m, l, J, fv off nominal [%] (Pendulum only; default [0])
-    T = 2.0                             # stop time [s] (default: the experiment's)
-    starts = {file = true, boundary = 4, interior = [0.5]}
-                                        # the experiment's initial states, n states on V = R,
-                                        # and 4 states on each V = c R; default {file = true}
-
-The h log grid takes 1, 2, 5 per decade at ``per_decade = 3`` (so that every
-h divides T), 1, 2, 3, 5, 7 at 5 and every 1..9 at 9. With a sample period
-> 0, only the h that divide it (h <= sample_period) are run.
+"""The one sweep engine: the points of a report file, one point's co-simulation, and the shared work.
 
 How a point is co-simulated
 ---------------------------
@@ -59,204 +31,21 @@ import hashlib
 import json
 import math
 import os
-import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from analysis import chattering, loop_prediction, mismatch as mismatch_mod, verdict
-from twist_fmi.errors import TwistFmiError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.studies.report_file import Grid, ReportSpec
 
 #: Part of every cache key (:func:`code_version`, with the sources' digest).
 POINT_VERSION = "3"
-DEFAULT_TIMEOUT = 300.0
-_TOP = ("title", "V_target", "timeout", "grid")
-_GRID = ("name", "experiment", "h", "orderings", "sample_periods", "delay_samples", "actuator_T",
-         "disturbances", "mismatch", "T", "starts")
-_MANTISSAS = {1: (1,), 2: (1, 3), 3: (1, 2, 5), 4: (1, 2, 3, 5), 5: (1, 2, 3, 5, 7), 9: tuple(range(1, 10))}
 WINDOW = 0.25
 #: A run whose max V exceeds DIVERGED R (or turns non-finite) is recorded as diverged.
 DIVERGED = 1e3
-
-
-def log_grid(lo: float, hi: float, per_decade: int = 3) -> list[float]:
-    """Round log grid from lo to hi [s]: mantissas 1, 2, 5 per decade for per_decade = 3."""
-    if per_decade not in _MANTISSAS:
-        raise TwistFmiError(f"h.per_decade: expected one of {', '.join(map(str, _MANTISSAS))}, got {per_decade!r}")
-    if not (0 < lo <= hi):
-        raise TwistFmiError(f"h: expected 0 < from <= to, got from = {lo!r}, to = {hi!r}")
-    out = []
-    for e in range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1):
-        for m in _MANTISSAS[per_decade]:
-            v = float(f"{m}e{e}")
-            if lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9):
-                out.append(v)
-    return out
-
-
-@dataclass(frozen=True)
-class Grid:
-    name: str
-    experiment: str
-    h: tuple
-    orderings: tuple
-    sample_periods: tuple
-    delay_samples: tuple
-    actuator_T: tuple
-    disturbances: tuple     # of (label, {plant var: value})
-    mismatch: tuple         # of (label, {m: %, ...})
-    T: float | None
-    starts: dict
-
-
-@dataclass(frozen=True)
-class ReportSpec:
-    """A loaded report file."""
-
-    title: str
-    V_target: float
-    timeout: float
-    grids: tuple
-    source: str | None = None
-
-
-def _num(key, v, lo=None, lo_open=False, integer=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
-        raise TwistFmiError(f"{key}: expected {'an integer' if integer else 'a number'}, got {v!r}")
-    if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)):
-        raise TwistFmiError(f"{key}: expected a finite number {'>' if lo_open else '>='} {lo:g}, got {v!r}")
-    return v
-
-
-def _list(key, v, item):
-    if not isinstance(v, list) or not v:
-        raise TwistFmiError(f"{key}: expected a non-empty list, got {v!r}")
-    return tuple(item(f"{key}[{i}]", x) for i, x in enumerate(v))
-
-
-def _grid(i: int, g: dict, base: Path) -> Grid:
-    key = f"grid[{i}]"
-    if not isinstance(g, dict):
-        raise TwistFmiError(f"{key}: expected a table")
-    for k in g:
-        if k not in _GRID:
-            raise TwistFmiError(f"{key}.{k}: unknown key (expected one of {', '.join(_GRID)})")
-    name = g.get("name")
-    if not isinstance(name, str) or not name:
-        raise TwistFmiError(f"{key}.name: expected a non-empty string, got {name!r}")
-    key = f"grid.{name}"
-    exp = g.get("experiment")
-    if not isinstance(exp, str):
-        raise TwistFmiError(f"{key}.experiment: expected the path of an experiment file, got {exp!r}")
-    hs = g.get("h", {"from": 1e-5, "to": 1e-2, "per_decade": 3})
-    if isinstance(hs, dict):
-        unknown = set(hs) - {"from", "to", "per_decade"}
-        if unknown:
-            raise TwistFmiError(f"{key}.h.{sorted(unknown)[0]}: unknown key (expected from, to, per_decade)")
-        hs = log_grid(_num(f"{key}.h.from", hs.get("from", 1e-5), 0, True),
-                      _num(f"{key}.h.to", hs.get("to", 1e-2), 0, True), hs.get("per_decade", 3))
-    else:
-        hs = list(_list(f"{key}.h", hs, lambda k, v: float(_num(k, v, 0, True))))
-    orderings = _list(f"{key}.orderings", g.get("orderings", ["gauss-seidel", "jacobi"]), _ordering)
-    sps = _list(f"{key}.sample_periods", g.get("sample_periods", [0.0]), lambda k, v: float(_num(k, v, 0)))
-    ds = _list(f"{key}.delay_samples", g.get("delay_samples", [0]), lambda k, v: int(_num(k, v, 0, integer=True)))
-    acts = _list(f"{key}.actuator_T", g.get("actuator_T", [0.0]), lambda k, v: float(_num(k, v, 0)))
-    dist = _list(f"{key}.disturbances", g.get("disturbances", [{"label": "file"}]), _disturbance)
-    mm = _list(f"{key}.mismatch", g.get("mismatch", [0]), _mismatch)
-    T = g.get("T")
-    if T is not None:
-        T = float(_num(f"{key}.T", T, 0, True))
-    starts = g.get("starts", {"file": True})
-    if not isinstance(starts, dict) or set(starts) - {"file", "boundary", "interior"}:
-        raise TwistFmiError(f"{key}.starts: expected a table with file, boundary, interior, got {starts!r}")
-    if not isinstance(starts.get("file", False), bool):
-        raise TwistFmiError(f"{key}.starts.file: expected true or false, got {starts['file']!r}")
-    nb = starts.get("boundary", 0)
-    _num(f"{key}.starts.boundary", nb, 0, integer=True)
-    interior = starts.get("interior", [])
-    if not isinstance(interior, list) or not all(
-            not isinstance(c, bool) and isinstance(c, (int, float)) and 0 < c < 1 for c in interior):
-        raise TwistFmiError(f"{key}.starts.interior: expected a list of levels c in (0, 1) (V = c R), got {interior!r}")
-    if not (starts.get("file", False) or nb or interior):
-        raise TwistFmiError(f"{key}.starts: expected at least one start (file, boundary or interior)")
-    return Grid(name, str(base / exp), tuple(hs), orderings, sps, ds, acts, dist, mm, T,
-                {"file": bool(starts.get("file", False)), "boundary": int(nb), "interior": [float(c) for c in interior]})
-
-
-def _ordering(k, v):
-    from twist_fmi.experiment import orderings
-    if v not in orderings():
-        raise TwistFmiError(f"{k}: expected one of {', '.join(orderings())}, got {v!r}")
-    return v
-
-
-def _disturbance(k, v):
-    if not isinstance(v, dict) or not isinstance(v.get("label"), str):
-        raise TwistFmiError(f"{k}: expected a table with a label and plant start values, got {v!r}")
-    values = {n: x for n, x in v.items() if n != "label"}
-    for n, x in values.items():   # TOML allows inf and nan; no plant start value is either
-        if isinstance(x, float) and not math.isfinite(x):
-            raise TwistFmiError(f"{k}.{n}: expected a finite number, got {x!r}")
-    return (v["label"], tuple(sorted(values.items())))
-
-
-def _mismatch(k, v):
-    if isinstance(v, dict):
-        for n, x in v.items():
-            if n not in mismatch_mod.PARAMETERS:
-                raise TwistFmiError(f"{k}.{n}: expected one of {', '.join(mismatch_mod.PARAMETERS)}")
-            _num(f"{k}.{n}", x, -100, True)
-        pct = {n: float(x) for n, x in v.items()}
-    else:
-        _num(k, v, -100, True)
-        pct = {n: float(v) for n in mismatch_mod.PARAMETERS} if v else {}
-    label = "nominal" if not any(pct.values()) else ", ".join(f"{n} {x:+g}%" for n, x in pct.items())
-    return (label, tuple(sorted(pct.items())))
-
-
-def parse(data: dict, base_dir: Path, source: str | None = None) -> ReportSpec:
-    """Check a report table strictly; every error names the key."""
-    for k in data:
-        if k not in _TOP:
-            raise TwistFmiError(f"{k}: unknown key (expected one of {', '.join(_TOP)})")
-    vt = data.get("V_target", 0.05)
-    if isinstance(vt, bool) or not isinstance(vt, (int, float)) or not 0 < vt < 1:
-        raise TwistFmiError(f"V_target: expected a number in (0, 1), the fraction of R, got {vt!r}")
-    to = float(_num("timeout", data.get("timeout", DEFAULT_TIMEOUT), 0, True))
-    grids = data.get("grid")
-    if not isinstance(grids, list) or not grids:
-        raise TwistFmiError("grid: required (expected one or more [[grid]] tables)")
-    gs = tuple(_grid(i, g, base_dir) for i, g in enumerate(grids))
-    names = [g.name for g in gs]
-    dup = next((n for n in names if names.count(n) > 1), None)
-    if dup:
-        raise TwistFmiError(f"grid.{dup}: the name is used twice (expected unique grid names)")
-    title = data.get("title", "Sampling-rate robustness report")
-    if not isinstance(title, str):
-        raise TwistFmiError(f"title: expected a string, got {title!r}")
-    return ReportSpec(title, float(vt), to, gs, source)
-
-
-def load(path) -> ReportSpec:
-    """Load a report file (module docstring)."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise TwistFmiError(f"{path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TwistFmiError(f"{path}: not valid TOML ({exc})") from None
-    try:
-        return parse(data, p.parent, str(p))
-    except TwistFmiError as exc:
-        raise TwistFmiError(f"{p}: {exc}") from None
 
 
 # --- points -----------------------------------------------------------------------
@@ -292,6 +81,14 @@ class Point:
     def start_label(self) -> str:
         return self.start[0] if self.start[0] != "file" else f"file state {self.start[1]}"
 
+    def run(self) -> dict:
+        """Co-simulate this point and judge it (:func:`run_point`)."""
+        return run_point(self)
+
+    def identity(self) -> dict:
+        """The fields that name this point (:func:`base_row`)."""
+        return base_row(self)
+
     def key(self) -> str:
         """Content hash: the point, the experiment file's text and the FMUs' bytes."""
         text = json.dumps(asdict(self), allow_nan=False, sort_keys=True, default=str)   # parse() keeps it finite
@@ -314,7 +111,7 @@ def code_version() -> str:
     cache key holds it, so a change to the code that computes a point or a part recomputes it."""
     h = hashlib.sha256(POINT_VERSION.encode())
     for pkg in ("analysis", "twist_fmi"):
-        root = Path(__file__).resolve().parents[1] / pkg
+        root = Path(__file__).resolve().parents[2] / pkg
         for f in sorted(root.rglob("*.py")):
             h.update(f.relative_to(root.parent).as_posix().encode() + b"\0" + f.read_bytes())
     return h.hexdigest()[:16]
@@ -334,8 +131,9 @@ def _point_key(text: str, experiment: str, fmu_dir: str) -> str:
 @lru_cache(maxsize=16)
 def base_experiment(path: str, fmu_dir: str):
     """The experiment file, loaded once per process (its FMUs too)."""
-    from twist_fmi import experiment, twisting
-    exp = experiment.load(path, fmu_dir=fmu_dir)
+    from twist_fmi import files
+    from twist_fmi.system import twisting
+    exp = files.load(path, fmu_dir=fmu_dir)
     if twisting.controller_of(exp.system) is None:
         raise TwistFmiError(f"{path}: has no {twisting.MODEL} component to analyse")
     return exp
@@ -343,7 +141,7 @@ def base_experiment(path: str, fmu_dir: str):
 
 def _plant_and_link(exp):
     """(controller, plant, controller output, plant input) of the controller -> plant connection."""
-    from twist_fmi import twisting
+    from twist_fmi.system import twisting
     ctrl = twisting.controller_of(exp.system)
     for c in exp.system.connections:
         if c.start[0] == ctrl and c.end[0] != ctrl:
@@ -373,7 +171,7 @@ def points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
 
 
 def _starts(exp, g: Grid) -> list[tuple]:
-    from twist_fmi import twisting
+    from twist_fmi.system import twisting
     p = twisting.parameters(exp)
     R = p["R"]
     _mu1, mu2 = twisting.gains(exp)
@@ -393,7 +191,7 @@ _STATE_VARS = {"Pendulum": ("q0", "qd0", True), "DoubleIntegrator": ("x1_0", "x2
 
 def point_experiment(pt: Point):
     """The experiment and run index of one point (module docstring)."""
-    from twist_fmi import experiment
+    from twist_fmi.files import experiment
     exp = base_experiment(pt.experiment, pt.fmu_dir)
     ctrl, plant, out, inp = _plant_and_link(exp)
     data = copy.deepcopy(exp.data)
@@ -465,7 +263,8 @@ def base_row(pt: Point) -> dict:
 def run_point(pt: Point) -> dict:
     """Co-simulate one point and judge it; never raises for a failed run (status and reason say why)."""
     import time as _time
-    from twist_fmi import cosim, twisting
+    from twist_fmi.orchestration import cosim
+    from twist_fmi.system import twisting
     t0 = _time.perf_counter()
     row = base_row(pt)
     try:
@@ -621,7 +420,7 @@ def task_identity(task) -> dict:
 
 
 def task_group(task) -> str | None:
-    """The warm-up group of a task (:func:`twist_fmi.workers.run_points`): a describing-function
+    """The warm-up group of a task (:func:`twist_fmi.studies.workers.run_points`): a describing-function
     part imports python-control; nothing else does."""
     if isinstance(task, PartTask) and isinstance(task.part, loop_prediction.DFPart):
         return "python-control"
@@ -630,7 +429,7 @@ def task_group(task) -> str | None:
 
 def certified_tasks(spec: ReportSpec, fmu_dir: str, quick: bool) -> list:
     """The certified bands the report draws: one per ordering of the first grid."""
-    from twist_fmi import twisting
+    from twist_fmi.system import twisting
     g = spec.grids[0]
     exp = base_experiment(g.experiment, fmu_dir)
     mu1, mu2 = twisting.gains(exp)
@@ -641,7 +440,7 @@ def certified_tasks(spec: ReportSpec, fmu_dir: str, quick: bool) -> list:
 def point_gains(pts: list) -> list:
     """The (mu1, mu2) each point's controller runs with (eqs. C1-C2 when it tunes), from its
     experiment: what the shared prediction parts are made with."""
-    from twist_fmi import twisting
+    from twist_fmi.system import twisting
     memo, out = {}, []
     for pt in pts:
         k = (pt.experiment, pt.fmu_dir, pt.start[1] if pt.start[0] == "file" else None)
@@ -676,19 +475,19 @@ def run(spec: ReportSpec, fmu_dir: str = "build/fmus", *, quick_band: bool = Fal
     """Run a report's sweep: (one row per point, with its predictions; ``{Certified: (c1, c2)}``).
 
     The shared tasks (:func:`shared_tasks`) and the points run together
-    through :func:`twist_fmi.workers.run_points` (``kw``: jobs, dask,
+    through :func:`twist_fmi.studies.workers.run_points` (``kw``: jobs, dask,
     timeout, cache_dir, progress), so every core stays busy and each
     prediction part is computed once. A shared task that fails costs only
     its predictions, and says so in the rows.
     """
-    from twist_fmi import workers
+    from twist_fmi.studies import workers
     pts = points(spec, fmu_dir)
     gains = point_gains(pts)
     shared = shared_tasks(spec, pts, quick=quick_band, gains=gains)
     rows = workers.run_points([*shared, *pts], fn=run_task, identity=task_identity, group=task_group, **kw)
     done = dict(zip(shared, rows[:len(shared)]))
     parts = {t.part: r for t, r in done.items() if isinstance(t, PartTask)}
-    # the bands that completed (robustness_report.build says why one is missing or not finite)
+    # the bands that completed (report_page.build says why one is missing or not finite)
     cert = {t: tuple(r["result"]) for t, r in done.items() if isinstance(t, Certified) and r.get("status") == "completed"}
     out = rows[len(shared):]
     for r, g in zip(out, gains):
@@ -706,22 +505,10 @@ def shared_counts(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
     return out
 
 
-def quick(spec: ReportSpec) -> ReportSpec:
-    """The ``--quick`` sweep: the three largest h of each grid, at most two values per other axis."""
-    from dataclasses import replace
-    grids = []
-    for g in spec.grids:
-        hs = sorted(g.h)[-3:]
-        sps = tuple(sp for sp in g.sample_periods[:2] if sp == 0 or any(
-            h <= sp and abs(sp / h - round(sp / h)) < 1e-6 for h in hs)) or (0.0,)
-        grids.append(replace(g, h=tuple(hs), sample_periods=sps, delay_samples=g.delay_samples[:2],
-                             actuator_T=g.actuator_T[:2], disturbances=g.disturbances[:2], mismatch=g.mismatch[:2]))
-    return replace(spec, grids=tuple(grids), title=spec.title + " (quick)")
-
-
 def metadata(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
     """Tool and FMU versions for the report."""
-    from twist_fmi import cosim, fmi
+    from twist_fmi.orchestration import cosim
+    from twist_fmi import fmi
     fmus = {}
     for g in spec.grids:
         exp = base_experiment(g.experiment, fmu_dir)

@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 
 from analysis import tuning
-from twist_fmi.errors import TwistFmiError
-from twist_fmi.system import register_model_check, register_model_outputs
+from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.system.system import register_model_check, register_model_outputs
 
 MODEL = "TwistingController"
 #: Outputs the analysis reads every step.

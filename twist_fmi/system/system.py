@@ -3,7 +3,7 @@
 A :class:`System` is data: which FMUs take part, under which names, with which
 start values, and which output feeds which input. Everything is checked
 against each FMU's modelDescription before anything runs or is written; each
-broken rule raises :class:`~twist_fmi.errors.TwistFmiError` with one line
+broken rule raises :class:`~twist_fmi.core.errors.TwistFmiError` with one line
 naming the component, the variable or the key, and what was expected:
 
 * a start value: the variable exists, has causality parameter or input, is
@@ -19,7 +19,7 @@ naming the component, the variable or the key, and what was expected:
   depends on every input) (:meth:`System.algebraic_loop`).
 
 :meth:`System.wiring` lays out the recording buffer for
-:mod:`twist_fmi.algorithms`: per component, the outputs read each step
+:mod:`twist_fmi.system.algorithms`: per component, the outputs read each step
 (contiguous columns, in the FMU's declaration order) and the column each
 connected input is set from.
 """
@@ -30,8 +30,8 @@ import re
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping
 
-from twist_fmi.errors import TwistFmiError
-from twist_fmi.fmi import REAL_TYPES, LoadedFMU
+from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.fmi.loader import REAL_TYPES, LoadedFMU
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT_TYPES = ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt8", "UInt16", "UInt32", "UInt64", "Enumeration")
@@ -41,12 +41,12 @@ def check_start_value(component, variable, value) -> None:
     """Raise if ``value`` lies outside the range of ``variable`` (an fmpy ModelVariable) of ``component``.
 
     The one place for the range rule. A Real variable's range and message are
-    the FMU's own, read from its modelDescription by :func:`twist_fmi.ranges.violation`
+    the FMU's own, read from its modelDescription by :func:`twist_fmi.fmi.ranges.violation`
     (``min``/``max`` and twist-fmi's strict-bound annotation): the file is refused
     with the text the FMU would log (``plant.J: J must be > 0, got 0``). Other
     variables use ``min``/``max`` as the inclusive bounds of the FMI standard.
     """
-    from twist_fmi import ranges
+    from twist_fmi.fmi import ranges
     name = getattr(component, "name", component)
     path = getattr(getattr(component, "fmu", None), "path", None)
     if path is not None and variable.type in REAL_TYPES:
@@ -102,7 +102,7 @@ MODEL_CHECKS: dict = {}
 MODEL_OUTPUTS: dict = {}
 #: Built-in modules that register component kinds (imported on first use). A kind shipped elsewhere
 #: registers through the entry-point group ``twist_fmi.kinds`` (value: its module), with no edit here.
-KINDS = ("twist_fmi.twisting",)
+KINDS = ("twist_fmi.system.twisting",)
 _LOADED: list = []
 
 
@@ -354,7 +354,7 @@ class System:
             The wiring and ``{"comp.var": column}`` of every recorded output,
             every external input and every connected input (its source's column).
         """
-        from twist_fmi.algorithms import Port, Wiring
+        from twist_fmi.system.algorithms import Port, Wiring
         record = {k: set(v) for k, v in dict(record).items()}
         connected = {c.start for c in self.connections}
         cols: dict[str, int] = {}

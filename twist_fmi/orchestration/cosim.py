@@ -2,15 +2,15 @@
 
 :func:`run` instantiates the system's components (:mod:`twist_fmi.fmi`),
 sets their start values, initializes them, compiles the experiment's
-ordering into a plan (:mod:`twist_fmi.algorithms`) over the system's wiring
+ordering into a plan (:mod:`twist_fmi.system.algorithms`) over the system's wiring
 (:mod:`twist_fmi.system`), executes it into one recording buffer, and tells
-the observers (:mod:`twist_fmi.observers`: the MCAP log). Communication
+the observers (:mod:`twist_fmi.observer.observers`: the MCAP log). Communication
 points ``t_k = k h``, k = 0..n, ``n = round(T / h)`` (never accumulated).
 
-The steps run in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS`; each block is
+The steps run in blocks of :data:`twist_fmi.orchestration.buffer.BLOCK_ROWS`; each block is
 handed to the observers as soon as it is done (the log streams it to disk) and
 its memory given back, so a run's memory is bounded whatever T/h is
-(:mod:`twist_fmi.buffer`).
+(:mod:`twist_fmi.orchestration.buffer`).
 
 Status handling
 ---------------
@@ -19,7 +19,7 @@ on from the next operation; Discard / Error / Fatal / Pending (or an FMI 3
 terminate request) stop the run cleanly with a reason. The rows recorded
 before the failing call are kept and logged. After Error the instance is only
 freed; after Fatal nothing more is called and the library is dropped from the
-cache. Ctrl-C or SIGTERM (:mod:`twist_fmi.signals`) stops the run between two
+cache. Ctrl-C or SIGTERM (:mod:`twist_fmi.core.signals`) stops the run between two
 FMI calls; the log is finished with ``result`` "interrupted", and the interrupt
 re-raised.
 """
@@ -33,13 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
-from twist_fmi import algorithms, fmi, signals
-from twist_fmi.errors import TwistFmiError
-from twist_fmi.jsonout import dumps
-from twist_fmi.experiment import Experiment
-from twist_fmi.fmi import load_fmu  # noqa: F401  (the loader, re-exported for callers)
-from twist_fmi.buffer import BLOCK_ROWS, KEEP_ROWS, MAX_BLOCK_ROWS, Kept, RowBuffer
-from twist_fmi.observers import McapObserver, Recording
+from twist_fmi.system import algorithms
+from twist_fmi import fmi
+from twist_fmi.core import signals
+from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.core.jsonout import dumps
+from twist_fmi.files.experiment import Experiment
+from twist_fmi.fmi.loader import load_fmu  # noqa: F401  (the loader, re-exported for callers)
+from twist_fmi.orchestration.buffer import BLOCK_ROWS, KEEP_ROWS, MAX_BLOCK_ROWS, Kept, RowBuffer
+from twist_fmi.observer.observers import McapObserver, Recording
 
 
 @dataclass
@@ -136,7 +138,7 @@ def _progress(n: int, enabled: bool | None):
 
 def record_set(exp: Experiment) -> dict:
     """``{component: outputs}`` read every step: what the log and the components' kinds need."""
-    from twist_fmi.system import model_outputs
+    from twist_fmi.system.system import model_outputs
     want = {c: set(v) for c, v in exp.log.items()}
     for c in exp.system.components:
         want.setdefault(c.name, set()).update(model_outputs(c))
@@ -145,7 +147,7 @@ def record_set(exp: Experiment) -> dict:
 
 def resolve_engine(engine: str | None) -> str:
     """``"c"`` where the compiled stepper is built, else ``"python"``; or check the one asked for."""
-    from twist_fmi import stepper   # registers algorithms.ENGINES["c"]
+    from twist_fmi.stepper import stepper  # registers algorithms.ENGINES["c"]
     if engine is None:
         return "c" if stepper.available() else "python"
     if engine not in algorithms.ENGINES:
@@ -159,8 +161,8 @@ def resolve_engine(engine: str | None) -> str:
 def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None) -> int:
     """Run the plan; returns the number of complete rows, raises fmi.Stop (with ``recorded``).
 
-    The steps go in blocks of :data:`twist_fmi.buffer.BLOCK_ROWS` (or the
-    compiled executor's ~50 ms, at most :data:`twist_fmi.buffer.MAX_BLOCK_ROWS`): before a
+    The steps go in blocks of :data:`twist_fmi.orchestration.buffer.BLOCK_ROWS` (or the
+    compiled executor's ~50 ms, at most :data:`twist_fmi.orchestration.buffer.MAX_BLOCK_ROWS`): before a
     block, ``prefill(k0, k1)`` writes rows k0..k1 of the external inputs;
     after it, ``feed(k1)`` hands rows up to k1 (excluded) to the observers
     (the streaming MCAP log), so no observer needs the whole run in memory.
@@ -241,7 +243,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     Parameters
     ----------
     exp : Experiment
-        From :func:`twist_fmi.experiment.load`.
+        From :func:`twist_fmi.files.experiment.load`.
     index : int
         Which of ``exp.initial_states``.
     mcap : path-like, optional
@@ -253,25 +255,25 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         ``{component: {variable: value}}`` start values set after the
         experiment's (for tests and what-if runs; not checked beforehand).
     observers : list, optional
-        More :class:`~twist_fmi.observers.Observer` objects.
+        More :class:`~twist_fmi.observer.observers.Observer` objects.
     progress : bool, optional
         Progress bar on stderr; default: only when stderr is a TTY (and then
         only after the run has lasted 2 s).
     engine : {"c", "python"}, optional
-        The plan executor (:data:`twist_fmi.algorithms.ENGINES`): the compiled
-        stepper (:mod:`twist_fmi.stepper`; the default wherever ``twist-fmi
+        The plan executor (:data:`twist_fmi.system.algorithms.ENGINES`): the compiled
+        stepper (:mod:`twist_fmi.stepper.stepper`; the default wherever ``twist-fmi
         build`` built it) or the Python reference. Both give bit-identical results.
     keep_rows : int
-        Most rows the result keeps (:data:`twist_fmi.buffer.KEEP_ROWS`); a
+        Most rows the result keeps (:data:`twist_fmi.orchestration.buffer.KEEP_ROWS`); a
         longer run keeps every s-th row (``RunResult.stride``), while the
         observers (the MCAP log) get every row, block by block, and memory
-        stays bounded (:mod:`twist_fmi.buffer`).
+        stays bounded (:mod:`twist_fmi.orchestration.buffer`).
 
     Returns
     -------
     RunResult
         ``status`` says whether the run completed; it is never raised as an
-        exception except Ctrl-C or SIGTERM (:class:`twist_fmi.signals.Interrupted`),
+        exception except Ctrl-C or SIGTERM (:class:`twist_fmi.core.signals.Interrupted`),
         which is re-raised after the log is finished with ``result`` "interrupted".
     """
     if not 0 <= index < len(exp.initial_states):

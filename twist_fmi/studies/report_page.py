@@ -1,8 +1,8 @@
 """The sampling-rate robustness report: index.html (self-contained), points.csv, summary.json.
 
-:func:`build` takes the rows of :func:`twist_fmi.workers.run_points` and
+:func:`build` takes the rows of :func:`twist_fmi.studies.workers.run_points` and
 adds, per row, the predictions for its own loop
-(:func:`twist_fmi.robustness.predictions`: the sample period, the delay and
+(:func:`twist_fmi.studies.sweep.predictions`: the sample period, the delay and
 the actuator of that point) and the measured-over-predicted ratios; per loop
 (grid, ordering, sample period, delay, actuator, disturbance, mismatch), the
 verdict of :func:`analysis.verdict.group_verdict`; per ordering of each
@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from analysis import chattering, mismatch as mismatch_mod, verdict
-from twist_fmi import robustness
-from twist_fmi import jsonout
-from twist_fmi.errors import TwistFmiError
-from twist_fmi.output import replacing, write_text_atomic
+from twist_fmi.studies import sweep
+from twist_fmi.core import jsonout
+from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.core.output import replacing, write_text_atomic
 
 #: columns of points.csv and of the HTML table, in order
 COLUMNS = ("grid", "ordering", "h", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
@@ -66,7 +66,7 @@ def _enrich(rows: list) -> list:
         r = {k: v for k, v in r.items() if k != "trajectory"}
         if r.get("status") == "completed":
             if "df_a1" not in r and "df_none" not in r:
-                r.update(robustness.predictions(r))
+                r.update(sweep.predictions(r))
         else:
             r["df_none"] = r["exact_none"] = f"no prediction: the run did not complete ({r.get('status')})"
         for k in ("x1", "x2"):
@@ -128,8 +128,8 @@ def _fin(v):
 
 def certified(mu1: float, mu2: float, N: float, ordering: str, quick: bool = True):
     """(c1, c2) of the certified band x1 <= c1 h^2, x2 <= c2 h for any |w| <= N
-    (:class:`twist_fmi.robustness.Certified`), with one step of delay for Jacobi."""
-    return robustness.Certified(float(mu1), float(mu2), float(N), ordering, bool(quick)).compute()
+    (:class:`twist_fmi.studies.sweep.Certified`), with one step of delay for Jacobi."""
+    return sweep.Certified(float(mu1), float(mu2), float(N), ordering, bool(quick)).compute()
 
 
 def certified_h(c: tuple, mu2: float, R: float, V_target: float, hs) -> float | None:
@@ -424,8 +424,8 @@ def _draw(fig: Figure) -> dict:   # a worker's entry point
 
 def pool_renderer(pool, timeout: float = DRAW_TIMEOUT):
     """A ``render`` for :func:`build` that draws the figures in the worker processes of ``pool``
-    (:class:`twist_fmi.workers.Pool`) at once, instead of one after another here."""
-    from twist_fmi import workers
+    (:class:`twist_fmi.studies.workers.Pool`) at once, instead of one after another here."""
+    from twist_fmi.studies import workers
 
     def render(calls: list) -> list:
         rows = workers.run_points(calls, fn=_draw, identity=lambda c: {"figure": c.name},
@@ -442,8 +442,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
           render=None) -> dict:
     """Write index.html, points.csv and summary.json into ``out_dir``; returns the summary dict.
 
-    ``certified_bands``: ``{robustness.Certified: (c1, c2)}`` already computed
-    (:func:`twist_fmi.robustness.run`); any other is computed here.
+    ``certified_bands``: ``{sweep.Certified: (c1, c2)}`` already computed
+    (:func:`twist_fmi.studies.sweep.run`); any other is computed here.
     ``render(figures)``: draws a list of :class:`Figure` and returns their
     results in order; default here, one after the other (:func:`pool_renderer`:
     in worker processes).
@@ -460,14 +460,14 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     base = _base(spec, grid0)
     top = [lp for lp in lps if lp["grid"] == grid0 and (lp["sample_period"], lp["delay_samples"], lp["actuator_T"],
                                                        lp["disturbance"], lp["mismatch"]) == base]
-    from twist_fmi import twisting
-    exp0 = robustness.base_experiment(spec.grids[0].experiment, meta.get("fmu_dir", "build/fmus"))
+    from twist_fmi.system import twisting
+    exp0 = sweep.base_experiment(spec.grids[0].experiment, meta.get("fmu_dir", "build/fmus"))
     N0, mu1_0 = twisting.parameters(exp0)["N"], ref.get("mu1", 1.0)
     cert = {}
     for lp in top:
         if certified_bands is None:   # built on its own: compute it here
             c = certified(mu1_0, mu2, N0, lp["ordering"], bool(meta.get("quick", False)))
-        else:   # the sweep's (robustness.run): a band it could not compute is not computed here
+        else:   # the sweep's (sweep.run): a band it could not compute is not computed here
             c = next((v for t, v in certified_bands.items() if t.ordering == lp["ordering"]), None)
         if c is None or not all(_fin(v) is not None for v in c):
             lp["certified"] = None
@@ -483,8 +483,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
         for label, pct in g.mismatch:
             if not pct:
                 continue
-            exp = robustness.base_experiment(g.experiment, meta.get("fmu_dir", "build/fmus"))
-            ctrl, plant, _o, _i = robustness._plant_and_link(exp)
+            exp = sweep.base_experiment(g.experiment, meta.get("fmu_dir", "build/fmus"))
+            ctrl, plant, _o, _i = sweep._plant_and_link(exp)
             comp = exp.system.component(plant)
             nominal = {k: comp.parameters.get(k, comp.start_value(k)) for k in mismatch_mod.PARAMETERS}
             actual = {k: nominal[k] * (1 + dict(pct).get(k, 0.0) / 100) for k in nominal}

@@ -1,7 +1,7 @@
 """Run many points: local worker processes (one per core) or a Dask cluster, with a per-point cache.
 
-:func:`run_points` runs ``fn(point)`` (default
-:func:`twist_fmi.robustness.run_point`) for every point and returns one row
+:func:`run_points` runs ``fn(point)`` (default: the
+point's own ``run()``, e.g. :meth:`twist_fmi.studies.sweep.Point.run`) for every point and returns one row
 dict per point, in the points' order. A "point" is any picklable task with a
 ``key()``: a co-simulation, a prediction part, a figure.
 
@@ -22,7 +22,7 @@ dict per point, in the points' order. A "point" is any picklable task with a
   (atomically: a temporary file, then a rename) as soon as it arrives, and a
   point whose file exists is not run again. The key hashes the point, the
   experiment file, the FMUs and the Python sources
-  (:func:`twist_fmi.robustness.code_version`), so a change to any of them
+  (:func:`twist_fmi.studies.sweep.code_version`), so a change to any of them
   reruns it. An
   interrupted sweep (Ctrl-C, SIGTERM, SIGKILL) therefore resumes with only
   what is missing. A timeout or a crash (:data:`TRANSIENT`) says what the
@@ -52,8 +52,8 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Callable, Sequence
 
-from twist_fmi import jsonout
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.core import jsonout
+from twist_fmi.core.errors import TwistFmiError
 
 
 class Cache:
@@ -99,14 +99,15 @@ def _bar(total: int, initial: int, enabled: bool | None):
                 bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} tasks [{elapsed}<{remaining}{postfix}]")
 
 
-def _default_fn():
-    from twist_fmi.robustness import run_point
-    return run_point
+def _run(task) -> dict:
+    """The default ``fn``: a task runs itself (``task.run()``)."""
+    return task.run()
 
 
-def _identity(pt) -> dict:
-    from twist_fmi.robustness import base_row
-    return base_row(pt)
+def _identity(task) -> dict:
+    """The default ``identity``: ``task.identity()`` where it has one, else its key."""
+    ident = getattr(task, "identity", None)
+    return ident() if ident is not None else {"key": task.key()}
 
 
 def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = None,
@@ -130,14 +131,15 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
         The per-point cache.
     fn, identity : callable, optional
         ``fn(point) -> row`` and ``identity(point) -> row`` (the fields
-        naming a point, for a timeout or crash row); the robustness sweep's
-        by default.
+        naming a point, for a timeout or crash row); by default the point's
+        own ``run()`` and ``identity()`` (a task is any picklable object with
+        ``key()`` and ``run()``).
     group : callable, optional
         ``group(point)``: the warm-up group of a point, or None (module docstring).
     pool : Pool, optional
         Local workers already started (kept after the call); ``jobs`` is then theirs.
     """
-    fn = fn or _default_fn()
+    fn = fn or _run
     identity = identity or _identity
     jobs = pool.jobs if pool is not None else max(1, int(jobs or os.cpu_count() or 1))
     cache = Cache(cache_dir)

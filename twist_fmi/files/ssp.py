@@ -20,7 +20,7 @@ components' start values with that run's overrides. Every run's overrides are
 in the twist-fmi annotation, so ``twist-fmi cosim X.ssp`` runs them all.
 
 :func:`load` reads an archive (ours, or one written by other tools) into an
-:class:`~twist_fmi.experiment.Experiment` and checks it like a TOML file. It
+:class:`~twist_fmi.files.experiment.Experiment` and checks it like a TOML file. It
 understands component-level parameter bindings (an ``.ssv`` file or inline
 ``ssd:ParameterValues``, names relative to the component, an optional
 ``prefix``) as libcosim writes them, system-level bindings whose names are
@@ -41,7 +41,7 @@ from dataclasses import replace
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from twist_fmi.errors import TwistFmiError
+from twist_fmi.core.errors import TwistFmiError
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -251,7 +251,7 @@ def load(path: str | os.PathLike, fmu_dir=None):
 
 
 def _load(p: Path):
-    from twist_fmi import experiment
+    from twist_fmi.files import experiment
     if not p.is_file():
         raise TwistFmiError("cannot read SSP archive (no such file)")
     d = tempfile.mkdtemp(prefix="twist-fmi-ssp-")

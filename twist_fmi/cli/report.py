@@ -1,0 +1,69 @@
+"""`twist-fmi report`: the sampling-rate robustness report of a report file (twist_fmi.studies)."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from twist_fmi.core.errors import TwistFmiError
+
+
+NAME = 'report'
+HELP = 'sampling-rate robustness report: index.html, points.csv, summary.json'
+
+
+def add_arguments(p):
+    p.add_argument("report", help="report file, e.g. examples/report.toml")
+    p.add_argument("--out", default="build/report", help="output directory (default %(default)s)")
+    p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run the points on a Dask cluster at ADDRESS, or 'local' for a LocalCluster")
+    p.add_argument("--timeout", type=float, default=None, help="per-point timeout [s] (default: the file's, else 300)")
+    p.add_argument("--quick", action="store_true", help="a small sweep (3 h per grid, 2 values per axis), for tests")
+    p.add_argument("--no-cache", action="store_true", help="recompute every point (default: reuse <out>/cache)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+
+
+def _sigterm(*_):
+    raise KeyboardInterrupt
+
+
+def run(a):
+    import signal
+    import contextlib
+    from twist_fmi.studies import report_file
+    from twist_fmi.studies import sweep
+    from twist_fmi.studies import report_page
+    from twist_fmi.studies import workers
+    from twist_fmi.core.output import OutputLock
+    if a.jobs is not None and a.jobs < 1:
+        raise TwistFmiError(f"--jobs: expected an integer >= 1, got {a.jobs}")
+    if a.timeout is not None and not a.timeout > 0:
+        raise TwistFmiError(f"--timeout: expected a number > 0 [s], got {a.timeout}")
+    spec = report_file.load(a.report)
+    if a.quick:
+        spec = report_file.quick(spec)
+    # SIGTERM stops the sweep like Ctrl-C: finished points are already in the cache
+    signal.signal(signal.SIGTERM, _sigterm)
+    with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
+        # local workers, started now and kept for the figures; Dask draws them here
+        pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
+        rows, cert = sweep.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
+                                    timeout=a.timeout or spec.timeout,
+                                    cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
+        meta = sweep.metadata(spec, a.fmu_dir)
+        meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
+        meta["shared_tasks"] = sweep.shared_counts(spec, a.fmu_dir)
+        meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
+            f"twist-fmi report {a.report} --out {a.out}"
+        s = report_page.build(spec, rows, a.out, meta=meta, certified_bands=cert,
+                                    render=report_page.pool_renderer(pool) if pool else None)
+    for v in s["verdict"]:
+        print(v)
+    print(f"{s['n_points']} points, {s['n_passed']} passed, {s['n_failed_runs']} did not complete -> "
+          f"{a.out}/index.html, points.csv, summary.json")
+    n = meta["shared_tasks"]
+    print(f"computed once for all points: {n['describing_functions']} describing functions, "
+          f"{n['exact_loops']} exact sampled loops, {n['certified_bands']} certified bands")
+    return 0
