@@ -21,7 +21,7 @@ Layout of a log
   before the first message; record ``units`` (``/topic.field`` -> unit),
   record ``timestamps`` (the epoch, and for each ``/topic.field`` what its
   value at log time t_k is under the run's ordering:
-  :func:`twist_fmi.observer.observers.timestamps`) and record ``result`` (how the run
+  :func:`twist_fmi.observer.metadata.timestamps`) and record ``result`` (how the run
   ended: ``completed``, ``error``, ``interrupted``, ...), written last.
 * Attachments: the experiment file and the modelDescription.xml of each FMU.
 

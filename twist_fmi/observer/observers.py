@@ -20,7 +20,8 @@ from typing import Mapping
 
 import numpy as np
 
-from twist_fmi.core.jsonout import dumps
+from twist_fmi.observer import mcap_log
+from twist_fmi.observer import metadata as metadata_mod
 
 
 @dataclass
@@ -65,106 +66,16 @@ class Observer:
     def start(self, run) -> None:
         """Before instantiation; ``run`` has ``experiment``, ``index`` and ``components``."""
 
-    def begin(self, run, columns: dict, metadata: dict) -> None:
-        """Before the first step: ``columns`` maps ``"comp.var"`` to the buffer's columns."""
+    def begin(self, run, columns: dict, metadata) -> None:
+        """Before the first step: ``columns`` maps ``"comp.var"`` to the buffer's columns, and
+        ``metadata`` is the run's :class:`~twist_fmi.observer.metadata.RunMetadata`."""
 
     def rows(self, run, k0: int, block: np.ndarray) -> None:
         """Rows k0 .. k0 + len(block) - 1 of the buffer (a view, valid during the call only)."""
 
-    def finish(self, run, result, metadata: dict) -> None:
-        """After the run, whatever its outcome; ``result`` is the :class:`~twist_fmi.orchestration.cosim.RunResult`."""
-
-
-#: What log_time means, in every log (the ``timestamps`` metadata record's ``epoch``).
-EPOCH = ("log_time = publish_time = round(k h 1e9) ns is the simulation time t_k = k h of communication "
-         "point k: 0 ns is t = 0 of the run, not a wall-clock time (viewers such as Foxglove show it as "
-         "1970-01-01T00:00:00Z), so that a run's log is the same whenever it is made")
-
-
-def units(system, log: Mapping[str, list]) -> dict:
-    """``{"/comp.field": unit}`` for the logged variables, from the FMUs' modelDescription ("" if none)."""
-    from twist_fmi.observer import mcap_log
-    out = {}
-    for comp, names in log.items():
-        c = system.component(comp)
-        for v in names:
-            out[f"/{comp}.{mcap_log.field_name(v)}"] = getattr(c.variable(v), "unit", None) or ""
-    return out
-
-
-def schema_comments(system, log: Mapping[str, list]) -> dict:
-    """``{topic: ["[unit] description", ...]}``: the comment of each field in the log's schemas."""
-    u = units(system, log)
-    from twist_fmi.observer import mcap_log
-    out = {}
-    for comp, names in log.items():
-        c = system.component(comp)
-        out[f"/{comp}"] = [" ".join(p for p in (f"[{u[f'/{comp}.{mcap_log.field_name(v)}']}]"
-                                                if u[f"/{comp}.{mcap_log.field_name(v)}"] else "",
-                                                c.variable(v).description or "") if p)
-                           for v in names]
-    return out
-
-
-def timestamps(system, log: Mapping[str, list], ordering: str) -> dict:
-    """What each logged value at log time t_k is, under ``ordering``: ``{"/comp.field": text}``.
-
-    An input is the value set at t_k and held over [t_k, t_k + h]. An output
-    without direct feedthrough (a state) is its value at t_k. An output with
-    direct feedthrough (declared in the ModelStructure) is read while the
-    inputs it depends on hold: under Jacobi, where every output is read before
-    any input is set, the values of t_{k-1} (at t_0, after the initial
-    exchange, those of t_0); under Gauss-Seidel those of t_k when their source
-    comes earlier in the [[components]] order (or is an external signal), else
-    those of t_{k-1}.
-    """
-    from twist_fmi.observer import mcap_log
-    out = {}
-    for comp, names in log.items():
-        c = system.component(comp)
-        ft = c.feedthrough()
-        me = system.index(comp)
-        for v in names:
-            key = f"/{comp}.{mcap_log.field_name(v)}"
-            var = c.variable(v)
-            if var.causality == "input":
-                src = system.source_of(comp, v)
-                out[key] = (f"{comp}.{v}: the input set at t_k" + (f" from {src[0]}.{src[1]} at t_k" if src else "")
-                            + ", held over [t_k, t_k + h]")
-                continue
-            deps = sorted(ft.get(v, set()))
-            if not deps:
-                out[key] = f"{comp}.{v} at t_k"
-                continue
-            fresh, old = [], []
-            for d in deps:
-                src = system.source_of(comp, d)
-                name = f"{src[0]}.{src[1]}" if src else f"{comp}.{d}"
-                (old if ordering == "jacobi" or (src and system.index(src[0]) > me) else fresh).append(name)
-            parts = []
-            if fresh:
-                parts.append(f"{', '.join(fresh)} of t_k")
-            if old:
-                parts.append(f"{', '.join(old)} of t_{{k-1}} (at t_0: of t_0)")
-            out[key] = (f"{comp}.{v} read at t_k, when the inputs it depends on (its ModelStructure) held "
-                        + " and ".join(parts))
-    return out
-
-
-def _own_clocks(run, log) -> dict:
-    """``{"/comp": text}`` for each logged TwistingController that samples on its own clock."""
-    from twist_fmi.system import twisting
-    params = run.experiment.parameters(run.index)
-    out = {}
-    for c in run.experiment.system.components:
-        if c.model != twisting.MODEL or c.name not in log:
-            continue
-        Tsmp = params.get(c.name, {}).get("sample_period", c.start_value("sample_period"))
-        if Tsmp:
-            out[f"/{c.name}"] = (f"{c.name} samples on its own clock every sample_period = {Tsmp!r} s and holds "
-                                 "its outputs in between: its values at t_k are those of its last sample at or "
-                                 "before t_k, taken from the inputs it held then")
-    return out
+    def finish(self, run, result, metadata) -> None:
+        """After the run, whatever its outcome; ``result`` is the :class:`~twist_fmi.orchestration.cosim.RunResult`,
+        ``metadata`` the run's :class:`~twist_fmi.observer.metadata.RunMetadata`."""
 
 
 class McapObserver(Observer):
@@ -187,11 +98,10 @@ class McapObserver(Observer):
     """
 
     def __init__(self, path: str | os.PathLike, log: Mapping[str, list], system=None):
-        from twist_fmi.observer import mcap_log
         self.path = Path(path)
         self.log = {c: list(v) for c, v in log.items()}
         self.system = system
-        comments = schema_comments(system, self.log) if system is not None else None
+        comments = metadata_mod.schema_comments(system, self.log) if system is not None else None
         self.writer = mcap_log.LogWriter(self.path, mcap_log.topics_for(self.log), comments=comments)
         self._cols: dict | None = None
         self._begun = False
@@ -203,20 +113,16 @@ class McapObserver(Observer):
         for c in run.components:
             self.writer.add_attachment(f"{c.name}/modelDescription.xml", c.fmu.xml, "application/xml")
 
-    def _describe(self, run, metadata: dict) -> None:
-        """The ``experiment``, ``units`` and ``timestamps`` records."""
-        self.writer.add_metadata("experiment", metadata)
-        if self.system is not None:
-            exp = run.experiment
-            self.writer.add_metadata("units", {"log_time": "ns", **units(self.system, self.log)})
-            self.writer.add_metadata("timestamps", {
-                "epoch": EPOCH, "ordering": exp.ordering, "h": repr(exp.h),
-                **timestamps(self.system, self.log, exp.ordering), **_own_clocks(run, self.log)})
+    def _describe(self, meta) -> None:
+        """The ``experiment`` record, and with the system the ``units`` and ``timestamps`` records."""
+        records = meta.records()
+        for name, record in records if self.system is not None else records[:1]:
+            self.writer.add_metadata(name, record)
 
-    def begin(self, run, columns: dict, metadata: dict) -> None:
+    def begin(self, run, columns: dict, metadata) -> None:
         self._cols = {f"/{comp}": np.array([columns[f"{comp}.{v}"] for v in names], dtype=np.intp)
                       for comp, names in self.log.items()}
-        self._describe(run, metadata)   # before the first step: a killed run's file says what it was
+        self._describe(metadata)   # before the first step: a killed run's file says what it was
         self._begun = True
 
     def rows(self, run, k0: int, block: np.ndarray) -> None:
@@ -226,16 +132,12 @@ class McapObserver(Observer):
             raise ValueError(f"{self.path}: rows from {k0} after {self.writer.rows} written")
         self.writer.write_messages(run.experiment.h, {t: block[:, c] for t, c in self._cols.items()})
 
-    def finish(self, run, result, metadata: dict) -> None:
+    def finish(self, run, result, metadata) -> None:
         try:
             if self.writer.failed:
                 return
             if not self._begun:
-                self._describe(run, metadata)
-            m = self.writer.rows
-            self.writer.add_metadata("result", {
-                "status": result.status, "reason": result.reason or "", "points": m, "n_steps": result.n_steps,
-                "json": dumps({"status": result.status, "reason": result.reason, "points": int(m),
-                               "n_steps": result.n_steps, "warnings": result.warnings})})
+                self._describe(metadata)
+            self.writer.add_metadata("result", metadata_mod.result_record(result, self.writer.rows))
         finally:
             self.writer.finish()

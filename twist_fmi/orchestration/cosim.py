@@ -37,10 +37,10 @@ from twist_fmi.system import algorithms
 from twist_fmi import fmi
 from twist_fmi.core import signals
 from twist_fmi.core.errors import TwistFmiError
-from twist_fmi.core.jsonout import dumps
 from twist_fmi.files.experiment import Experiment
 from twist_fmi.fmi.loader import load_fmu  # noqa: F401  (the loader, re-exported for callers)
 from twist_fmi.orchestration.buffer import BLOCK_ROWS, KEEP_ROWS, MAX_BLOCK_ROWS, Kept, RowBuffer
+from twist_fmi.observer.metadata import RunMetadata
 from twist_fmi.observer.observers import McapObserver, Recording
 
 
@@ -357,7 +357,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             prepare = getattr(ex, "singles", None)   # bind init and final before the clock starts
             if prepare is not None:
                 prepare("init"), prepare("final")
-            meta = experiment_metadata(exp, index, calculated)
+            meta = RunMetadata.of(exp, index, calculated)
             with signals.deferred():
                 for o in obs:
                     if hasattr(o, "begin"):
@@ -398,7 +398,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             for inst in ctx.instances:
                 inst.close(terminate=True)
             if meta is None:
-                meta = experiment_metadata(exp, index, calculated)
+                meta = RunMetadata.of(exp, index, calculated)
             errors = []
             for o in obs:
                 try:
@@ -410,42 +410,6 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     if interrupted is not None:
         raise interrupted
     return result
-
-
-def _versions() -> dict:
-    from importlib.metadata import version
-    from twist_fmi import __version__
-    out = {"twist-fmi": __version__}
-    for pkg in ("fmpy", "mcap", "mcap-ros2-support", "numpy"):
-        try:
-            out[pkg] = version(pkg)
-        except Exception:  # pragma: no cover
-            out[pkg] = "unknown"
-    out["python"] = sys.version.split()[0]
-    return out
-
-
-def experiment_metadata(exp: Experiment, index: int, calculated: dict) -> dict:
-    """The ``experiment`` metadata record: flat key/values plus everything as JSON."""
-    full = exp.as_dict()
-    full.update({"initial_state_index": index, "initial_state": exp.initial_states[index],
-                 "parameters": exp.parameters(index), "calculated": calculated, "versions": _versions(),
-                 "fmus": {c.name: c.fmu.info() for c in exp.system.components}})
-    flat = {"name": exp.name, "h": exp.h, "T": exp.T, "n_steps": exp.n_steps, "ordering": exp.ordering,
-            "fmi": exp.fmi, "initial_state_index": index}
-    flat.update(exp.state(index))
-    for comp, values in exp.parameters(index).items():
-        flat.update({f"{comp}.{k}": v for k, v in values.items()})
-    for comp, values in calculated.items():
-        flat.update({f"calculated.{comp}.{k}": v for k, v in values.items()})
-    flat.update({f"version.{k}": v for k, v in full["versions"].items()})
-    for c in exp.system.components:
-        f = c.fmu
-        flat[f"{c.name}.fmiVersion"] = f.model_description.fmiVersion
-        flat[f"{c.name}.{'guid' if f.fmi == 2 else 'instantiationToken'}"] = f.token
-    flat["connections"] = ", ".join(str(c) for c in exp.system.connections)
-    flat["json"] = dumps(full)
-    return flat
 
 
 def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, progress: bool | None = None,

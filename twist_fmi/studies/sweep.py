@@ -507,8 +507,8 @@ def shared_counts(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
 
 def metadata(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
     """Tool and FMU versions for the report."""
-    from twist_fmi.orchestration import cosim
     from twist_fmi import fmi
+    from twist_fmi.observer import metadata as run_metadata
     fmus = {}
     for g in spec.grids:
         exp = base_experiment(g.experiment, fmu_dir)
@@ -517,4 +517,4 @@ def metadata(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
         d = Path(fmu_dir) / f"fmi{exp.fmi}" / "Actuator.fmu"
         if d.exists():
             fmus["Actuator"] = fmi.load_fmu(d).info()
-    return {"versions": cosim._versions(), "fmus": fmus, "fmu_dir": str(fmu_dir)}
+    return {"versions": run_metadata.versions(), "fmus": fmus, "fmu_dir": str(fmu_dir)}
