@@ -1,4 +1,4 @@
-"""The twist-fmi command line.
+"""The twist-fmi command line: it owns the sub-commands, their arguments and their printed output.
 
 Each sub-command is a module of this package with ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 ``run(args)``, listed in :data:`COMMANDS`; each drives one layer (``cosim`` the orchestration,
