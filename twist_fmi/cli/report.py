@@ -3,8 +3,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections import Counter
 
+from twist_fmi.cli._base import EXIT_FAILED
 from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.core.jsonout import dumps
+
+#: Statuses of a point that did not run to the end: an error, a crash or a timeout (not a verdict).
+NOT_RUN = ("error", "crashed", "timeout")
 
 
 NAME = 'report'
@@ -23,6 +29,7 @@ def add_arguments(p):
     p.add_argument("--no-cache", action="store_true", help="recompute every point (default: reuse <out>/cache)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
+    p.add_argument("--json", action="store_true", help="print summary.json instead of the verdict lines")
 
 
 def _sigterm(*_):
@@ -44,26 +51,40 @@ def run(a):
     spec = report_file.load(a.report)
     if a.quick:
         spec = report_file.quick(spec)
+    sweep.check(spec, a.fmu_dir)   # every grid's steps, before the output folder or any run
     # SIGTERM stops the sweep like Ctrl-C: finished points are already in the cache
     signal.signal(signal.SIGTERM, _sigterm)
     with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
         # local workers, started now and kept for the figures; Dask draws them here
         pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
         rows, cert = sweep.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
-                                    timeout=a.timeout or spec.timeout,
-                                    cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
+                               timeout=a.timeout or spec.timeout,
+                               cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
         meta = sweep.metadata(spec, a.fmu_dir)
         meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
         meta["shared_tasks"] = sweep.shared_counts(spec, a.fmu_dir)
         meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
             f"twist-fmi report {a.report} --out {a.out}"
         s = report_page.build(spec, rows, a.out, meta=meta, certified_bands=cert,
-                                    render=report_page.pool_renderer(pool) if pool else None)
+                              render=report_page.pool_renderer(pool) if pool else None)
+    failed = [r for r in s["rows"] if r.get("status") in NOT_RUN]
+    if a.json:
+        print(dumps(s, indent=1))
+    else:
+        _print(s, meta, a.out)
+    if failed:   # the points that did not run to the end are no verdict: say so, and exit 1
+        kinds = ", ".join(f"{k}: {n}" for k, n in sorted(Counter(r["status"] for r in failed).items()))
+        print(f"twist-fmi: {len(failed)} of {s['n_points']} points did not run to the end ({kinds}); "
+              f"their reasons are in {a.out}/summary.json", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def _print(s: dict, meta: dict, out: str) -> None:
     for v in s["verdict"]:
         print(v)
     print(f"{s['n_points']} points, {s['n_passed']} passed, {s['n_failed_runs']} did not complete -> "
-          f"{a.out}/index.html, points.csv, summary.json")
+          f"{out}/index.html, points.csv, summary.json")
     n = meta["shared_tasks"]
     print(f"computed once for all points: {n['describing_functions']} describing functions, "
           f"{n['exact_loops']} exact sampled loops, {n['certified_bands']} certified bands")
-    return 0

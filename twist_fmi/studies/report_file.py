@@ -20,9 +20,11 @@ the full product of its axes over an experiment file (a system with a
                                         # plant start values per disturbance (default: the file's)
     mismatch = [0, 10, -10]             # plant m, l, J, fv off nominal [%] (Pendulum only; default [0])
     T = 2.0                             # stop time [s] (default: the experiment's)
+    fmi = 3                             # FMI version of the FMUs named by model (default: the experiment's)
     starts = {file = true, boundary = 4, interior = [0.5]}
-                                        # the experiment's initial states, n states on V = R,
-                                        # and 4 states on each V = c R; default {file = true}
+                                        # the experiment's initial states (true, or a list of their
+                                        # indices), n states on V = R, and 4 states on each V = c R;
+                                        # default {file = true}
 
 The h log grid takes 1, 2, 5 per decade at ``per_decade = 3`` (so that every
 h divides T), 1, 2, 3, 5, 7 at 5 and every 1..9 at 9. With a sample period
@@ -47,7 +49,7 @@ else:  # pragma: no cover
 DEFAULT_TIMEOUT = 300.0
 _TOP = ("title", "V_target", "timeout", "grid")
 _GRID = ("name", "experiment", "h", "orderings", "sample_periods", "delay_samples", "actuator_T",
-         "disturbances", "mismatch", "T", "starts")
+         "disturbances", "mismatch", "T", "fmi", "starts")
 _MANTISSAS = {1: (1,), 2: (1, 3), 3: (1, 2, 5), 4: (1, 2, 3, 5), 5: (1, 2, 3, 5, 7), 9: tuple(range(1, 10))}
 
 
@@ -79,6 +81,7 @@ class Grid:
     mismatch: tuple         # of (label, {m: %, ...})
     T: float | None
     starts: dict
+    fmi: int | None = None  # None: the experiment's run.fmi
 
 
 @dataclass(frozen=True)
@@ -141,18 +144,25 @@ def _grid(i: int, g: dict, base: Path) -> Grid:
     starts = g.get("starts", {"file": True})
     if not isinstance(starts, dict) or set(starts) - {"file", "boundary", "interior"}:
         raise TwistFmiError(f"{key}.starts: expected a table with file, boundary, interior, got {starts!r}")
-    if not isinstance(starts.get("file", False), bool):
-        raise TwistFmiError(f"{key}.starts.file: expected true or false, got {starts['file']!r}")
+    file_starts = starts.get("file", False)
+    if not isinstance(file_starts, bool) and not (isinstance(file_starts, list) and file_starts and all(
+            isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in file_starts)):
+        raise TwistFmiError(f"{key}.starts.file: expected true, false or a non-empty list of the experiment's "
+                            f"initial-state indices, got {file_starts!r}")
     nb = starts.get("boundary", 0)
     _num(f"{key}.starts.boundary", nb, 0, integer=True)
     interior = starts.get("interior", [])
     if not isinstance(interior, list) or not all(
             not isinstance(c, bool) and isinstance(c, (int, float)) and 0 < c < 1 for c in interior):
         raise TwistFmiError(f"{key}.starts.interior: expected a list of levels c in (0, 1) (V = c R), got {interior!r}")
-    if not (starts.get("file", False) or nb or interior):
+    if not (file_starts or nb or interior):
         raise TwistFmiError(f"{key}.starts: expected at least one start (file, boundary or interior)")
+    fmi = g.get("fmi")
+    if fmi is not None and (isinstance(fmi, bool) or fmi not in (2, 3)):
+        raise TwistFmiError(f"{key}.fmi: expected 2 or 3, got {fmi!r}")
+    files = file_starts if isinstance(file_starts, bool) else [int(i) for i in file_starts]
     return Grid(name, str(base / exp), tuple(hs), orderings, sps, ds, acts, dist, mm, T,
-                {"file": bool(starts.get("file", False)), "boundary": int(nb), "interior": [float(c) for c in interior]})
+                {"file": files, "boundary": int(nb), "interior": [float(c) for c in interior]}, fmi)
 
 
 def _ordering(k, v):

@@ -35,7 +35,7 @@ from twist_fmi.core.errors import TwistFmiError
 from twist_fmi.core.output import replacing, write_text_atomic
 
 #: columns of points.csv and of the HTML table, in order
-COLUMNS = ("grid", "ordering", "h", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
+COLUMNS = ("grid", "ordering", "fmi", "h", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
            "start", "status", "passed", "why", "settling_time", "settling", "settling_time_band_relative",
            "max_V_over_R", "boundary_start", "boundary_excursion", "escaped", "band_x1", "df_a1", "ratio_x1",
            "exact_x1_lo", "exact_x1_hi", "band_x2", "df_a2", "ratio_x2", "exact_x2_lo", "exact_x2_hi",

@@ -70,6 +70,7 @@ class Point:
     mismatch: tuple
     start: tuple
     V_target: float
+    fmi: int | None = None   # the FMI version of the FMUs named by model; None: the experiment's
 
     @property
     def loop_key(self) -> tuple:
@@ -166,8 +167,37 @@ def points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
                                 for mm in g.mismatch:
                                     for s in starts:
                                         out.append(Point(g.name, g.experiment, str(fmu_dir), o, h, g.T, sp, d, ta,
-                                                         dist, mm, s, spec.V_target))
+                                                         dist, mm, s, spec.V_target, g.fmi))
     return out
+
+
+def check(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
+    """Every point of every grid (:func:`points`), after checking what can be checked before a run.
+
+    Each step h of a grid must divide its stop time T (the grid's, else the experiment's) and
+    give at least :data:`twist_fmi.files.experiment.MIN_STEPS` steps.
+
+    Raises
+    ------
+    TwistFmiError
+        One line naming the grid's key (``grid.<name>.h[i]``) and what was expected.
+    """
+    from twist_fmi.files import experiment
+    for g in spec.grids:
+        exp = base_experiment(g.experiment, fmu_dir)
+        T = exp.T if g.T is None else g.T
+        for i, h in enumerate(g.h):
+            try:
+                exp.with_overrides(h=h, T=T)
+            except TwistFmiError as exc:
+                steps = T / h
+                whole = abs(steps - round(steps)) <= 1e-9 * steps and round(steps) >= 1
+                why = (f"T/h = {steps:.6g} is not a whole number of steps" if not whole else
+                       f"T/h = {round(steps)} steps, more than {experiment.MAX_STEPS:.0e}"
+                       if round(steps) > experiment.MAX_STEPS else str(exc))
+                raise TwistFmiError(f"grid.{g.name}.h[{i}]: expected a step that divides T = {T:g} s of "
+                                    f"{Path(g.experiment).name} ({why}), got {h!r}") from None
+    return points(spec, fmu_dir)
 
 
 def _starts(exp, g: Grid) -> list[tuple]:
@@ -176,8 +206,15 @@ def _starts(exp, g: Grid) -> list[tuple]:
     R = p["R"]
     _mu1, mu2 = twisting.gains(exp)
     out = []
-    if g.starts["file"]:
-        out += [("file", i) for i in range(len(exp.initial_states))]
+    n = len(exp.initial_states)
+    if g.starts["file"] is True:
+        out += [("file", i) for i in range(n)]
+    elif g.starts["file"]:
+        for j, i in enumerate(g.starts["file"]):
+            if i >= n:
+                raise TwistFmiError(f"grid.{g.name}.starts.file[{j}]: expected an index of {g.experiment}'s initial "
+                                    f"states, 0..{n - 1}, got {i}")
+        out += [("file", i) for i in g.starts["file"]]
     for k, (x1, x2) in enumerate(verdict.states_on_level(R, mu2, g.starts["boundary"]) if g.starts["boundary"] else []):
         out.append((f"V = R, phi = {180 * k / g.starts['boundary']:.0f} deg", x1, x2))
     for c in g.starts["interior"]:
@@ -234,6 +271,8 @@ def point_experiment(pt: Point):
     data["components"] = new
     run = dict(data.get("run", {}))
     run["h"], run["ordering"] = pt.h, pt.ordering
+    if pt.fmi is not None:
+        run["fmi"] = pt.fmi
     if pt.T is not None:
         run["T"] = pt.T
     data["run"] = run
@@ -280,7 +319,7 @@ def run_point(pt: Point) -> dict:
         mu1, mu2 = twisting.gains(exp, index)
     R, Ts = p["R"], p["Ts"]
     r = p.get("r", 0.0)
-    row.update({"status": res.status, "reason": res.reason, "T": res.T, "mu1": mu1, "mu2": mu2, "R": R, "Ts": Ts,
+    row.update({"status": res.status, "reason": res.reason, "T": res.T, "fmi": res.fmi, "mu1": mu1, "mu2": mu2, "R": R, "Ts": Ts,
                 "T2": calc.get("T2"), "n_components": len(exp.system.components)})
     t = res.t
     if len(t) >= 2:
