@@ -743,10 +743,27 @@ class Band:
         return out
 
     def plot(self, ax=None, h: float = 1.0):
-        """The invariant set (cells, projected on (x1, x2)) with the worst trajectory found and the box."""
-        if ax is None:
-            import matplotlib.pyplot as plt
-            ax = plt.figure().gca()
+        """The invariant set (cells, projected on (x1, x2)) with the worst trajectory found and the box.
+
+        Parameters
+        ----------
+        ax : matplotlib Axes, optional
+            Where to draw; default: a new figure.
+        h : float
+            The step [s] the set is drawn for (x1 in rad = c h^2, x2 in rad/s = c h); 1 draws the
+            set in units of h^2 and h.
+
+        Returns
+        -------
+        control.ControlPlot
+        """
+        from analysis.plotting import control_plot
+        return control_plot(self.draw(ax, h))
+
+    def draw(self, ax=None, h: float = 1.0):
+        """:meth:`plot` beneath its result: draws into ``ax`` (default: a new figure) and returns it."""
+        from analysis.plotting import new_axes
+        ax = new_axes(ax)
         if self._cells is not None:
             V, I, Jc = self._cells
             x1 = np.r_[I, -I - 1] * self.delta1 + self.delta1 / 2

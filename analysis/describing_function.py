@@ -76,20 +76,36 @@ def _gains(mu1: float, mu2: float) -> tuple[float, float]:
 
 
 class TwistingNonlinearity(ct.DescribingFunctionNonlinearity):
-    """The twisting law of eq. u2def as a python-control DF nonlinearity.
+    """The twisting law (eq. u2def) as a python-control describing-function nonlinearity.
+
+    python-control's contract is one input: ``F(x)`` of the signal x1 = x entering the
+    nonlinearity, called in time order (a nonlinearity with memory, like its
+    ``friction_backlash_nonlinearity``). The twisting law also needs x2 = dx1/dt; its sign is the
+    sign of the input's change since the previous call, which is the law's memory. So
+    ``control.describing_function(F, A, try_method=False)`` computes the describing function
+    numerically from ``F`` alone, and agrees with :meth:`describing_function`. The two-input law is
+    :meth:`law`.
 
     Parameters
     ----------
     mu1, mu2 : float
-        Gains of eq. u2def, 0 < mu1 < mu2.
+        Gains of the twisting law, 0 < mu1 < mu2.
     """
 
     def __init__(self, mu1: float = paper.MU1, mu2: float = paper.MU2):
         super().__init__()
         self.mu1, self.mu2 = _gains(mu1, mu2)
+        self._last = None   # the previous input, whose difference to the next one gives sign(x2)
 
-    def __call__(self, x1, x2):
-        """Feedback term F = mu2 sign(x1) + mu1 sign(x2) = -u (eq. u2def)."""
+    def __call__(self, x):
+        """F(x1) = mu2 sign(x1) + mu1 sign(x2) = -u, with sign(x2) that of x1's change since the last call."""
+        x = np.asarray(x, dtype=float)
+        dx = np.zeros_like(x) if self._last is None else x - self._last
+        self._last = x
+        return self.law(x, dx)
+
+    def law(self, x1, x2):
+        """The twisting law's feedback term of both states: mu2 sign(x1) + mu1 sign(x2) = -u (eq. u2def)."""
         return self.mu2 * np.sign(x1) + self.mu1 * np.sign(x2)
 
     def describing_function(self, a):
@@ -99,7 +115,7 @@ class TwistingNonlinearity(ct.DescribingFunctionNonlinearity):
         return 4.0 * (self.mu2 + 1j * self.mu1) / (math.pi * a)
 
     def _isstatic(self):
-        return True
+        return False   # sign(x2) comes from the previous input: python-control calls F in time order
 
 
 def _frd(values, omega) -> ct.FrequencyResponseData:
@@ -188,10 +204,15 @@ class DFPrediction:
             "a1", "a2", "omega", "period", "residual")}
 
     def plot(self, ax=None):
-        """Draw ``control.describing_function_plot`` of the scaled loop (Agg-safe)."""
-        if ax is None:
-            import matplotlib.pyplot as plt
-            ax = plt.figure().gca()
+        """Draw ``control.describing_function_plot`` of the scaled loop (Agg-safe).
+
+        Returns
+        -------
+        control.ControlPlot
+            python-control's own result.
+        """
+        from analysis.plotting import new_axes
+        ax = new_axes(ax)
         cplt = ct.describing_function_plot(self.response, ax=ax, point_label="a'=%.3g @ %.4g rad/s")
         cplt.axes[0, 0].set_title(f"twisting DF, loop scaled by {self.scale:.3g} (a1 = a'/scale)")
         return cplt

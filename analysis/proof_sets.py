@@ -94,9 +94,14 @@ class ProofSets:
 
         Returns
         -------
-        tuple of Axes
-            (whole picture, zoom near the origin).
+        control.ControlPlot
+            Its axes: [[whole picture, zoom near the origin]].
         """
+        from analysis.plotting import control_plot
+        return control_plot(self.draw(axes))
+
+    def draw(self, axes=None):
+        """:meth:`plot` beneath its result: draws and returns the axes (whole picture, zoom)."""
         own = axes is None
         if own:
             import matplotlib.pyplot as plt

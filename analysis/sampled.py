@@ -391,10 +391,14 @@ class SampledAnalysis:
         return d
 
     def plot(self, ax=None):
-        """Peak |x1| against period for each orbit, with the DF and the steady band."""
-        if ax is None:
-            import matplotlib.pyplot as plt
-            ax = plt.figure().gca()
+        """Peak |x1| against period for each orbit, with the DF and the steady band.
+
+        Returns
+        -------
+        control.ControlPlot
+        """
+        from analysis.plotting import control_plot, new_axes
+        ax = new_axes(ax)
         for st, mk in (("attracting", "o"), ("neutral", "s"), ("unstable", "x"), ("unclassified", ".")):
             os_ = [o for o in self.orbits if o.stability == st]
             if os_:
@@ -404,7 +408,7 @@ class SampledAnalysis:
         ax.set_xlabel("period [s]")
         ax.set_ylabel("peak |x1|")
         ax.legend()
-        return ax
+        return control_plot(ax)
 
 
 def analyze(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3,

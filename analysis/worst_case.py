@@ -280,10 +280,14 @@ class WorstCase:
         return d
 
     def plot(self, ax=None, v_stop: float = 1e-6):
-        """The worst trajectory in the phase plane, with the boundary V = R."""
-        if ax is None:
-            import matplotlib.pyplot as plt
-            ax = plt.figure().gca()
+        """The worst trajectory in the phase plane, with the boundary V = R.
+
+        Returns
+        -------
+        control.ControlPlot
+        """
+        from analysis.plotting import control_plot, new_axes
+        ax = new_axes(ax)
         xs = _trajectory(self.x0, self.policy, self.mu1, self.mu2, self.N, v_stop)
         ax.plot(xs[:, 0], xs[:, 1], label=f"worst found, {self.settling_time:.4g} s")
         x2 = np.linspace(-1, 1, 201) * math.sqrt(2 * self.R)
@@ -292,7 +296,7 @@ class WorstCase:
         ax.set_xlabel("x1")
         ax.set_ylabel("x2")
         ax.legend()
-        return ax
+        return control_plot(ax)
 
 
 def _trajectory(x0, policy, mu1, mu2, N, v_stop, dt=1e-4):

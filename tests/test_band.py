@@ -213,7 +213,7 @@ def test_worst_found_is_at_least_80_percent_of_the_bound(quick, d):
 
 
 def test_plot_draws_the_set_the_worst_run_and_the_box(quick):
-    ax = quick[0].plot(h=1e-3)
+    ax = quick[0].plot(h=1e-3).axes[0, 0]
     assert len(ax.lines) >= 3 and "certified" in ax.get_title()
 
 

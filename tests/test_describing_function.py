@@ -20,10 +20,38 @@ def test_df_is_first_harmonic_of_the_law():
     F = dfm.TwistingNonlinearity(MU1, MU2)
     a, w = 3e-4, 400.0
     phi = (np.arange(200000) + 0.5) * 2 * np.pi / 200000
-    f = F(a * np.sin(phi), a * w * np.cos(phi))
+    f = F.law(a * np.sin(phi), a * w * np.cos(phi))
     n_num = (2 * np.mean(f * np.sin(phi)) + 2j * np.mean(f * np.cos(phi))) / a
     assert n_num == pytest.approx(F.describing_function(a), rel=1e-6)
     assert ct.describing_function(F, [a])[0] == pytest.approx(n_num, rel=1e-6)
+
+
+def test_the_nonlinearity_keeps_python_controls_one_input_contract():
+    """F(x) of one input, called in time order: python-control's numerical describing function
+    (try_method=False) computes the twisting law's from F alone and finds the closed form."""
+    F = dfm.TwistingNonlinearity(MU1, MU2)
+    A = [1e-4, 3e-4, 2e-2]
+    numeric = ct.describing_function(F, A, num_points=4000, try_method=False)
+    assert numeric == pytest.approx([F.describing_function(a) for a in A], rel=2e-3)
+    # and the memory is real: the same input gives mu1 sign(x2) of opposite signs going up and down
+    G = dfm.TwistingNonlinearity(MU1, MU2)
+    G(0.0), G(1e-3)
+    up = G(2e-3)
+    G(3e-3)
+    down = G(2e-3)
+    assert up == pytest.approx(MU2 + MU1) and down == pytest.approx(MU2 - MU1)
+
+
+def test_every_result_plots_a_control_plot(tmp_path):
+    """Every analysis result's .plot() returns the kind python-control's plots return."""
+    from analysis import proof_sets, sampled, worst_case
+    results = [dfm.predict(MU1, MU2, h=1e-3), proof_sets.proof_sets(2.0, 0.5, 3.1, MU2),
+               sampled.analyze(MU1, MU2, 1e-3), worst_case.search(MU1, MU2, 2.0, 0.2, 3.1, 1.0, n_x0=5, restarts=1)]
+    for r in results:
+        cplt = r.plot()
+        assert isinstance(cplt, ct.ControlPlot), type(r)
+        assert cplt.axes.ndim == 2 and all(len(cplt.lines[i]) >= 1 for i in np.ndindex(cplt.lines.shape))
+        matplotlib.pyplot.close(cplt.figure)
 
 
 def test_zoh_frd_is_first_harmonic_of_held_sinusoid():

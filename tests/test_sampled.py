@@ -78,8 +78,8 @@ def test_steady_state_depends_on_initial_state(analysis):
     assert hi > 1.2 * lo
     assert analysis.peak_x1_range[0] <= lo and hi <= analysis.peak_x1_range[1]
     assert analysis.peak_x1_range[0] < analysis.df_a1 < analysis.peak_x1_range[1]
-    ax = analysis.plot()
-    matplotlib.pyplot.close(ax.figure)
+    cplt = analysis.plot()
+    matplotlib.pyplot.close(cplt.figure)
 
 
 def test_delay_orbit_matches_fine_simulation():

@@ -84,8 +84,8 @@ def test_search_beats_or_matches_best_simple_candidate(result):
 def test_worst_case_within_theorem(result):
     assert result.settling_time <= result.upper_bound <= result.T2 <= result.Ts
     assert result.T2 == settling_time_bound(MU1, MU2, N, paper.TUNING.delta)
-    ax = result.plot(v_stop=1e-3)
-    matplotlib.pyplot.close(ax.figure)
+    cplt = result.plot(v_stop=1e-3)
+    matplotlib.pyplot.close(cplt.figure)
 
 
 def test_bad_input_named():

@@ -40,8 +40,8 @@ def run(a):
     if a.plot:
         import matplotlib
         matplotlib.use("Agg")
-        ax = r.plot(h=a.h)
-        ax.figure.savefig(a.plot, dpi=150)
+        cplt = r.plot(h=a.h)
+        cplt.figure.savefig(a.plot, dpi=150)
     if a.json:
         print(dumps(out, indent=2))
         return 0

@@ -36,9 +36,9 @@ def _plot_proof_sets(res, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    ax, _ = proof_sets.proof_sets(res.R, res.rho, res.delta, res.mu2).plot()
-    ax.figure.savefig(path, dpi=130)
-    plt.close(ax.figure)
+    cplt = proof_sets.proof_sets(res.R, res.rho, res.delta, res.mu2).plot()
+    cplt.figure.savefig(path, dpi=130)
+    plt.close(cplt.figure)
 
 
 def run(a):

@@ -251,7 +251,7 @@ def fig1(results: Sequence, path: str | os.PathLike) -> Path:
     from analysis import proof_sets
     plt = _plt()
     _exp, p, _mu1, mu2 = _params(results)
-    ax, _ = proof_sets.proof_sets(p["R"], p["rho"], p["delta"], mu2).plot()
+    ax, _ = proof_sets.proof_sets(p["R"], p["rho"], p["delta"], mu2).draw()   # axes: no python-control import
     p = Path(path)
     ax.figure.savefig(p, dpi=130)
     plt.close(ax.figure)
