@@ -154,9 +154,9 @@ CASES = {
     "P-d_ext=-inf": dict(model=P, ops=INIT + [("set", {"d_ext": -INF})], expect=["d_ext must be finite", "-inf"]),
     # unknown value references, get and set; a value reference of the wrong type
     **{f"{m}-get-vr={vr}": dict(model=m, ops=INIT + [("get_vr", vr)], expect=[f"unknown value reference {vr}"])
-       for m, vr in ((C, 29), (C, 999), (P, 19), (P, 4294967295))},
+       for m, vr in ((C, 30), (C, 999), (P, 19), (P, 4294967295))},
     **{f"{m}-set-vr={vr}": dict(model=m, ops=[("set_vr", vr, 1.0)], expect=[f"unknown value reference {vr}"])
-       for m, vr in ((C, 29), (C, 12345), (P, 19), (P, 4294967295))},
+       for m, vr in ((C, 30), (C, 12345), (P, 19), (P, 4294967295))},
     "C-getBoolean-of-Real": dict(model=C, ops=INIT + [("get_bool_vr", 1)],
                                  expect=["variable q (value reference 1) is not of type Boolean"]),
     # wrong array lengths

@@ -6,7 +6,8 @@ taken from the build at commit d00a727), apart from the intended additions of is
 * the twist-fmi annotation with the strictness of those bounds;
 * the error policy appended to the model's description; new log-category texts;
 * a new GUID / instantiationToken (the variable table it hashes has new columns);
-* the variable descriptions listed in CHANGED_DESCRIPTIONS.
+* the variable descriptions listed in CHANGED_DESCRIPTIONS;
+* issue 19's variables in ADDED_VARIABLES and their units.
 
 Semantically: attribute order, whitespace, comments and the spelling of numbers
 ("1e-3" against "0.001") do not matter; every element, attribute and value does.
@@ -24,11 +25,15 @@ _ROLE = "equations cited by their role (the twisting law, eq. u2def)"
 CHANGED_DESCRIPTIONS = {
     **{("TwistingController", v): _ROLE for v in ("N", "R", "T2", "V", "beta", "rho", "margin", "tune")},
     ("TwistingController", "delta"): _ROLE + "; kept as given when tune = true",
-    ("TwistingController", "tau"): "with compensate = false tau = u/b [N.m], not u [rad/s2]",
+    ("TwistingController", "tau"): "with compensate = false tau = u/b [N.m], not u [rad/s2]; b any plant's",
     ("TwistingController", "u"): _ROLE + "; u is the output for a double integrator",
     ("TwistingController", "compensate"): "tau = u/b without compensation; u drives a double integrator",
     **{("Pendulum", v): _ROLE for v in ("A", "w", "b", "der(qd)", "omega")},
 }
+
+
+#: (model, variable) -> why it was added, with its unit
+ADDED_VARIABLES = {("TwistingController", "b"): ("the input gain of any plant driven by tau (issue 19)", "1/(kg.m2)")}
 
 
 def _value(v):
@@ -56,8 +61,16 @@ def _strip(el, fmi, model, additions):
     if name and (model, name) in CHANGED_DESCRIPTIONS:
         attrs.pop("description", None)
     children = []
+    added = {v for (m, v) in ADDED_VARIABLES if m == model}
+    units = {u for (m, _v), (_why, u) in ADDED_VARIABLES.items() if m == model}
     for c in el:
         if not isinstance(c.tag, str):  # a comment
+            continue
+        if c.tag in ("ScalarVariable", "Float64") and c.get("name") in added:
+            additions.setdefault("variables", set()).add(c.get("name"))
+            continue
+        if c.tag == "Unit" and c.get("name") in units:
+            additions.setdefault("units", set()).add(c.get("name"))
             continue
         if c.tag in ("VendorAnnotations", "Annotations"):
             additions["annotation"] = c
@@ -76,7 +89,8 @@ def test_generated_xml_is_semantically_the_same_as_before(fmus, name, fmi):
     new = _strip(new_root, fmi, name, new_add)
     assert new == old
     # the additions are the intended ones
-    assert "ranges" not in old_add and "annotation" not in old_add
+    assert "ranges" not in old_add and "annotation" not in old_add and "variables" not in old_add
+    assert new_add.get("variables", set()) == {v for (m, v) in ADDED_VARIABLES if m == name}
     assert new_add["ranges"] == {"min", "max"} if name == "TwistingController" else {"min"}
     tool = new_add["annotation"][0]
     assert tool.tag == ("Tool" if fmi == 2 else "Annotation")

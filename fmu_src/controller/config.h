@@ -26,7 +26,7 @@ typedef struct {
     X(x1,     Real, output, continuous, 0.0, "rad", -INF, INF, CLOSED,    "q",     "", "Position error x1 = q - r (sampled)") \
     X(x2,     Real, output, continuous, 0.0, "rad/s", -INF, INF, CLOSED,  "qd",    "", "Velocity error x2 = dq/dt (sampled)") \
     X(u,      Real, output, continuous, 0.0, "rad/s2", -INF, INF, CLOSED, "q qd",  "", "Twisting law u = -mu2 sign(x1) - mu1 sign(x2), sign(0) = 0 (the twisting law, eq. u2def); with compensate = false, the output to connect to a double integrator") \
-    X(tau,    Real, output, continuous, 0.0, "N.m", -INF, INF, CLOSED,    "q qd",  "", "Torque for the pendulum, u/b + fv x2 + m g l sin(x1 + r) (the compensating torque, eq. tau); u/b only if compensate = false") \
+    X(tau,    Real, output, continuous, 0.0, "N.m", -INF, INF, CLOSED,    "q qd",  "", "Torque for the plant, u/b + fv x2 + m g l sin(x1 + r) (the pendulum's compensating torque, eq. tau); u/b only if compensate = false (b: the parameter b, or the pendulum's 1/(m l^2 + J) when it is 0)") \
     X(V,      Real, output, continuous, 0.0, "rad2/s2", -INF, INF, CLOSED,"q qd",  "", "Lyapunov function V = mu2 |x1| + x2^2/2 (the Lyapunov function, eq. LyapTwisting)") \
     X(r,      Real, parameter, tunable, PAPER_r, "rad", -INF, INF, CLOSED, "", "", "Reference position r") \
     X(mu1,    Real, parameter, fixed, PAPER_mu1, "rad/s2", 0.0, INF, OPEN_MIN, "", "", "Gain mu1 on sign(x2), used when tune = false") \
@@ -44,6 +44,7 @@ typedef struct {
     X(sample_period, Real, parameter, fixed, 0.0, "s", 0.0, INF, CLOSED, "", "", "Sampling period: 0 samples at every communication point; > 0 samples on its own clock and holds the outputs between samples") \
     X(mu1_used, Real, calculatedParameter, fixed, PAPER_mu1, "rad/s2", -INF, INF, CLOSED, "", "", "Gain mu1 in use (given or tuned)") \
     X(mu2_used, Real, calculatedParameter, fixed, PAPER_mu2, "rad/s2", -INF, INF, CLOSED, "", "", "Gain mu2 in use (given or tuned)") \
-    X(T2,     Real, calculatedParameter, fixed, 0.0, "s", -INF, INF, CLOSED, "", "", "Settling-time estimate T2 for the gains in use (the settling-time estimate, eq. T2simplified; inf when mu1 <= N or mu2 <= mu1 - N)")
+    X(T2,     Real, calculatedParameter, fixed, 0.0, "s", -INF, INF, CLOSED, "", "", "Settling-time estimate T2 for the gains in use (the settling-time estimate, eq. T2simplified; inf when mu1 <= N or mu2 <= mu1 - N)") \
+    X(b,      Real, parameter, fixed, 0.0, "1/(kg.m2)", 0.0, INF, CLOSED, "", "", "Input gain b of the plant driven by tau, x2' = b tau + w: tau = u/b. 0 (default): the pendulum's b = 1/(m l^2 + J) from m, l, J (the pendulum model, eq. pend); for any other plant set b and compensate = false")
 
 #endif

@@ -48,9 +48,10 @@ static void sample(Instance *inst) {
     V(x2) = x2;
     V(u) = u;
     V(V) = mu2 * fabs(x1) + 0.5 * x2 * x2;                                  /* eq. LyapTwisting */
-    /* the compensating torque, eq. tau, with 1/b = m l^2 + J; without compensation only the
-     * inertia scaling u/b, still a torque in N.m (a double integrator takes u itself) */
-    V(tau) = u * (V(m) * V(l) * V(l) + V(J));
+    /* the compensating torque, eq. tau: u/b, with the pendulum's 1/b = m l^2 + J unless the parameter b
+     * is set (a plant x2' = b tau + w of its own); without compensation only u/b, still a torque in
+     * N.m (a double integrator takes u itself) */
+    V(tau) = V(b) > 0.0 ? u / V(b) : u * (V(m) * V(l) * V(l) + V(J));
     if (V(compensate) != 0.0) V(tau) += V(fv) * x2 + V(m) * V(g) * V(l) * sin(x1 + V(r));
 }
 
