@@ -270,7 +270,8 @@ def test_cli_cosim_writes_logs_figures_summary_and_table(fmu_dir, tmp_path, caps
     assert {"q0", "qd0", "h", "settling_time", "band_x1", "band_x2", "max_V", "stayed_in_G_R",
             "settled_before_Ts"} <= set(rows[0])
     assert rows[0]["h"] == 2e-3 and rows[0]["ordering"] == "jacobi" and rows[0]["fmi"] == 3
-    assert "settle [s]" in text and "band x1 [rad]" in text and len(text.strip().splitlines()) == 5
+    assert "settle [s]" in text and "band x1 [rad]" in text and len(text.strip().splitlines()) == 6
+    assert text.splitlines()[1] == "Theorem 1 holds: settling by T2 = 0.9735 s <= Ts = 1 s from G_R (R = 2)"
     assert cli.main(["inspect", str(out / "paper_0.mcap")]) == 0
     text = capsys.readouterr().out
     assert "/plant" in text and "/controller" in text and "1001 msgs" in text and "ordering = jacobi" in text

@@ -276,9 +276,11 @@ quantum = 0.5
 [[connections]]
 from = "plant.x1"
 to = "controller.{q}"
+check_units = {check}
 [[connections]]
 from = "plant.x2"
 to = "controller.{qd}"
+check_units = {check}
 [[connections]]
 from = "controller.u"
 to = "actuator.u_in"
@@ -300,7 +302,8 @@ def test_any_system_gives_bit_identical_trajectories(fmus, tmp_path, fmi, orderi
     else:
         actuator, q, qd = str(fmus["Actuator", 5 - fmi]), "qd", "q"
     f = tmp_path / "three.toml"
-    f.write_text(THREE.format(ordering=ordering, fmi=fmi, actuator=actuator, q=q, qd=qd))
+    check = "true" if variant == "as named" else "false"   # crossed: rad into rad/s, on purpose
+    f.write_text(THREE.format(ordering=ordering, fmi=fmi, actuator=actuator, q=q, qd=qd, check=check))
     e = experiment.load(f)
     assert len({c.fmu.fmi for c in e.system.components}) == (1 if variant == "as named" else 2)
     a, b = both(e)

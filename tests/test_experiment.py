@@ -167,14 +167,17 @@ def test_bad_input_gives_its_message(fmu_dir, text, message):
 
 
 def test_an_algebraic_loop_is_refused_before_the_run_under_gauss_seidel_only(fmu_dir):
-    """plant.omega -> controller.q closes a loop through the FMI 2 Pendulum, whose omega declares no
-    dependencies (it depends on every input, tau too). The FMI 3 Pendulum lists omega's dependencies
-    exactly (time, d_ext): no loop. Jacobi delays every connection by a step: no loop either."""
+    """plant.omega -> act -> controller.q closes a loop through the FMI 2 Pendulum, whose omega declares no
+    dependencies (it depends on every input, tau too), and the pass-through Actuator (no units, so the
+    connections' units agree). The FMI 3 Pendulum lists omega's dependencies exactly (time, d_ext): no
+    loop. Jacobi delays every connection by a step: no loop either."""
     doc = _with("")
-    doc["connections"][0]["from"] = "plant.omega"
+    doc["components"].append({"name": "act", "fmu": "Actuator", "parameters": {"T_a": 0.0}})
+    doc["connections"][0] = {"from": "plant.omega", "to": "act.u_in"}
+    doc["connections"].append({"from": "act.y", "to": "controller.q"})
     with pytest.raises(TwistFmiError, match=r"connections: algebraic loop under gauss-seidel: "
-                                            r"(.* -> )?plant.omega -> controller.q -> controller.tau -> plant.tau"
-                                            r" -> plant.omega .*use run.ordering = \"jacobi\""):
+                                            r"(.* -> )?plant.omega -> act.u_in -> act.y -> controller.q -> "
+                                            r"controller.tau -> plant.tau -> plant.omega .*use run.ordering = \"jacobi\""):
         _parse(doc, fmu_dir)
     doc["run"] = {"ordering": "jacobi"}
     exp = _parse(doc, fmu_dir)

@@ -34,8 +34,9 @@ def run(a):
     from twist_fmi.orchestration import run_summary
     from twist_fmi.system import twisting
     from twist_fmi.core.output import OutputLock
-    exp = files.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi,
-                                                                         T=a.T)
+    # the overrides go in before the file's checks: --ordering jacobi is what an algebraic loop is checked against
+    exp = files.load(a.experiment, fmu_dir=a.fmu_dir, overrides={"h": a.h, "ordering": a.ordering, "fmi": a.fmi,
+                                                                 "T": a.T})
     with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
         results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
         rows = run_summary.write(results, a.out)
@@ -48,6 +49,8 @@ def run(a):
             mu1, mu2 = twisting.gains(exp)
             head += f", mu1 = {mu1:g}, mu2 = {mu2:g}, Ts = {twisting.parameters(exp)['Ts']:g} s"
         print(f"{head} -> {a.out}/")
+        if twisting.controller_of(exp.system):
+            print(twisting.theorem1_statement(exp))
         print(run_summary.format_table(rows, exp))
     failed = [r for r in results if not r.ok]
     for r in failed:

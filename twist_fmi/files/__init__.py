@@ -7,7 +7,7 @@ import :mod:`twist_fmi.observer` (the log's field names), :mod:`twist_fmi.system
 """
 
 
-def load(path, fmu_dir=None):
+def load(path, fmu_dir=None, overrides=None):
     """Load and check an experiment file (TOML) or an SSP archive (``.ssp``), by its suffix.
 
     Parameters
@@ -16,6 +16,8 @@ def load(path, fmu_dir=None):
         ``examples/paper.toml`` or ``X.ssp``.
     fmu_dir : path-like, optional
         Where the FMUs named by model lie (``fmi2/``, ``fmi3/``); default: the build's.
+    overrides : dict, optional
+        Command-line values of ``h``, ``T``, ``ordering``, ``fmi``, applied before the file's checks.
 
     Raises
     ------
@@ -26,5 +28,6 @@ def load(path, fmu_dir=None):
     from twist_fmi.files import experiment
     if Path(path).suffix.lower() == ".ssp":
         from twist_fmi.files import ssp
-        return ssp.load(path, fmu_dir=fmu_dir)
-    return experiment.load(path, fmu_dir=experiment.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir)
+        return ssp.load(path, fmu_dir=fmu_dir, overrides=overrides)
+    return experiment.load(path, fmu_dir=experiment.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir,
+                           overrides=overrides)

@@ -14,12 +14,14 @@ An experiment file describes a system and how to run it::
     name = "plant"                  # instance name: letters, digits, _
     fmu = "Pendulum"                # one of our FMUs (build/fmus/fmi<run.fmi>/Pendulum.fmu),
                                     # or a path to an .fmu file, relative to this file
+    direct_feedthrough = false      # optional: no output depends directly on an input (for an FMU
+                                    # that declares no dependencies); checked at initialization
     [components.parameters]         # start values set before initialization
     m = 0.0474
 
-    [[connections]]                 # output -> input, at most one source per input
-    from = "plant.q"
-    to = "controller.q"
+    [[connections]]                 # output -> input, at most one source per input, the same
+    from = "plant.q"                # unit at both ends where both declare one (check_units =
+    to = "controller.q"             # false: the file says they may differ)
 
     [[initial_states]]              # optional: one run each, overriding start values
     plant.q0 = 0.0                  # (TOML dotted keys: component.variable)
@@ -27,6 +29,11 @@ An experiment file describes a system and how to run it::
     [log]                           # optional: what goes to the MCAP log, one topic each
     plant = ["q", "qd", "tau"]      # outputs, or connected inputs (the value they hold)
                                     # default: every component, all its Real outputs
+
+    [starts]                        # optional: the start values that set the controller's q and
+    q = "plant.q0"                  # qd at t = 0, so that a report can start anywhere on G_R:
+    qd = "plant.qd0"                # x1(0) = q0 - r, x2(0) = qd0 (known for our Pendulum and
+                                    # DoubleIntegrator; needed for any other plant)
 
 Every start value (in ``parameters`` and in ``initial_states``) and every
 connection is checked against the FMU's modelDescription
@@ -50,6 +57,7 @@ else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
 from twist_fmi.core.errors import TwistFmiError
+from twist_fmi.fmi.loader import REAL_TYPES
 
 FMI_VERSIONS = (2, 3)
 #: Most communication steps in one run (a cap on run time: memory is bounded whatever the length,
@@ -57,9 +65,11 @@ FMI_VERSIONS = (2, 3)
 MAX_STEPS = 10**8
 DEFAULT_FMU_DIR = "build/fmus"
 
-_TOP_KEYS = ("name", "run", "components", "connections", "initial_states", "log")
+_TOP_KEYS = ("name", "run", "components", "connections", "initial_states", "log", "starts")
 _RUN_KEYS = ("h", "T", "ordering", "fmi")
-_COMPONENT_KEYS = ("name", "fmu", "parameters")
+_COMPONENT_KEYS = ("name", "fmu", "parameters", "direct_feedthrough")
+#: Command-line overrides of run keys: the option that names a key in a message.
+OVERRIDE_FLAGS = {"h": "--h", "T": "--T", "ordering": "--ordering", "fmi": "--fmi"}
 
 
 def orderings() -> tuple:
@@ -92,6 +102,9 @@ class Experiment:
         dict when the file has none).
     log : dict
         ``{component: (variable, ...)}`` for the MCAP log.
+    starts : dict
+        ``{"q": (component, parameter), "qd": ...}``: the start values that set the
+        controller's inputs q and qd at t = 0 (the ``[starts]`` table), or {}.
     source : str or None
         The file it was read from.
     text : str
@@ -114,6 +127,7 @@ class Experiment:
     data: dict = field(default_factory=dict, repr=False)
     base_dir: str = "."
     fmu_dir: str = DEFAULT_FMU_DIR
+    starts: dict = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -137,7 +151,15 @@ class Experiment:
 
     def with_overrides(self, *, h: float | None = None, ordering: str | None = None,
                        fmi: int | None = None, T: float | None = None) -> "Experiment":
-        """A copy with command-line overrides applied and checked like the file."""
+        """A copy with command-line overrides applied and checked like the file (the file's document
+        is checked again with them, so that a check the override changes is the override's)."""
+        over = {k: v for k, v in (("h", h), ("T", T), ("ordering", ordering), ("fmi", fmi)) if v is not None}
+        if not over:
+            return self
+        if self.data:
+            return replace(parse(self.data, name=self.name, source=self.source, text=self.text,
+                                 base_dir=self.base_dir, fmu_dir=self.fmu_dir, overrides=over),
+                           media_type=self.media_type, text_name=self.text_name)
         new = self
         if fmi is not None:
             fmi = int(_choice("--fmi", fmi, FMI_VERSIONS))
@@ -246,8 +268,13 @@ def resolve_fmu(key: str, value: Any, fmi: int, base_dir: Path, fmu_dir: Path) -
 
 
 def parse(data: dict, *, name: str = "experiment", source: str | None = None, text: str = "",
-          base_dir: str | os.PathLike = ".", fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) -> Experiment:
+          base_dir: str | os.PathLike = ".", fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR,
+          overrides: dict | None = None) -> Experiment:
     """Check a parsed experiment document and resolve it into an :class:`Experiment`.
+
+    ``overrides``: ``{"h": ..., "T": ..., "ordering": ..., "fmi": ...}`` from the command line,
+    applied to the ``[run]`` table before any check (so ``--ordering jacobi`` is what the algebraic
+    loop is checked against), and named by their option (``--h``) in a message.
 
     Raises
     ------
@@ -265,19 +292,24 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
         name = data["name"]
         if not isinstance(name, str) or not name or any(c in name for c in "/\\"):
             raise TwistFmiError(f"name: expected a non-empty string without path separators, got {name!r}")
-    run = _table("run", data.get("run", {}))
+    run = dict(_table("run", data.get("run", {})))
     _unknown("run", run, _RUN_KEYS)
-    h = _number("run.h", run.get("h", 1e-3))
-    T = _number("run.T", run.get("T", 2.0))
-    _check_multiple(T, h, "run.T", "run.h")
+    over = {k: v for k, v in (overrides or {}).items() if v is not None}
+    run_key = {k: OVERRIDE_FLAGS[k] if k in over else f"run.{k}" for k in _RUN_KEYS}
+    if over:
+        run.update(over)
+        data = {**data, "run": run}
+    h = _number(run_key["h"], run.get("h", 1e-3))
+    T = _number(run_key["T"], run.get("T", 2.0))
+    _check_multiple(T, h, run_key["T"], run_key["h"])
     ordering = run.get("ordering", "gauss-seidel")
     if not isinstance(ordering, str):
-        raise TwistFmiError(f"run.ordering: expected a string, got {type(ordering).__name__} {ordering!r}")
-    _choice("run.ordering", ordering, orderings())
+        raise TwistFmiError(f"{run_key['ordering']}: expected a string, got {type(ordering).__name__} {ordering!r}")
+    _choice(run_key["ordering"], ordering, orderings())
     fmi = run.get("fmi", 2)
     if isinstance(fmi, bool) or not isinstance(fmi, int):
-        raise TwistFmiError(f"run.fmi: expected an integer, got {type(fmi).__name__} {fmi!r}")
-    _choice("run.fmi", fmi, FMI_VERSIONS)
+        raise TwistFmiError(f"{run_key['fmi']}: expected an integer, got {type(fmi).__name__} {fmi!r}")
+    _choice(run_key["fmi"], fmi, FMI_VERSIONS)
 
     base, fdir = Path(base_dir), Path(fmu_dir)
     comps_raw = data.get("components")
@@ -301,18 +333,24 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
             fmu = fmi_layer.load_fmu(path)
         except TwistFmiError as exc:
             raise TwistFmiError(f"{key}.fmu: {exc}") from None
-        comp = Component(name=cname, fmu=fmu, source=c["fmu"])
+        ft = c.get("direct_feedthrough", True)
+        if not isinstance(ft, bool):
+            raise TwistFmiError(f"{key}.direct_feedthrough: expected true or false, got {ft!r}")
+        comp = Component(name=cname, fmu=fmu, source=c["fmu"], no_feedthrough=not ft)
         params = check_parameters(comp, _table(f"{key}.parameters", c.get("parameters", {})))
         comps.append(replace(comp, parameters=params))
     conns = []
     for i, c in enumerate(_list("connections", data.get("connections", []))):
         key = f"connections[{i}]"
         c = _table(key, c)
-        _unknown(key, c, ("from", "to"))
+        _unknown(key, c, ("from", "to", "check_units"))
         for k in ("from", "to"):
             if k not in c:
                 raise TwistFmiError(f"{key}.{k}: required (expected \"component.variable\")")
-        conns.append(Connection(_variable_ref(f"{key}.from", c["from"]), _variable_ref(f"{key}.to", c["to"])))
+        cu = c.get("check_units", True)
+        if not isinstance(cu, bool):
+            raise TwistFmiError(f"{key}.check_units: expected true or false, got {cu!r}")
+        conns.append(Connection(_variable_ref(f"{key}.from", c["from"]), _variable_ref(f"{key}.to", c["to"]), cu))
     system = System(tuple(comps), tuple(conns))
     system.check_ordering(ordering)
 
@@ -353,12 +391,32 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
         for cname, names in log.items():
             _check_fields(cname, names)
 
+    starts = _starts(system, _table("starts", data.get("starts", {})))
     exp = Experiment(name=name, h=h, T=T, ordering=ordering, fmi=fmi, system=system,
                      initial_states=tuple(states), log=log, source=source, text=text, data=data,
-                     base_dir=str(base), fmu_dir=str(fdir))
+                     base_dir=str(base), fmu_dir=str(fdir), starts=starts)
     from twist_fmi.system import twisting
-    twisting.check_scale(exp, "run.h")
+    twisting.check_system(exp)
+    twisting.check_scale(exp, run_key["h"])
     return exp
+
+
+def _starts(system, table: dict) -> dict:
+    """The ``[starts]`` table: ``{"q": (component, parameter), "qd": ...}``, each a Real parameter."""
+    _unknown("starts", table, ("q", "qd"))
+    out = {}
+    for k, ref in table.items():
+        comp, var = _variable_ref(f"starts.{k}", ref)
+        c = system.component(comp, f"starts.{k}: ")
+        v = c.variable(var, f"starts.{k}: ")
+        if v.causality != "parameter" or v.type not in REAL_TYPES:
+            raise TwistFmiError(f"starts.{k}: {comp}.{var} is a {v.type} {v.causality} (expected a Real parameter "
+                                f"that sets the controller's {k} at t = 0)")
+        out[k] = (comp, var)
+    if len(out) == 1:
+        missing = ({"q", "qd"} - set(out)).pop()
+        raise TwistFmiError(f"starts.{missing}: required with starts.{next(iter(out))} (expected both q and qd)")
+    return out
 
 
 def _list(key: str, value: Any) -> list:
@@ -377,7 +435,8 @@ def _check_fields(cname: str, names) -> None:
         seen[f] = n
 
 
-def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) -> Experiment:
+def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR,
+         overrides: dict | None = None) -> Experiment:
     """Load and check an experiment file (TOML); :func:`twist_fmi.files.load` also takes an SSP archive.
 
     Raises
@@ -401,6 +460,7 @@ def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) 
     except tomllib.TOMLDecodeError as exc:
         raise TwistFmiError(f"{p}: not valid TOML ({exc})") from None
     try:
-        return parse(data, name=p.stem, source=str(p), text=text, base_dir=p.parent, fmu_dir=fmu_dir)
+        return parse(data, name=p.stem, source=str(p), text=text, base_dir=p.parent, fmu_dir=fmu_dir,
+                     overrides=overrides)
     except TwistFmiError as exc:
         raise TwistFmiError(f"{p}: {exc}") from None

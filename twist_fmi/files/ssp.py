@@ -232,7 +232,7 @@ def _bindings(el: ET.Element, root: Path, where: str) -> list:
     return out
 
 
-def load(path: str | os.PathLike, fmu_dir=None):
+def load(path: str | os.PathLike, fmu_dir=None, overrides: dict | None = None):
     """Read an SSP archive (``.ssp``) and check it like an experiment file.
 
     Raises
@@ -243,14 +243,14 @@ def load(path: str | os.PathLike, fmu_dir=None):
     p = Path(path)
     try:
         try:
-            return _load(p)
+            return _load(p, overrides)
         except zipfile.BadZipFile as exc:
             raise TwistFmiError(f"not an SSP archive ({exc})") from None
     except TwistFmiError as exc:
         raise TwistFmiError(f"{p}: {exc}") from None
 
 
-def _load(p: Path):
+def _load(p: Path, overrides: dict | None = None):
     from twist_fmi.files import experiment
     if not p.is_file():
         raise TwistFmiError("cannot read SSP archive (no such file)")
@@ -361,5 +361,5 @@ def _load(p: Path):
     name = data["name"]
     if not isinstance(name, str) or any(ch in name for ch in "/\\") or not name:
         data["name"] = p.stem
-    exp = experiment.parse(data, name=p.stem, source=str(p), text=text, base_dir=root)
+    exp = experiment.parse(data, name=p.stem, source=str(p), text=text, base_dir=root, overrides=overrides)
     return replace(exp, media_type="application/xml", text_name="SystemStructure.ssd")

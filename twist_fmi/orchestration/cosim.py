@@ -345,6 +345,9 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             for inst in ctx.instances:
                 inst.initialize(n * h, warnings)
             for c, inst in zip(system.components, ctx.instances):
+                if c.no_feedthrough:
+                    check_no_feedthrough(c, inst, warnings)
+            for c, inst in zip(system.components, ctx.instances):
                 names = [v.name for v in c.fmu.model_description.modelVariables
                          if v.causality == "calculatedParameter" and v.type in fmi.REAL_TYPES]
                 if names:
@@ -410,6 +413,34 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     if interrupted is not None:
         raise interrupted
     return result
+
+
+def check_no_feedthrough(component, inst, warnings: list) -> None:
+    """Refuse a false ``direct_feedthrough = false``: move each Real input, see whether an output moves.
+
+    Called after initialization, before the first step: each input is set to its value + 1 and
+    back, and every Real output is read in between. An output that moves depends on that input
+    within a step, which is what a Gauss-Seidel master must then order (or a Jacobi master delay).
+    """
+    outs = component.outputs()
+    ins = [v for v in component.inputs() if component.variable(v).type in fmi.REAL_TYPES]
+    if not outs or not ins:
+        return
+    before = np.array(inst.get_reals(outs))
+    held = inst.get_reals(ins)
+    for name, value in zip(ins, held):
+        inst.set_start_values({name: value + 1.0}, warnings)
+        try:
+            after = np.array(inst.get_reals(outs))
+        finally:
+            inst.set_start_values({name: value}, warnings)
+        moved = [o for o, a, b in zip(outs, before, after) if not (a == b or (a != a and b != b))]
+        if moved:
+            raise TwistFmiError(
+                f"{component.name}.direct_feedthrough: the file says false, but setting {component.name}.{name} "
+                f"moved {', '.join(f'{component.name}.{o}' for o in moved)} before the first step: its outputs depend "
+                f"directly on its inputs (remove direct_feedthrough = false, and run jacobi if the loop is then "
+                f"algebraic)")
 
 
 def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, progress: bool | None = None,

@@ -11,12 +11,15 @@ naming the component, the variable or the key, and what was expected:
   Integer an integer, Boolean true or false) and lies in the variable's
   min/max (:func:`check_start_value`);
 * a connection: both ends exist, it goes from an output to an input of the
-  same type (Real / Float64: the step loop exchanges 64-bit floats), and no
-  input has two sources;
+  same type (Real / Float64: the step loop exchanges 64-bit floats) and, when
+  both ends declare a unit, of the same unit (:func:`same_unit`), and no input
+  has two sources;
 * under Gauss-Seidel, no algebraic loop: no cycle of connections through
   direct feedthroughs (an output that depends on an input, from the
   ModelStructure's ``dependencies``; without that attribute an output
-  depends on every input) (:meth:`System.algebraic_loop`).
+  depends on every input, unless the experiment file states that the
+  component has no direct feedthrough, a claim the master checks at
+  initialization) (:meth:`System.algebraic_loop`).
 
 :meth:`System.wiring` lays out the recording buffer for
 :mod:`twist_fmi.system.algorithms`: per component, the outputs read each step
@@ -144,6 +147,34 @@ def model_outputs(component) -> set:
     return set(MODEL_OUTPUTS.get(component.model, ()))
 
 
+def unit_of(variable) -> str | None:
+    """The unit a variable declares, its own or its declared type's (None: none)."""
+    u = getattr(variable, "unit", None)
+    if not u:
+        t = getattr(variable, "declaredType", None)
+        u = getattr(t, "unit", None) if t is not None else None
+    return u or None
+
+
+def _unit_key(fmu, unit: str):
+    """What a unit means: its SI base-unit exponents, factor and offset where the FMU defines them,
+    else its name with the usual spellings made one (``rad/s^2``, ``rad/s2``; ``N*m``, ``N.m``)."""
+    for d in getattr(fmu.model_description, "unitDefinitions", ()) or ():
+        if d.name == unit and d.baseUnit is not None:
+            b = d.baseUnit
+            return tuple(getattr(b, k, 0) or 0 for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")) + (
+                float(getattr(b, "factor", 1.0) or 1.0), float(getattr(b, "offset", 0.0) or 0.0))
+    return unit.replace(" ", "").replace("^", "").replace("*", ".").replace("\u00b7", ".")
+
+
+def same_unit(a: "Component", va, b: "Component", vb) -> bool:
+    """Whether two variables carry the same unit; True when either declares none."""
+    ua, ub = unit_of(va), unit_of(vb)
+    if ua is None or ub is None:
+        return True
+    return _unit_key(a.fmu, ua) == _unit_key(b.fmu, ub)
+
+
 @dataclass(frozen=True)
 class Component:
     """One FMU in a system.
@@ -157,12 +188,18 @@ class Component:
         Start values set before initialization, checked, keyed by variable name.
     source : str
         How the file named the FMU (one of ours by name, or a path).
+    no_feedthrough : bool
+        The experiment file states that no output depends directly on an input
+        (``direct_feedthrough = false``), overriding a ModelStructure that declares
+        no dependencies; the master checks it at initialization
+        (:func:`twist_fmi.orchestration.cosim.run`).
     """
 
     name: str
     fmu: LoadedFMU
     parameters: dict = field(default_factory=dict)
     source: str = ""
+    no_feedthrough: bool = False
 
     @property
     def model(self) -> str:
@@ -183,8 +220,15 @@ class Component:
     def inputs(self) -> list[str]:
         return [v.name for v in self.fmu.model_description.modelVariables if v.causality == "input"]
 
+    def declares_dependencies(self) -> bool:
+        """Whether every output's ModelStructure entry lists its dependencies (FMI: none listed = all inputs)."""
+        outs = self.fmu.model_description.outputs
+        return bool(outs) and all(u.dependencies is not None for u in outs)
+
     def feedthrough(self) -> dict[str, set]:
         """output name -> the inputs it depends on directly (ModelStructure ``dependencies``)."""
+        if self.no_feedthrough:
+            return {name: set() for name in self.outputs()}
         ins = set(self.inputs())
         out: dict[str, set] = {}
         for u in self.fmu.model_description.outputs:
@@ -231,10 +275,15 @@ def check_parameters(component: Component, values: Mapping, what: str = "") -> d
 
 @dataclass(frozen=True)
 class Connection:
-    """``start`` (component, output) -> ``end`` (component, input)."""
+    """``start`` (component, output) -> ``end`` (component, input).
+
+    ``check_units`` False: the file says the ends' declared units may differ (the FMUs declare them
+    wrong, or the wiring is meant); the master then passes the value as it is.
+    """
 
     start: tuple
     end: tuple
+    check_units: bool = True
 
     def __str__(self) -> str:
         return f"{self.start[0]}.{self.start[1]} -> {self.end[0]}.{self.end[1]}"
@@ -277,6 +326,10 @@ class System:
             if conn.end in sources:
                 raise TwistFmiError(f"{where}: {b.name}.{vb.name} already has a source, "
                                     f"{sources[conn.end]} (expected at most one per input)")
+            if conn.check_units and not same_unit(a, va, b, vb):
+                raise TwistFmiError(f"{where}: {a.name}.{va.name} is in {unit_of(va)} and {b.name}.{vb.name} in "
+                                    f"{unit_of(vb)} (expected the same unit at both ends; if the FMUs declare them "
+                                    f"wrong, set check_units = false in this connection)")
             sources[conn.end] = f"{a.name}.{va.name}"
 
     def component(self, name: str, what: str = "") -> Component:
@@ -334,8 +387,18 @@ class System:
             return
         loop = self.algebraic_loop()
         if loop:
+            names = []
+            for node in loop:
+                c = self.component(node.split(".", 1)[0])
+                if not c.no_feedthrough and not c.declares_dependencies() and c.name not in names:
+                    names.append(c.name)
+            why = "".join(
+                f"; {n} ({self.component(n).fmu.path.name}) declares no output dependencies in its ModelStructure, "
+                f"which FMI reads as every output depending on every input: if its outputs do not depend on its "
+                f"inputs within a step, say direct_feedthrough = false in its [[components]] table (the master "
+                f"checks it)" for n in names)
             raise TwistFmiError(f"connections: algebraic loop under gauss-seidel: {' -> '.join(loop)} "
-                                f"(each arrow a connection or a direct feedthrough of the FMU); "
+                                f"(each arrow a connection or a direct feedthrough of the FMU){why}; "
                                 f"use run.ordering = \"jacobi\" or break the loop")
 
     def wiring(self, record: Mapping[str, Iterable[str]] = (), external: Iterable[tuple] = ()):

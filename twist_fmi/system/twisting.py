@@ -70,6 +70,69 @@ def _check(component, values: dict) -> None:
     theorem1(p, f"{component.name}.")
 
 
+#: The controller's inputs: each must be connected, or it reads 0 at every step.
+INPUTS = {"q": "the measured position", "qd": "the measured velocity"}
+#: Plants whose start values of q and qd are known without an experiment file's [starts] table.
+PLANT_STARTS = {"Pendulum": ("q0", "qd0"), "DoubleIntegrator": ("x1_0", "x2_0")}
+#: The plant the controller's default tau (compensate = true, b = 0) is made for.
+PENDULUM = "Pendulum"
+
+
+def check_system(exp) -> None:
+    """Refuse a system whose controller would run on wrong assumptions, naming the key.
+
+    * each of the controller's inputs q and qd is connected (an unconnected one reads 0);
+    * a controller that drives a plant through ``tau`` with no Pendulum in the system says how:
+      ``compensate`` given (the default adds the pendulum's friction and gravity terms), and
+      ``b`` given (the default inertia 1/b = m l^2 + J is the pendulum's), unless m, l or J are.
+    """
+    for c in exp.system.components:
+        if c.model != MODEL:
+            continue
+        for var, what in INPUTS.items():
+            if exp.system.source_of(c.name, var) is None:
+                raise TwistFmiError(f"{c.name}.{var}: not connected (expected a connection from the plant's output "
+                                    f"that is {what}; unconnected, {var} reads 0 at every step)")
+        drives_tau = any(conn.start == (c.name, "tau") for conn in exp.system.connections)
+        if not drives_tau or any(o.model == PENDULUM for o in exp.system.components):
+            continue
+        given = c.parameters
+        if "compensate" not in given:
+            raise TwistFmiError(f"{c.name}.compensate: the default true adds the pendulum's friction and gravity "
+                                f"terms fv x2 + m g l sin(x1 + r) to tau, and this system has no {PENDULUM}: set "
+                                f"{c.name}.compensate = false (or true, to keep them)")
+        if not given.get("b") and not any(k in given for k in ("m", "l", "J")):
+            raise TwistFmiError(f"{c.name}.b: tau = u/b needs the input gain b of the plant that tau drives "
+                                f"(x2' = b tau + w); the default 0 takes the pendulum's 1/b = m l^2 + J: set "
+                                f"{c.name}.b")
+
+
+def start_parameters(exp) -> tuple | None:
+    """((component, parameter) setting q at t = 0, (component, parameter) setting qd), or None.
+
+    From the experiment file's ``[starts]`` table, else for a plant of ours that feeds q and qd
+    (:data:`PLANT_STARTS`)."""
+    if exp.starts:
+        return exp.starts["q"], exp.starts["qd"]
+    name = controller_of(exp.system)
+    src, srcd = exp.system.source_of(name, "q"), exp.system.source_of(name, "qd")
+    if src is None or srcd is None or src[0] != srcd[0]:
+        return None
+    known = PLANT_STARTS.get(exp.system.component(src[0]).model)
+    return ((src[0], known[0]), (src[0], known[1])) if known else None
+
+
+def theorem1_statement(exp, index: int = 0) -> str:
+    """One line: whether the controller's gains satisfy Theorem 1, which condition fails, T2 against Ts."""
+    p = parameters(exp, index)
+    res = theorem1(p)
+    if res.satisfied:
+        return f"Theorem 1 holds: settling by T2 = {res.T2:.4g} s <= Ts = {res.Ts:g} s from G_R (R = {res.R:g})"
+    t2 = "T2 is infinite" if res.T2 == float("inf") else f"T2 = {res.T2:.4g} s"
+    return (f"Theorem 1 does NOT hold for these gains ({'; '.join(res.violations)}; {t2}, Ts = {res.Ts:g} s): "
+            f"settling before Ts is then measured, not guaranteed")
+
+
 def check_scale(exp, hkey: str = "run.h") -> None:
     """Refuse runs whose values cannot stay finite floats, naming the key.
 
