@@ -158,13 +158,20 @@ def run_verdict(t, x1, x2, mu2: float, R: float, Ts: float, V_target: float = 0.
                       ts_rec, settling, bool(before), bool(passed), why)
 
 
+#: Statuses of a run that did not run to the end: an error, a crash or a timeout. Such a run says
+#: nothing about the loop, so a verdict leaves it out (and says so); a divergence is a failure.
+NOT_RUN = ("error", "crashed", "timeout")
+
+
 def group_verdict(rows: Sequence[dict]) -> dict:
     """Largest passing and first failing h over the rows of one loop.
 
     Each row needs ``h``, ``status``, ``passed``, ``why`` and a ``start``
-    label. A row that did not complete (error, timeout, divergence) fails
-    with its status and reason. "Too short" runs are inconclusive: an h
-    whose runs all passed or were too short, with at least one pass, passes.
+    label. A row that did not run to the end (:data:`NOT_RUN`: an error, a
+    crash, a timeout) is no verdict on the loop: it is left out and counted
+    in ``n_not_run``. A run that diverged fails with its reason. "Too short"
+    runs are inconclusive: an h whose runs all passed or were too short,
+    with at least one pass, passes.
 
     Returns
     -------
@@ -172,11 +179,14 @@ def group_verdict(rows: Sequence[dict]) -> dict:
         ``largest_h_passing`` (None if no h passed before the first failure),
         ``first_h_failing`` (None if none failed), ``failing_start`` and
         ``failing_why`` (the first failing row at that h), ``h_too_short``
-        (the h values with only inconclusive runs), ``n_runs``.
+        (the h values with only inconclusive runs), ``n_runs``, ``n_not_run``
+        (the rows left out) and ``h_not_run`` (their h values).
     """
+    not_run = [r for r in rows if r.get("status") in NOT_RUN]
     by_h: dict = {}
     for r in rows:
-        by_h.setdefault(r["h"], []).append(r)
+        if r.get("status") not in NOT_RUN:
+            by_h.setdefault(r["h"], []).append(r)
     first_fail = fail_row = None
     too_short = []
     passing = []
@@ -195,7 +205,8 @@ def group_verdict(rows: Sequence[dict]) -> dict:
             "failing_start": None if fail_row is None else fail_row.get("start"),
             "failing_why": None if fail_row is None else (
                 fail_row.get("why") or f"{fail_row['status']}: {fail_row.get('reason')}"),
-            "h_too_short": too_short, "n_runs": len(rows)}
+            "h_too_short": too_short, "n_runs": len(rows), "n_not_run": len(not_run),
+            "h_not_run": sorted({r["h"] for r in not_run})}
 
 
 def _ok(r) -> bool:

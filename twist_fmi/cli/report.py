@@ -9,8 +9,7 @@ from twist_fmi.cli._base import EXIT_FAILED
 from twist_fmi.core.errors import TwistFmiError
 from twist_fmi.core.jsonout import dumps
 
-#: Statuses of a point that did not run to the end: an error, a crash or a timeout (not a verdict).
-NOT_RUN = ("error", "crashed", "timeout")
+from analysis.verdict import NOT_RUN
 
 
 NAME = 'report'
@@ -25,6 +24,8 @@ def add_arguments(p):
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run the points on a Dask cluster at ADDRESS, or 'local' for a LocalCluster")
     p.add_argument("--timeout", type=float, default=None, help="per-point timeout [s] (default: the file's, else 300)")
+    p.add_argument("--band-timeout", type=float, default=None,
+                   help="the certified bands' own budget [s] (default: the file's band_timeout, else 1800)")
     p.add_argument("--quick", action="store_true", help="a small sweep (3 h per grid, 2 values per axis), for tests")
     p.add_argument("--no-cache", action="store_true", help="recompute every point (default: reuse <out>/cache)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
@@ -48,7 +49,12 @@ def run(a):
         raise TwistFmiError(f"--jobs: expected an integer >= 1, got {a.jobs}")
     if a.timeout is not None and not a.timeout > 0:
         raise TwistFmiError(f"--timeout: expected a number > 0 [s], got {a.timeout}")
+    if a.band_timeout is not None and not a.band_timeout > 0:
+        raise TwistFmiError(f"--band-timeout: expected a number > 0 [s], got {a.band_timeout}")
     spec = report_file.load(a.report)
+    if a.band_timeout is not None:
+        from dataclasses import replace
+        spec = replace(spec, band_timeout=a.band_timeout)
     if a.quick:
         spec = report_file.quick(spec)
     sweep.check(spec, a.fmu_dir)   # every grid's steps, before the output folder or any run

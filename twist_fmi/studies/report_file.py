@@ -7,6 +7,7 @@ the full product of its axes over an experiment file (a system with a
     title = "..."                       # optional
     V_target = 0.05                     # settling of record: V <= V_target R (default 0.05)
     timeout = 120                       # per-point timeout [s] (default 300)
+    band_timeout = 1800                 # the certified bands' own budget [s] (default 1800)
 
     [[grid]]
     name = "sampling"                   # required, unique
@@ -18,7 +19,9 @@ the full product of its axes over an experiment file (a system with a
     actuator_T = [0.0, 2e-3]            # first-order actuator lag [s], 0: none (default [0])
     disturbances = [{label = "none"}, {label = "sine", disturbance = 2, A = 0.2}]
                                         # plant start values per disturbance (default: the file's)
-    mismatch = [0, 10, -10]             # plant m, l, J, fv off nominal [%] (Pendulum only; default [0])
+    mismatch = [0, 10, -10]             # the Pendulum's m, l, J, fv off nominal [%] (default [0]), or
+                                        # for any plant: [{label = "J +10 %", scale = {"servo.J" = 1.1}},
+                                        #                 {label = "b = 0.1", set = {"servo.b" = 0.1}}]
     T = 2.0                             # stop time [s] (default: the experiment's)
     fmi = 3                             # FMI version of the FMUs named by model (default: the experiment's)
     starts = {file = true, boundary = 4, interior = [0.5]}
@@ -47,7 +50,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 DEFAULT_TIMEOUT = 300.0
-_TOP = ("title", "V_target", "timeout", "grid")
+#: The certified bands' own time budget [s]: a band at full resolution takes minutes on a loaded 2-core machine.
+DEFAULT_BAND_TIMEOUT = 1800.0
+_TOP = ("title", "V_target", "timeout", "band_timeout", "grid")
 _GRID = ("name", "experiment", "h", "orderings", "sample_periods", "delay_samples", "actuator_T",
          "disturbances", "mismatch", "T", "fmi", "starts")
 _MANTISSAS = {1: (1,), 2: (1, 3), 3: (1, 2, 5), 4: (1, 2, 3, 5), 5: (1, 2, 3, 5, 7), 9: tuple(range(1, 10))}
@@ -93,13 +98,15 @@ class ReportSpec:
     timeout: float
     grids: tuple
     source: str | None = None
+    band_timeout: float = DEFAULT_BAND_TIMEOUT
 
 
 def _num(key, v, lo=None, lo_open=False, integer=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
         raise TwistFmiError(f"{key}: expected {'an integer' if integer else 'a number'}, got {v!r}")
     if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)):
-        raise TwistFmiError(f"{key}: expected a finite number {'>' if lo_open else '>='} {lo:g}, got {v!r}")
+        bound = "" if lo is None else f" {'>' if lo_open else '>='} {lo:g}"
+        raise TwistFmiError(f"{key}: expected a finite number{bound}, got {v!r}")
     return v
 
 
@@ -182,18 +189,56 @@ def _disturbance(k, v):
     return (v["label"], tuple(sorted(values.items())))
 
 
+def _flat(key: str, table: dict, prefix: str = "") -> dict:
+    """``{"servo.J": 1.1}`` from ``{"servo.J" = 1.1}`` or the dotted ``servo.J = 1.1`` (``{servo = {J = 1.1}}``)."""
+    out = {}
+    for n, x in table.items():
+        if isinstance(x, dict):
+            out.update(_flat(key, x, f"{prefix}{n}."))
+        else:
+            out[f"{prefix}{n}"] = x
+    return out
+
+
 def _mismatch(k, v):
+    """A model error: ``(label, ((kind, target, value), ...))``.
+
+    kind ``"%"``: a Pendulum parameter m, l, J, fv off nominal by value per cent (the paper's
+    plant: a number, all four, or a table of some); ``"x"``: ``component.variable`` times value;
+    ``"="``: ``component.variable`` set to value. The controller keeps its nominal values.
+    """
+    if isinstance(v, dict) and ({"label", "scale", "set"} & set(v)):
+        if set(v) - {"label", "scale", "set"}:
+            bad = sorted(set(v) - {"label", "scale", "set"})[0]
+            raise TwistFmiError(f"{k}.{bad}: unknown key (expected label, scale, set)")
+        label = v.get("label")
+        if not isinstance(label, str) or not label:
+            raise TwistFmiError(f"{k}.label: expected a non-empty string, got {label!r}")
+        items = []
+        for kind, sub in (("x", "scale"), ("=", "set")):
+            table = v.get(sub, {})
+            if not isinstance(table, dict):
+                raise TwistFmiError(f"{k}.{sub}: expected a table of \"component.variable\" = number, got {table!r}")
+            for target, x in _flat(f"{k}.{sub}", table).items():
+                if target.count(".") < 1:
+                    raise TwistFmiError(f"{k}.{sub}.{target}: expected \"component.variable\"")
+                items.append((kind, target, float(_num(f"{k}.{sub}.{target}", x, 0 if kind == "x" else None,
+                                                       kind == "x"))))
+        if not items:
+            raise TwistFmiError(f"{k}: expected scale or set with at least one \"component.variable\"")
+        return (label, tuple(sorted(items)))
     if isinstance(v, dict):
         for n, x in v.items():
             if n not in mismatch_mod.PARAMETERS:
-                raise TwistFmiError(f"{k}.{n}: expected one of {', '.join(mismatch_mod.PARAMETERS)}")
+                raise TwistFmiError(f"{k}.{n}: expected one of {', '.join(mismatch_mod.PARAMETERS)} (the Pendulum's, "
+                                    f"in per cent), or a table with label and scale or set for any plant")
             _num(f"{k}.{n}", x, -100, True)
         pct = {n: float(x) for n, x in v.items()}
     else:
         _num(k, v, -100, True)
         pct = {n: float(v) for n in mismatch_mod.PARAMETERS} if v else {}
     label = "nominal" if not any(pct.values()) else ", ".join(f"{n} {x:+g}%" for n, x in pct.items())
-    return (label, tuple(sorted(pct.items())))
+    return (label, tuple(sorted(("%", n, x) for n, x in pct.items())))
 
 
 def parse(data: dict, base_dir: Path, source: str | None = None) -> ReportSpec:
@@ -205,6 +250,7 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> ReportSpec:
     if isinstance(vt, bool) or not isinstance(vt, (int, float)) or not 0 < vt < 1:
         raise TwistFmiError(f"V_target: expected a number in (0, 1), the fraction of R, got {vt!r}")
     to = float(_num("timeout", data.get("timeout", DEFAULT_TIMEOUT), 0, True))
+    bto = float(_num("band_timeout", data.get("band_timeout", DEFAULT_BAND_TIMEOUT), 0, True))
     grids = data.get("grid")
     if not isinstance(grids, list) or not grids:
         raise TwistFmiError("grid: required (expected one or more [[grid]] tables)")
@@ -216,7 +262,7 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> ReportSpec:
     title = data.get("title", "Sampling-rate robustness report")
     if not isinstance(title, str):
         raise TwistFmiError(f"title: expected a string, got {title!r}")
-    return ReportSpec(title, float(vt), to, gs, source)
+    return ReportSpec(title, float(vt), to, gs, source, bto)
 
 
 def load(path) -> ReportSpec:

@@ -132,6 +132,16 @@ def certified(mu1: float, mu2: float, N: float, ordering: str, quick: bool = Tru
     return sweep.Certified(float(mu1), float(mu2), float(N), ordering, bool(quick)).compute()
 
 
+def _band_failed(row: dict, ordering: str) -> str:
+    """Why a certified band is missing, and what to change."""
+    d = " --ordering jacobi" if ordering == "jacobi" else ""
+    if row.get("status") == "timeout":
+        return (f"computing it took longer than its budget ({row.get('reason')}): raise band_timeout in the report "
+                f"file or pass --band-timeout, or compute it once with `twist-fmi band{d}` (it is then cached)")
+    return (f"computing it failed ({row.get('status')}: {row.get('reason')}); `twist-fmi band{d}` computes it "
+            f"on its own and says why")
+
+
 def certified_h(c: tuple, mu2: float, R: float, V_target: float, hs) -> float | None:
     """The largest h in ``hs`` whose certified band has V = mu2 c1 h^2 + (c2 h)^2/2 <= V_target R."""
     ok = [h for h in hs if mu2 * c[0] * h * h + (c[1] * h) ** 2 / 2 <= V_target * R]
@@ -157,11 +167,16 @@ def sentence(lp: dict, V_target: float) -> str:
                 if hc is not None else f" No h tried has a certified band within V <= {V_target:g} R.")
     elif lp.get("certified_none"):
         cert = f" No certified band: {lp['certified_none']}."
+    left = ""
+    if lp.get("n_not_run"):
+        hs = ", ".join(f"{h:g}" for h in lp.get("h_not_run", []))
+        left = (f" {lp['n_not_run']} point(s) did not run to the end (h = {hs} s) and are left out of this "
+                f"verdict: their reasons are in the table.")
     if hf is None:
         tail = " (the largest h tried)" if hp is not None else ""
-        return f"{what}, {ok}{tail}.{cert}"
+        return f"{what}, {ok}{tail}.{cert}{left}"
     return (f"{what}, {ok}; at h = {hf:g} s it fails from the start {lp['failing_start']}: "
-            f"{lp['failing_why']}.{cert}")
+            f"{lp['failing_why']}.{cert}{left}")
 
 
 # --- figures ----------------------------------------------------------------------
@@ -469,9 +484,14 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
             c = certified(mu1_0, mu2, N0, lp["ordering"], bool(meta.get("quick", False)))
         else:   # the sweep's (sweep.run): a band it could not compute is not computed here
             c = next((v for t, v in certified_bands.items() if t.ordering == lp["ordering"]), None)
+        if isinstance(c, dict):   # its task's row: it timed out, crashed or raised
+            lp["certified"] = None
+            lp["certified_none"] = _band_failed(c, lp["ordering"])
+            continue
         if c is None or not all(_fin(v) is not None for v in c):
             lp["certified"] = None
-            lp["certified_none"] = "the certified band was not computed (its task failed) or is not finite"
+            lp["certified_none"] = ("the certified band was not computed" if c is None else
+                                    "the certified band is not finite for these gains")
             continue
         cert[lp["ordering"]] = c
         lp["certified"] = {"c1": c[0], "c2": c[1]}
@@ -480,14 +500,18 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     # equivalent disturbance of each mismatch (Pendulum grids)
     mism = []
     for g in spec.grids:
-        for label, pct in g.mismatch:
-            if not pct:
+        for label, items in g.mismatch:
+            # the analytic bound is the Pendulum's (analysis.mismatch); any plant's is measured per point
+            pct = {target: value for kind, target, value in items if kind == "%"}
+            if not pct or len(pct) != len(items):
                 continue
             exp = sweep.base_experiment(g.experiment, meta.get("fmu_dir", "build/fmus"))
             ctrl, plant, _o, _i = sweep._plant_and_link(exp)
             comp = exp.system.component(plant)
+            if comp.model != "Pendulum":
+                continue
             nominal = {k: comp.parameters.get(k, comp.start_value(k)) for k in mismatch_mod.PARAMETERS}
-            actual = {k: nominal[k] * (1 + dict(pct).get(k, 0.0) / 100) for k in nominal}
+            actual = {k: nominal[k] * (1 + pct.get(k, 0.0) / 100) for k in nominal}
             p = twisting.parameters(exp)
             mu1_, mu2_ = twisting.gains(exp)
             eq = mismatch_mod.equivalent_disturbance(nominal, actual, mu1_, mu2_, p["R"], p["N"],

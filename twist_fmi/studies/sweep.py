@@ -31,13 +31,13 @@ import hashlib
 import json
 import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from analysis import chattering, loop_prediction, mismatch as mismatch_mod, verdict
+from analysis import chattering, loop_prediction, verdict
 from twist_fmi.core.errors import TwistFmiError
 from twist_fmi.studies.report_file import Grid, ReportSpec
 
@@ -77,6 +77,21 @@ class Point:
         """The loop a verdict is given for: all but h and the start."""
         return (self.grid, self.ordering, self.sample_period, self.delay_samples, self.actuator_T,
                 self.disturbance[0], self.mismatch[0])
+
+    def describe(self) -> str:
+        """The point in words, for a message: ``gauss-seidel, h = 0.001 s, start V = R, phi = 0 deg``."""
+        parts = [self.ordering, f"h = {self.h:g} s"]
+        if self.sample_period:
+            parts.append(f"sample_period = {self.sample_period:g} s")
+        if self.delay_samples:
+            parts.append(f"{self.delay_samples} sample(s) of delay")
+        if self.actuator_T:
+            parts.append(f"actuator T = {self.actuator_T:g} s")
+        if self.disturbance[0] != "file":
+            parts.append(f"disturbance {self.disturbance[0]!r}")
+        if self.mismatch[0] != "nominal":
+            parts.append(f"mismatch {self.mismatch[0]!r}")
+        return ", ".join(parts + [f"start {self.start_label}"])
 
     @property
     def start_label(self) -> str:
@@ -175,7 +190,10 @@ def check(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
     """Every point of every grid (:func:`points`), after checking what can be checked before a run.
 
     Each step h of a grid must divide its stop time T (the grid's, else the experiment's) and
-    give at least :data:`twist_fmi.files.experiment.MIN_STEPS` steps.
+    give at least :data:`twist_fmi.files.experiment.MIN_STEPS` steps; then every point's system is
+    built and checked as its run will build it (its starts, its model error, the controller's
+    sample period and the actuator and delays spliced in), so that a setup error is one line
+    before the first co-simulation, never a failed point.
 
     Raises
     ------
@@ -197,7 +215,13 @@ def check(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
                        if round(steps) > experiment.MAX_STEPS else str(exc))
                 raise TwistFmiError(f"grid.{g.name}.h[{i}]: expected a step that divides T = {T:g} s of "
                                     f"{Path(g.experiment).name} ({why}), got {h!r}") from None
-    return points(spec, fmu_dir)
+    pts = points(spec, fmu_dir)
+    for pt in pts:   # every point's system, starts and model error, as its run will build them
+        try:
+            point_experiment(pt)
+        except TwistFmiError as exc:
+            raise TwistFmiError(f"grid.{pt.grid}: {pt.describe()}: {exc}") from None
+    return pts
 
 
 def _starts(exp, g: Grid) -> list[tuple]:
@@ -223,9 +247,6 @@ def _starts(exp, g: Grid) -> list[tuple]:
     return out
 
 
-_STATE_VARS = {"Pendulum": ("q0", "qd0", True), "DoubleIntegrator": ("x1_0", "x2_0", False)}
-
-
 def point_experiment(pt: Point):
     """The experiment and run index of one point (module docstring)."""
     from twist_fmi.files import experiment
@@ -240,13 +261,7 @@ def point_experiment(pt: Point):
     for k, v in pt.disturbance[1]:
         ppar[k] = v
     model = exp.system.component(plant).model
-    if pt.mismatch[1]:
-        if model != "Pendulum":
-            raise TwistFmiError(f"mismatch: needs a Pendulum plant, {plant} is a {model}")
-        nominal = {k: exp.system.component(plant).parameters.get(k, exp.system.component(plant).start_value(k))
-                   for k in mismatch_mod.PARAMETERS}
-        for k, pct in pt.mismatch[1]:
-            ppar[k] = nominal[k] * (1 + pct / 100.0)
+    _apply_mismatch(exp, data, plant, model, pt.mismatch)
     # the controller -> plant link: controller.out -> [actuator] -> [delay_1 .. delay_n] -> plant.inp
     conns = [c for c in data.get("connections", []) if not (c["from"] == f"{ctrl}.{out}" and c["to"] == f"{plant}.{inp}")]
     chain = []
@@ -278,18 +293,48 @@ def point_experiment(pt: Point):
     data["run"] = run
     if pt.start[0] == "file":
         index = pt.start[1]
-    else:
-        if model not in _STATE_VARS:
-            raise TwistFmiError(f"starts: cannot set the initial state of a {model} plant (expected "
-                                f"{' or '.join(_STATE_VARS)})")
-        v1, v2, offset = _STATE_VARS[model]
-        r = byname[ctrl]["parameters"].get("r", 0.0) if offset else 0.0
-        data["initial_states"] = [{plant: {v1: pt.start[1] + r, v2: pt.start[2]}}]
+    else:   # a start (x1, x2) on or inside G_R: q(0) = x1 + r, qd(0) = x2 through the [starts] parameters
+        from twist_fmi.system import twisting
+        sp = twisting.start_parameters(exp)
+        if sp is None:
+            raise TwistFmiError(f"starts: the plant {plant} ({model}) has no start values known to set the controller's "
+                                f"q and qd at t = 0: declare them in {Path(exp.source or pt.experiment).name}, e.g. "
+                                f"[starts] q = \"{plant}.<initial position>\", qd = \"{plant}.<initial velocity>\"")
+        (cq, vq), (cqd, vqd) = sp
+        r = byname[ctrl]["parameters"].get("r", exp.system.component(ctrl).start_value("r"))
+        state = {}
+        state.setdefault(cq, {})[vq] = pt.start[1] + r
+        state.setdefault(cqd, {})[vqd] = pt.start[2]
+        data["initial_states"] = [state]
         index = 0
     data["log"] = {ctrl: ["u"]}   # read only what the analysis needs each step (no MCAP log is written)
     e = experiment.parse(data, name=exp.name, source=exp.source, text=exp.text, base_dir=exp.base_dir,
                          fmu_dir=exp.fmu_dir)
     return e, index, (ctrl, plant)
+
+
+def _apply_mismatch(exp, data: dict, plant: str, model: str, mismatch: tuple) -> None:
+    """Write a point's model error (:func:`twist_fmi.studies.report_file._mismatch`) into its document."""
+    byname = {c["name"]: c for c in data["components"]}
+    for kind, target, value in mismatch[1]:
+        if kind == "%":
+            if model != "Pendulum":
+                raise TwistFmiError(f"mismatch {mismatch[0]!r}: m, l, J and fv in per cent are the Pendulum's; the plant "
+                                    f"{plant} is a {model}: give {{label = ..., scale = {{\"{plant}.<parameter>\" = "
+                                    f"1.1}}}} instead")
+            comp, var = plant, target
+        else:
+            comp, var = target.split(".", 1)
+        c = exp.system.component(comp, f"mismatch {mismatch[0]!r}: ")
+        v = c.variable(var, f"mismatch {mismatch[0]!r}: ")
+        if v.causality != "parameter" or v.type not in ("Real", "Float64"):
+            raise TwistFmiError(f"mismatch {mismatch[0]!r}: {comp}.{var} is a {v.type} {v.causality} (expected a Real "
+                                f"parameter)")
+        if comp not in byname:
+            raise TwistFmiError(f"mismatch {mismatch[0]!r}: {comp} is not a component of the experiment file")
+        nominal = c.parameters.get(var, c.start_value(var))
+        new = {"%": lambda: nominal * (1 + value / 100.0), "x": lambda: nominal * value, "=": lambda: value}[kind]()
+        byname[comp].setdefault("parameters", {})[var] = new
 
 
 def base_row(pt: Point) -> dict:
@@ -427,6 +472,9 @@ class Certified:
     N: float
     ordering: str
     quick: bool = True
+    #: its own time budget [s] (the report file's ``band_timeout``), not the per-point timeout; not in the key
+    timeout: float | None = field(default=None, compare=False, repr=False)
+    timeout_name = "certified band's budget (band_timeout)"
 
     def compute(self) -> tuple:
         from analysis import band
@@ -467,13 +515,15 @@ def task_group(task) -> str | None:
 
 
 def certified_tasks(spec: ReportSpec, fmu_dir: str, quick: bool) -> list:
-    """The certified bands the report draws: one per ordering of the first grid."""
+    """The certified bands the report draws: one per ordering of the first grid, each with the
+    report's own budget for it (``band_timeout``)."""
     from twist_fmi.system import twisting
     g = spec.grids[0]
     exp = base_experiment(g.experiment, fmu_dir)
     mu1, mu2 = twisting.gains(exp)
     N = twisting.parameters(exp)["N"]
-    return [Certified(float(mu1), float(mu2), float(N), o, bool(quick)) for o in g.orderings]
+    return [Certified(float(mu1), float(mu2), float(N), o, bool(quick), timeout=spec.band_timeout)
+            for o in g.orderings]
 
 
 def point_gains(pts: list) -> list:
@@ -526,8 +576,9 @@ def run(spec: ReportSpec, fmu_dir: str = "build/fmus", *, quick_band: bool = Fal
     rows = workers.run_points([*shared, *pts], fn=run_task, identity=task_identity, group=task_group, **kw)
     done = dict(zip(shared, rows[:len(shared)]))
     parts = {t.part: r for t, r in done.items() if isinstance(t, PartTask)}
-    # the bands that completed (report_page.build says why one is missing or not finite)
-    cert = {t: tuple(r["result"]) for t, r in done.items() if isinstance(t, Certified) and r.get("status") == "completed"}
+    # every band: (c1, c2) where it completed, else its row (report_page.build says why and what to change)
+    cert = {t: tuple(r["result"]) if r.get("status") == "completed" else r
+            for t, r in done.items() if isinstance(t, Certified)}
     out = rows[len(shared):]
     for r, g in zip(out, gains):
         if r.get("status") == "completed":

@@ -9,7 +9,9 @@ dict per point, in the points' order. A "point" is any picklable task with a
   core), started once; each loads the FMUs once (the loader caches per
   process) and runs one point at a time, with one BLAS thread (the pool is
   the parallelism). A point that takes longer than ``timeout`` seconds has
-  its worker killed and restarted and is recorded as ``status = "timeout"``;
+  its worker killed and restarted and is recorded as ``status = "timeout"``
+  (a task with a ``timeout`` attribute has that budget instead, named by its
+  ``timeout_name``: the certified bands have their own);
   a worker that dies (a crash in an FMU) is restarted and its point recorded
   as ``"crashed"`` with the exit code. The other points go on. A
   :class:`Pool` keeps its workers, and what they loaded, across calls
@@ -108,6 +110,14 @@ def _identity(task) -> dict:
     """The default ``identity``: ``task.identity()`` where it has one, else its key."""
     ident = getattr(task, "identity", None)
     return ident() if ident is not None else {"key": task.key()}
+
+
+def _limit(task, timeout):
+    """(seconds, name) of a task's budget: its own ``timeout`` where it has one, else the per-point one."""
+    own = getattr(task, "timeout", None)
+    if own is not None:
+        return own, getattr(task, "timeout_name", "timeout")
+    return timeout, "per-point timeout"
 
 
 def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = None,
@@ -337,7 +347,9 @@ def _run_local(pool: Pool, points, todo, timeout, fn, identity, done, group=None
             if not live:
                 break
             now = time.monotonic()
-            limits = [s.started + timeout - now for s in live if s.task is not None and timeout is not None]
+            budget = {id(s): _limit(points[s.task], timeout)[0] for s in live if s.task is not None}
+            limits = [s.started + budget[id(s)] - now for s in live
+                      if s.task is not None and budget[id(s)] is not None]
             ready = wait([s.conn for s in live] + [s.proc.sentinel for s in live],
                          max(0.05, min(limits)) if limits else 1.0)
             for k, s in enumerate(slots):
@@ -360,12 +372,13 @@ def _run_local(pool: Pool, points, todo, timeout, fn, identity, done, group=None
                     done(i, {**identity(points[i]), "status": "crashed",
                              "reason": f"the worker process died (exit code {code}) running this point"})
                     s = pool.restart(k)
-                elif msg is None and s.task is not None and timeout is not None \
-                        and time.monotonic() - s.started > timeout:
+                elif msg is None and s.task is not None and budget.get(id(s)) is not None \
+                        and time.monotonic() - s.started > budget[id(s)]:
                     i = s.task
                     s.kill()
+                    limit, name = _limit(points[i], timeout)
                     done(i, {**identity(points[i]), "status": "timeout",
-                             "reason": f"no result within the per-point timeout of {timeout:g} s (worker stopped)"})
+                             "reason": f"no result within the {name} of {limit:g} s (worker stopped)"})
                     s = pool.restart(k)
                 elif msg is None and not s.ready and time.monotonic() - s.born > STARTUP_TIMEOUT:
                     raise TwistFmiError(f"a worker process did not start within {STARTUP_TIMEOUT:g} s")
@@ -434,19 +447,18 @@ def _run_dask(points, todo, address, jobs, timeout, fn, identity, done) -> None:
                 done(i, row)
             if not pending:
                 break
-            if timeout is not None:
-                now = time.monotonic()
-                processing = {k for ks in client.processing().values() for k in ks}
-                for f in list(pending):
-                    if f.key in processing:
-                        seen.setdefault(f.key, now)
-                        if now - seen[f.key] > timeout:
-                            f.cancel()
-                            pending.discard(f)
-                            i = futs[f]
-                            done(i, {**identity(points[i]), "status": "timeout",
-                                     "reason": f"no result within the per-point timeout of {timeout:g} s "
-                                               f"(task cancelled)"})
+            now = time.monotonic()
+            processing = {k for ks in client.processing().values() for k in ks}
+            for f in list(pending):
+                limit, name = _limit(points[futs[f]], timeout)
+                if limit is not None and f.key in processing:
+                    seen.setdefault(f.key, now)
+                    if now - seen[f.key] > limit:
+                        f.cancel()
+                        pending.discard(f)
+                        i = futs[f]
+                        done(i, {**identity(points[i]), "status": "timeout",
+                                 "reason": f"no result within the {name} of {limit:g} s (task cancelled)"})
             time.sleep(0.05)
     finally:
         client.close()
