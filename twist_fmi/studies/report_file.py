@@ -224,9 +224,7 @@ def _mismatch(k, v):
                     raise TwistFmiError(f"{k}.{sub}.{target}: expected \"component.variable\"")
                 items.append((kind, target, float(_num(f"{k}.{sub}.{target}", x, 0 if kind == "x" else None,
                                                        kind == "x"))))
-        if not items:
-            raise TwistFmiError(f"{k}: expected scale or set with at least one \"component.variable\"")
-        return (label, tuple(sorted(items)))
+        return (label, tuple(sorted(items)))   # no change: a nominal entry under its own label
     if isinstance(v, dict):
         for n, x in v.items():
             if n not in mismatch_mod.PARAMETERS:

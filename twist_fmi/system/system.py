@@ -220,10 +220,10 @@ class Component:
     def inputs(self) -> list[str]:
         return [v.name for v in self.fmu.model_description.modelVariables if v.causality == "input"]
 
-    def declares_dependencies(self) -> bool:
-        """Whether every output's ModelStructure entry lists its dependencies (FMI: none listed = all inputs)."""
-        outs = self.fmu.model_description.outputs
-        return bool(outs) and all(u.dependencies is not None for u in outs)
+    def undeclared_dependencies(self) -> list[str]:
+        """The outputs whose ModelStructure entry lists no dependencies (FMI reads: every input)."""
+        listed = {u.variable.name for u in self.fmu.model_description.outputs if u.dependencies is not None}
+        return [o for o in self.outputs() if o not in listed]
 
     def feedthrough(self) -> dict[str, set]:
         """output name -> the inputs it depends on directly (ModelStructure ``dependencies``)."""
@@ -387,16 +387,15 @@ class System:
             return
         loop = self.algebraic_loop()
         if loop:
-            names = []
-            for node in loop:
-                c = self.component(node.split(".", 1)[0])
-                if not c.no_feedthrough and not c.declares_dependencies() and c.name not in names:
-                    names.append(c.name)
-            why = "".join(
-                f"; {n} ({self.component(n).fmu.path.name}) declares no output dependencies in its ModelStructure, "
-                f"which FMI reads as every output depending on every input: if its outputs do not depend on its "
-                f"inputs within a step, say direct_feedthrough = false in its [[components]] table (the master "
-                f"checks it)" for n in names)
+            why = ""
+            for name in dict.fromkeys(node.split(".", 1)[0] for node in loop):
+                c = self.component(name)
+                outs = [o for o in c.undeclared_dependencies() if f"{name}.{o}" in loop]
+                if outs and not c.no_feedthrough:
+                    why += (f"; {name} ({c.fmu.path.name}) declares no dependencies for {', '.join(outs)} in its "
+                            f"ModelStructure, which FMI reads as depending on every input: if its outputs do not "
+                            f"depend on its inputs within a step, say direct_feedthrough = false in its "
+                            f"[[components]] table (the master checks it)")
             raise TwistFmiError(f"connections: algebraic loop under gauss-seidel: {' -> '.join(loop)} "
                                 f"(each arrow a connection or a direct feedthrough of the FMU){why}; "
                                 f"use run.ordering = \"jacobi\" or break the loop")
