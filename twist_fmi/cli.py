@@ -150,16 +150,38 @@ def _cosim_args(p):
     p.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs (e.g. to time a run)")
     p.add_argument("--engine", choices=("c", "python"), default=None,
                    help="plan executor: the compiled stepper (default, where built) or the Python reference")
+    p.add_argument("--allow-external-fmus", action="store_true",
+                   help="let an SSP archive name FMUs and parameter files outside itself (an absolute path, or "
+                        "../ resolved from the archive's folder); default: refused")
 
 
 def _cosim_run(a):
-    from twist_fmi import cosim, experiment, report, twisting
+    from twist_fmi import cosim, experiment, interrupts, report, signals, twisting
     from twist_fmi.output import OutputLock
-    exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi,
-                                                                         T=a.T)
-    with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
-        results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
-        rows = report.write(results, a.out)
+    exp, stage, plan, written = None, "load", [], []
+    try:
+        exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir, allow_external=a.allow_external_fmus
+                              ).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi, T=a.T)
+        with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
+            stage = "runs"
+            results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
+            stage, plan = "files", report.planned(results)
+            rows = report.write(results, a.out, written)
+        stage = "print"
+        _cosim_print(a, exp, rows)
+    except KeyboardInterrupt as exc:   # one true line: what completed, what was cut, what was not written
+        with signals.deferred():
+            message = interrupts.cosim(exc, exp, a.out, not a.no_mcap, stage, plan, written)
+        raise signals.stopping(exc, message) from None
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {r.points} of {r.n_steps + 1} points: {r.reason}",
+              file=sys.stderr)
+    return EXIT_FAILED if failed else 0
+
+
+def _cosim_print(a, exp, rows):
+    from twist_fmi import report, twisting
     if a.json:
         print(dumps(rows, indent=2))
     else:
@@ -170,11 +192,6 @@ def _cosim_run(a):
             head += f", mu1 = {mu1:g}, mu2 = {mu2:g}, Ts = {twisting.parameters(exp)['Ts']:g} s"
         print(f"{head} -> {a.out}/")
         print(report.format_table(rows, exp))
-    failed = [r for r in results if not r.ok]
-    for r in failed:
-        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {r.points} of {r.n_steps + 1} points: {r.reason}",
-              file=sys.stderr)
-    return EXIT_FAILED if failed else 0
 
 
 def _inspect_args(p):
@@ -259,37 +276,40 @@ def _report_args(p):
                    help="progress bar (default: when stderr is a terminal)")
 
 
-def _sigterm(*_):
-    raise KeyboardInterrupt
-
-
 def _report_run(a):
-    import signal
     import contextlib
-    from twist_fmi import robustness, robustness_report, workers
+    from twist_fmi import interrupts, robustness, robustness_report, signals, workers
     from twist_fmi.output import OutputLock
     if a.jobs is not None and a.jobs < 1:
         raise TwistFmiError(f"--jobs: expected an integer >= 1, got {a.jobs}")
     if a.timeout is not None and not a.timeout > 0:
         raise TwistFmiError(f"--timeout: expected a number > 0 [s], got {a.timeout}")
-    spec = robustness.load(a.report)
-    if a.quick:
-        spec = robustness.quick(spec)
-    # SIGTERM stops the sweep like Ctrl-C: finished points are already in the cache
-    signal.signal(signal.SIGTERM, _sigterm)
-    with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
-        # local workers, started now and kept for the figures; Dask draws them here
-        pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
-        rows, cert = robustness.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
-                                    timeout=a.timeout or spec.timeout,
-                                    cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
-        meta = robustness.metadata(spec, a.fmu_dir)
-        meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
-        meta["shared_tasks"] = robustness.shared_counts(spec, a.fmu_dir)
-        meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
-            f"twist-fmi report {a.report} --out {a.out}"
-        s = robustness_report.build(spec, rows, a.out, meta=meta, certified_bands=cert,
-                                    render=robustness_report.pool_renderer(pool) if pool else None)
+    spec, stage, written = None, "load", []
+    cache_dir = None if a.no_cache else f"{a.out}/cache"
+    try:
+        spec = robustness.load(a.report)
+        if a.quick:
+            spec = robustness.quick(spec)
+        # SIGINT and SIGTERM (signals.handled) stop the sweep: finished points are already in the cache
+        with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
+            # local workers, started now and kept for the figures; Dask draws them here
+            pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
+            stage = "sweep"
+            rows, cert = robustness.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
+                                        timeout=a.timeout or spec.timeout, cache_dir=cache_dir, progress=a.progress)
+            stage = "build"
+            meta = robustness.metadata(spec, a.fmu_dir)
+            meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
+            meta["shared_tasks"] = robustness.shared_counts(spec, a.fmu_dir)
+            meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
+                f"twist-fmi report {a.report} --out {a.out}"
+            s = robustness_report.build(spec, rows, a.out, meta=meta, certified_bands=cert,
+                                        render=robustness_report.pool_renderer(pool) if pool else None,
+                                        written=written)
+    except KeyboardInterrupt as exc:   # one true line: the points cached, the rerun that resumes, the files
+        with signals.deferred():
+            message = interrupts.report(spec, a.fmu_dir, cache_dir, a.out, written, stage)
+        raise signals.stopping(exc, message) from None
     for v in s["verdict"]:
         print(v)
     print(f"{s['n_points']} points, {s['n_passed']} passed, {s['n_failed_runs']} did not complete -> "
@@ -512,10 +532,16 @@ def main(argv=None) -> int:
     except MemoryError:
         print("twist-fmi: error: out of memory (shorten run.T or enlarge run.h)", file=sys.stderr)
         return 2
+    except RecursionError:   # input nested deeper than any check expects (the files' own checks catch most)
+        print(f"twist-fmi: error: {args.command}: expected input nested less deeply (Python's recursion limit "
+              f"was reached)", file=sys.stderr)
+        return 2
     except KeyboardInterrupt as exc:   # SIGINT (Ctrl-C) or SIGTERM (signals.Interrupted)
-        print(f"twist-fmi: interrupted by {signals.name_of(exc)}: the run's log is finished with result "
-              f"'interrupted'", file=sys.stderr)
-        return EXIT_SIGNAL_BASE + signals.signum_of(exc)
+        # the first signal received is the user's decision, whatever was raised since
+        signum = signals.received() or signals.signum_of(exc)
+        what = getattr(exc, "message", None) or "stopped before it finished"
+        print(f"twist-fmi: interrupted by {signals.describe(signum)}: {what}", file=sys.stderr)
+        return EXIT_SIGNAL_BASE + signum
 
 
 if __name__ == "__main__":

@@ -21,7 +21,11 @@ before the failing call are kept and logged. After Error the instance is only
 freed; after Fatal nothing more is called and the library is dropped from the
 cache. Ctrl-C or SIGTERM (:mod:`twist_fmi.signals`) stops the run between two
 FMI calls; the log is finished with ``result`` "interrupted", and the interrupt
-re-raised.
+re-raised. A signal is the user's decision whatever the FMU says: if one
+arrived during a call that then failed (the KeyboardInterrupt went off inside
+an FMU whose code runs in this interpreter, e.g. one built with pythonfmu),
+the run is interrupted, not failed, and the FMU's status is kept as a warning;
+if the FMU swallowed it and returned OK, the run stops at the end of the block.
 """
 from __future__ import annotations
 
@@ -188,6 +192,7 @@ def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None)
                 break
             fail(plan.init, i, st, 0)
             i += 1
+        signals.check()
         k1 = 0
         while k1 < n:
             k0 = k1
@@ -208,6 +213,7 @@ def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None)
                 fail(plan.ops, i, st, k)
                 i += 1
             done = k1
+            signals.check()   # a signal an FMU swallowed (its code runs here, and it returned OK): stop now
             if bar is not None:   # before feed: a signal deferred over the feed is raised at its end
                 bar.update(k1 - k0)
             feed(k1)
@@ -329,6 +335,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     t0, c0 = time.perf_counter(), time.process_time()
     interrupted = None
     meta = None
+    result = None
     try:
         try:
             with signals.deferred():
@@ -365,17 +372,20 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         except fmi.Stop as exc:
             status, reason = exc.outcome, exc.reason
             recorded = getattr(exc, "recorded", 0)
+            interrupted = _by_signal(exc, warnings)
         except KeyboardInterrupt as exc:
-            status, reason = "interrupted", f"interrupted by {signals.name_of(exc)}"
             recorded = getattr(exc, "recorded", 0)
             interrupted = exc
         except Exception as exc:  # e.g. a missing variable or a full disk: log it as an error, then re-raise
             status, reason = "error", f"{type(exc).__name__}: {exc}"
             recorded = getattr(exc, "recorded", fed)
-            interrupted = exc
+            interrupted = _by_signal(exc, warnings) or exc
+        if isinstance(interrupted, KeyboardInterrupt):
+            status, reason = "interrupted", f"interrupted by {signals.name_of(interrupted)}"
     finally:
         # A second Ctrl-C or a SIGTERM now waits until every log is finished (signals.deferred).
-        with signals.deferred():
+        late = _Late()
+        with late, signals.deferred():
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             try:
                 feed(recorded)      # the rows of the last, partial block
@@ -405,9 +415,38 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
                     errors.append(exc)
             if errors and interrupted is None:
                 interrupted = errors[0]
+            late.result = result
     if interrupted is not None:
+        interrupted.result = result   # the cut run, as its log records it
         raise interrupted
     return result
+
+
+def _by_signal(exc: BaseException, warnings: list):
+    """The :class:`~twist_fmi.signals.Interrupted` that replaces a failed call when a signal was received
+    (the FMU failed because the handler raised inside it, or the signal came while it failed), or None."""
+    sig = signals.received()
+    if sig is None:
+        return None
+    warnings.append(f"after {signals.describe(sig)}: {getattr(exc, 'reason', None) or exc}")
+    out = signals.Interrupted(sig)
+    out.recorded = getattr(exc, "recorded", 0)
+    return out
+
+
+class _Late:
+    """Gives a signal raised at the end of the run's clean-up (a second one, held by signals.deferred)
+    the run's result, as the first one has it."""
+
+    result = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, exc, tb):
+        if isinstance(exc, KeyboardInterrupt) and self.result is not None:
+            exc.result = self.result
+        return False
 
 
 def _versions() -> dict:
@@ -452,5 +491,10 @@ def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, progress: boo
     results = []
     for i in range(len(exp.initial_states)):
         mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{i}.mcap"
-        results.append(run(exp, i, mcap=mc, progress=progress, engine=engine))
+        try:
+            signals.check()   # no run starts after a signal
+            results.append(run(exp, i, mcap=mc, progress=progress, engine=engine))
+        except KeyboardInterrupt as exc:   # the runs before it completed; run i was cut (or never started)
+            exc.completed, exc.cut = list(results), i
+            raise
     return results

@@ -252,28 +252,50 @@ def fig1(results: Sequence, path: str | os.PathLike) -> Path:
     plt = _plt()
     _exp, p, _mu1, mu2 = _params(results)
     ax, _ = proof_sets.proof_sets(p["R"], p["rho"], p["delta"], mu2).plot()
+    from twist_fmi.output import replacing
     p = Path(path)
-    ax.figure.savefig(p, dpi=130)
+    with replacing(p) as tmp:   # a full disk names fig1.png, and leaves no half-written file
+        ax.figure.savefig(tmp, dpi=130, format="png")
     plt.close(ax.figure)
     return p
 
 
-def write(results: Sequence, out_dir: str | os.PathLike) -> list[dict]:
-    """summary.json, fig1.png, fig2.png, fig3.png and foxglove_layout.json in ``out_dir``; returns the rows."""
+def planned(results: Sequence) -> list[str]:
+    """The files :func:`write` writes for these results, in its order."""
+    ctrl = twisting.controller_of(results[0].experiment.system) if results else None
+    plotted = any(len(r.t) > 1 for r in results)
+    return ["summary.json", *(["fig1.png"] if ctrl else []), *(["fig2.png", "fig3.png"] if plotted and ctrl else []),
+            *(["foxglove_layout.json"] if ctrl else [])]
+
+
+def write(results: Sequence, out_dir: str | os.PathLike, written: list | None = None) -> list[dict]:
+    """summary.json, fig1.png, fig2.png, fig3.png and foxglove_layout.json in ``out_dir``; returns the rows.
+
+    ``written``, if given, gets each file's name as soon as it is complete (what an interrupted
+    command reports as written; :func:`planned` lists them all).
+    """
     from twist_fmi import mcap_log
+    from twist_fmi.output import quiet_figures
+    done = written if written is not None else []
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = [summarize(r) for r in results]
     from twist_fmi.jsonout import dumps
     from twist_fmi.output import write_text_atomic
     write_text_atomic(out / "summary.json", dumps(rows, indent=2) + "\n")
+    done.append("summary.json")
     ctrl = twisting.controller_of(results[0].experiment.system) if results else None
-    if ctrl:
-        fig1(results, out / "fig1.png")
-    plotted = [r for r in results if len(r.t) > 1]
-    if plotted and ctrl:
-        fig2(plotted, out / "fig2.png")
-        fig3(plotted, out / "fig3.png")
+    with quiet_figures():
+        if ctrl:
+            fig1(results, out / "fig1.png")
+            done.append("fig1.png")
+        plotted = [r for r in results if len(r.t) > 1]
+        if plotted and ctrl:
+            fig2(plotted, out / "fig2.png")
+            done.append("fig2.png")
+            fig3(plotted, out / "fig3.png")
+            done.append("fig3.png")
     if ctrl:
         mcap_log.write_foxglove_layout(out / "foxglove_layout.json", f"/{ctrl}")
+        done.append("foxglove_layout.json")
     return rows

@@ -32,7 +32,7 @@ from analysis import chattering, mismatch as mismatch_mod, verdict
 from twist_fmi import robustness
 from twist_fmi import jsonout
 from twist_fmi.errors import TwistFmiError
-from twist_fmi.output import replacing, write_text_atomic
+from twist_fmi.output import quiet_figures, replacing, write_text_atomic
 
 #: columns of points.csv and of the HTML table, in order
 COLUMNS = ("grid", "ordering", "h", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
@@ -411,11 +411,13 @@ class Figure:
         return f"figure-{self.name}"
 
     def draw(self) -> dict:
-        return {"status": "completed", "result": self.fn(*self.args)}
+        with quiet_figures():   # no matplotlib warning on stderr
+            return {"status": "completed", "result": self.fn(*self.args)}
 
 
 def _render_here(calls: list) -> list:
-    return [c.fn(*c.args) for c in calls]
+    with quiet_figures():
+        return [c.fn(*c.args) for c in calls]
 
 
 def _draw(fig: Figure) -> dict:   # a worker's entry point
@@ -439,15 +441,16 @@ def pool_renderer(pool, timeout: float = DRAW_TIMEOUT):
 
 
 def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_bands: dict | None = None,
-          render=None) -> dict:
+          render=None, written: list | None = None) -> dict:
     """Write index.html, points.csv and summary.json into ``out_dir``; returns the summary dict.
 
     ``certified_bands``: ``{robustness.Certified: (c1, c2)}`` already computed
     (:func:`twist_fmi.robustness.run`); any other is computed here.
     ``render(figures)``: draws a list of :class:`Figure` and returns their
     results in order; default here, one after the other (:func:`pool_renderer`:
-    in worker processes).
+    in worker processes). ``written``, if given, gets each file's name as soon as it is complete.
     """
+    done = written if written is not None else []
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = _enrich(raw_rows)
@@ -526,15 +529,19 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     }
     summary = jsonout.clean(summary)
     write_text_atomic(out / "summary.json", jsonout.dumps(summary, indent=1) + "\n")
+    done.append("summary.json")
     with replacing(out / "points.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(COLUMNS)
         for r in summary["rows"]:
             w.writerow(["" if r.get(c) is None else r.get(c) for c in COLUMNS])
+    done.append("points.csv")
     for k, (_title, png) in figs.items():   # the same figures as files, for documents that cite them
         with replacing(out / f"{k}.png") as tmp:
             tmp.write_bytes(base64.b64decode(png))
+        done.append(f"{k}.png")
     write_text_atomic(out / "index.html", _html(spec, summary, figs, lps))
+    done.append("index.html")
     return summary
 
 
