@@ -263,8 +263,9 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
     _unknown("", data, _TOP_KEYS)
     if "name" in data:
         name = data["name"]
-        if not isinstance(name, str) or not name or any(c in name for c in "/\\"):
-            raise TwistFmiError(f"name: expected a non-empty string without path separators, got {name!r}")
+        if not isinstance(name, str) or not name or any(c in name for c in "/\\") or not name.isprintable():
+            raise TwistFmiError(f"name: expected a non-empty string without path separators or control characters "
+                                f"(it names the log files), got {name!r}")
     run = _table("run", data.get("run", {}))
     _unknown("run", run, _RUN_KEYS)
     h = _number("run.h", run.get("h", 1e-3))
@@ -377,8 +378,11 @@ def _check_fields(cname: str, names) -> None:
         seen[f] = n
 
 
-def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) -> Experiment:
+def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR, *,
+         allow_external: bool = False) -> Experiment:
     """Load and check an experiment file (TOML) or an SSP archive (``.ssp``).
+
+    ``allow_external``: let an SSP archive name FMUs outside itself (:func:`twist_fmi.ssp.load`).
 
     Raises
     ------
@@ -389,20 +393,9 @@ def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR) 
     p = Path(path)
     if p.suffix.lower() == ".ssp":
         from twist_fmi import ssp
-        return ssp.load(p)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise TwistFmiError(f"{p}: cannot read experiment file ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise TwistFmiError(f"{p}: expected a UTF-8 text file (TOML), got byte 0x{raw[exc.start]:02x} at "
-                            f"offset {exc.start}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise TwistFmiError(f"{p}: not valid TOML ({exc})") from None
+        return ssp.load(p, allow_external=allow_external)
+    from twist_fmi import tomlfile
+    data, text = tomlfile.read(p, "experiment file")   # unreadable, not UTF-8, not TOML, nested too deep
     try:
         return parse(data, name=p.stem, source=str(p), text=text, base_dir=p.parent, fmu_dir=fmu_dir)
     except TwistFmiError as exc:

@@ -127,21 +127,19 @@ def _check_zip(p: Path, shown) -> bytes:
     ------
     TwistFmiError
         Not a zip (or truncated), a member whose path leaves the extraction
-        folder (absolute or with ``..``), or no modelDescription.xml.
+        folder (absolute or with ``..``), sizes past the zip-bomb limit
+        (:mod:`twist_fmi.archives`), or no modelDescription.xml.
     """
+    from twist_fmi import archives
     try:
         with zipfile.ZipFile(p) as z:
-            for name in z.namelist():
-                parts = name.replace("\\", "/").split("/")
-                if name.startswith(("/", "\\")) or ".." in parts or (len(name) > 1 and name[1] == ":"):
-                    raise TwistFmiError(f"{shown}: expected archive members inside the FMU, got {name!r} "
-                                        f"(path traversal)")
+            archives.check(z, shown, "FMU")   # path traversal, and declared sizes past the zip-bomb limit
             if "modelDescription.xml" not in z.namelist():
                 raise TwistFmiError(f"{shown}: expected a modelDescription.xml at the root of the FMU")
             bad = z.testzip()
             if bad is not None:
                 raise TwistFmiError(f"{shown}: expected an intact FMU, member {bad!r} is corrupt (CRC)")
-            return z.read("modelDescription.xml")
+            return archives.read_member(z, "modelDescription.xml", shown, "FMU")
     except (zipfile.BadZipFile, EOFError, zipfile.LargeZipFile) as exc:
         raise TwistFmiError(f"{shown}: not a readable FMU: expected a zip archive, got a file that is not one or is "
                             f"truncated ({exc})") from None
@@ -157,7 +155,6 @@ def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     TwistFmiError
         If the file is missing or not a Co-Simulation FMU of FMI 2 or 3.
     """
-    from fmpy import extract
     p = Path(path).resolve()
     try:
         st = p.stat()
@@ -179,7 +176,9 @@ def load_fmu(path: str | os.PathLike) -> LoadedFMU:
     if md.coSimulation is None:
         raise TwistFmiError(f"{path}: expected a Co-Simulation FMU (it has no <CoSimulation> element)")
     fmi = int(md.fmiVersion.split(".")[0])
-    unzipdir = extract(str(p))
+    from twist_fmi import archives
+    # capped at the bytes actually inflated; a full temporary folder leaves nothing behind
+    unzipdir = archives.extract(p, path, "FMU", prefix="twist-fmi-fmu-")
     _TMPDIRS.append(str(unzipdir))
     ident = md.coSimulation.modelIdentifier
     try:

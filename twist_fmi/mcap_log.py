@@ -42,6 +42,9 @@ lays them out.
 The file is written as ``<name>.partial.mcap`` beside its final path and
 renamed to the final path by :meth:`LogWriter.finish`, so a good earlier log is
 never half-overwritten and a file under its final name is always finished.
+The partial file is created new (``O_EXCL | O_NOFOLLOW``, after removing what
+was there: :func:`twist_fmi.output.create_exclusive`), so a symlink left at
+that name is never written through.
 
 CDR in bulk
 -----------
@@ -238,7 +241,9 @@ class LogWriter:
         self.path = Path(path)
         self.partial = partial_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.partial, "wb", buffering=0)
+        from twist_fmi.output import create_exclusive
+        # a new file, never through a symlink planted at the partial name (nor into a killed run's leftover)
+        self._fh = open(create_exclusive(self.partial), "wb", buffering=0)
         self._pos = 0                 # bytes written so far: always a record boundary
         self._finished = False
         self._failed = False

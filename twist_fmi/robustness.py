@@ -246,13 +246,9 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> ReportSpec:
 
 def load(path) -> ReportSpec:
     """Load a report file (module docstring)."""
+    from twist_fmi import tomlfile
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise TwistFmiError(f"{path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TwistFmiError(f"{path}: not valid TOML ({exc})") from None
+    data, _text = tomlfile.read(p, "report file")   # unreadable, not UTF-8, not TOML, nested too deep
     try:
         return parse(data, p.parent, str(p))
     except TwistFmiError as exc:

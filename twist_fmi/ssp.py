@@ -210,7 +210,8 @@ def _read_parameter_set(ps: ET.Element, where: str) -> dict:
     return out
 
 
-def _bindings(el: ET.Element, root: Path, where: str) -> list:
+def _bindings(el: ET.Element, root: Path, where: str, ssp_dir: Path | None = None,
+              allow_external: bool = False) -> list:
     """The parameter sets bound on an element, in order, with their prefix: [(prefix, {name: value})]."""
     out = []
     for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
@@ -218,7 +219,7 @@ def _bindings(el: ET.Element, root: Path, where: str) -> list:
         src = b.get("source")
         sets = []
         if src is not None:
-            path = root / src
+            path = _resource(root, src, where, "parameter file", ssp_dir or root, allow_external)
             try:
                 ps = ET.parse(path).getroot()
             except (OSError, ET.ParseError) as exc:
@@ -232,8 +233,15 @@ def _bindings(el: ET.Element, root: Path, where: str) -> list:
     return out
 
 
-def load(path: str | os.PathLike, fmu_dir=None):
+def load(path: str | os.PathLike, fmu_dir=None, *, allow_external: bool = False):
     """Read an SSP archive (``.ssp``) and check it like an experiment file.
+
+    The archive is unpacked with the limits of :mod:`twist_fmi.archives`
+    (no member outside it, no zip bomb). Its FMUs and parameter files come
+    from the archive only: a ``source`` that is absolute (or a ``file:``
+    URI) or leaves it through ``..`` is refused, unless ``allow_external``
+    (``cosim --allow-external-fmus``), which takes an absolute one as it is
+    and resolves a relative one from the folder holding the ``.ssp`` file.
 
     Raises
     ------
@@ -243,26 +251,53 @@ def load(path: str | os.PathLike, fmu_dir=None):
     p = Path(path)
     try:
         try:
-            return _load(p)
+            return _load(p, allow_external)
         except zipfile.BadZipFile as exc:
             raise TwistFmiError(f"not an SSP archive ({exc})") from None
     except TwistFmiError as exc:
         raise TwistFmiError(f"{p}: {exc}") from None
 
 
-def _load(p: Path):
-    from twist_fmi import experiment
+def _resource(root: Path, src: str, where: str, what: str, ssp_dir: Path, allow_external: bool) -> Path:
+    """The file a ``source`` names: inside the unpacked archive ``root``, or outside only if allowed."""
+    from urllib.parse import unquote, urlparse
+    u = urlparse(src)
+    if len(u.scheme) > 1:   # a URI (a one-letter "scheme" is a Windows drive)
+        if u.scheme != "file":
+            raise TwistFmiError(f"{where}: source {src!r}: expected a path inside the archive or a file: URI, got "
+                                f"a {u.scheme}: URI")
+        target, outside = Path(unquote(u.path)), True
+    else:
+        target = (root / src).resolve()
+        outside = Path(src).is_absolute() or (target != root and root not in target.parents)
+    if not outside:
+        return target
+    if not allow_external:
+        raise TwistFmiError(f"{where}: source {src!r}: expected a {what} inside the archive, got one outside it "
+                            f"(an absolute path or ../); pass --allow-external-fmus to allow it")
+    return target if target.is_absolute() and len(u.scheme) > 1 else (ssp_dir / src).resolve()
+
+
+def _float_attr(el: ET.Element, key: str, where: str, default: str | None = None):
+    """An element's attribute as a float, or one line naming the element and the key."""
+    text = el.get(key, default)
+    if text is None:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise TwistFmiError(f"{where} {key}: expected a number, got {text!r}") from None
+
+
+def _load(p: Path, allow_external: bool = False):
+    from twist_fmi import archives, experiment
     if not p.is_file():
         raise TwistFmiError("cannot read SSP archive (no such file)")
-    d = tempfile.mkdtemp(prefix="twist-fmi-ssp-")
+    # no member outside the folder, at most archives.limit() bytes; nothing left behind if it fails
+    d = archives.extract(p, None, "SSP archive", prefix="twist-fmi-ssp-")
     _TMP.append(d)
-    with zipfile.ZipFile(p) as z:
-        for m in z.namelist():
-            target = (Path(d) / m).resolve()
-            if not str(target).startswith(str(Path(d).resolve())):
-                raise TwistFmiError(f"archive member {m!r} points outside the archive")
-        z.extractall(d)
-    root = Path(d)
+    root = Path(d).resolve()
+    ssp_dir = p.resolve().parent
     ssd_path = root / "SystemStructure.ssd"
     try:
         text = ssd_path.read_text(encoding="utf-8")
@@ -290,12 +325,13 @@ def _load(p: Path):
         if not src:
             raise TwistFmiError(f"{where}: expected a source (the FMU)")
         params: dict = {}
-        for prefix, values in _bindings(c, root, where):
+        for prefix, values in _bindings(c, root, where, ssp_dir, allow_external):
             for k, v in values.items():
                 params[k[len(prefix):] if prefix and k.startswith(prefix) else k] = v
         names.append(name)
-        components.append({"name": name, "fmu": str(root / src), "parameters": params})
-    for prefix, values in _bindings(system, root, "ssd:System"):
+        fmu = _resource(root, src, where, "FMU", ssp_dir, allow_external)
+        components.append({"name": name, "fmu": str(fmu), "parameters": params})
+    for prefix, values in _bindings(system, root, "ssd:System", ssp_dir, allow_external):
         for k, v in values.items():
             k = k[len(prefix):] if prefix and k.startswith(prefix) else k
             comp, _, var = k.partition(".")
@@ -318,17 +354,21 @@ def _load(p: Path):
     log = None
     de = ssd.find("ssd:DefaultExperiment", NS)
     if de is not None:
-        if float(de.get("startTime", "0")) != 0.0:
+        if _float_attr(de, "startTime", "ssd:DefaultExperiment", "0") != 0.0:
             raise TwistFmiError(f"ssd:DefaultExperiment: startTime = {de.get('startTime')} (expected 0)")
         if de.get("stopTime") is not None:
-            run["T"] = float(de.get("stopTime"))
+            run["T"] = _float_attr(de, "stopTime", "ssd:DefaultExperiment")
         fs = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
         if fs is not None and fs.get("baseStepSize"):
-            run["h"] = float(fs.get("baseStepSize"))
+            run["h"] = _float_attr(fs, "baseStepSize", "osp:FixedStepAlgorithm")
         tf = de.find("ssd:Annotations/ssc:Annotation/tf:Run", NS)
         if tf is not None:
             run["ordering"] = tf.get("ordering", "gauss-seidel")
-            base_run = int(tf.get("parameterSetOfRun", "0"))
+            try:
+                base_run = int(tf.get("parameterSetOfRun", "0"))
+            except ValueError:
+                raise TwistFmiError(f"tf:Run parameterSetOfRun: expected an integer, got "
+                                    f"{tf.get('parameterSetOfRun')!r}") from None
             states = []
             base = None
             for ps in tf.findall("ssv:ParameterSet", NS):
@@ -359,7 +399,7 @@ def _load(p: Path):
     if log:
         data["log"] = log
     name = data["name"]
-    if not isinstance(name, str) or any(ch in name for ch in "/\\") or not name:
+    if not isinstance(name, str) or any(ch in name for ch in "/\\") or not name or not name.isprintable():
         data["name"] = p.stem
     exp = experiment.parse(data, name=p.stem, source=str(p), text=text, base_dir=root)
     return replace(exp, media_type="application/xml", text_name="SystemStructure.ssd")

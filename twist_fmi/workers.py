@@ -73,11 +73,12 @@ class Cache:
             return None   # missing, or torn by a kill before the rename: recompute
 
     def put(self, key: str, row: dict) -> None:
+        """Write one row atomically (a new temporary file, then a rename): a full disk raises an OSError
+        naming ``<key>.json`` and leaves no truncated temporary file."""
         if self.root is None:
             return
-        tmp = self.root / f".{key}.{os.getpid()}.tmp"
-        tmp.write_text(jsonout.dumps(row))
-        os.replace(tmp, self.root / f"{key}.json")
+        from twist_fmi.output import write_text_atomic
+        write_text_atomic(self.root / f"{key}.json", jsonout.dumps(row), sync=False)
 
 
 # what the machine did to a task, not what the task gave: not cached, so a rerun tries it again
