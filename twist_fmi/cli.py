@@ -291,7 +291,10 @@ def _report_run(a):
         if a.quick:
             spec = robustness.quick(spec)
         # SIGINT and SIGTERM (signals.handled) stop the sweep: finished points are already in the cache
+        counts = robustness.count_points(spec, a.fmu_dir)   # more than robustness.MAX_POINTS: one line, exit 2
         with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
+            print(f"{a.report}: {sum(counts)} points in {len(counts)} grid{'s' if len(counts) > 1 else ''} "
+                  f"({', '.join(f'{g.name} {n}' for g, n in zip(spec.grids, counts))}) -> {a.out}/", flush=True)
             # local workers, started now and kept for the figures; Dask draws them here
             pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
             stage = "sweep"

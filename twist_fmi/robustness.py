@@ -85,6 +85,22 @@ WINDOW = 0.25
 #: A run whose max V exceeds DIVERGED R (or turns non-finite) is recorded as diverged.
 DIVERGED = 1e3
 
+# Limits checked when a report file is loaded, before any point runs (one line naming the key otherwise):
+#: Most points one report file may ask for, all grids together (the example asks for about 300; at about a
+#: second a point on two cores, the limit is a day of work).
+MAX_POINTS = 100_000
+#: Most values of one axis (h after its log grid is expanded, orderings, sample_periods, delay_samples,
+#: actuator_T, disturbances, mismatch, starts.interior).
+MAX_AXIS_VALUES = 100
+#: Most starts on V = R (starts.boundary).
+MAX_BOUNDARY_STARTS = 360
+#: Largest delay_samples, and most pass-through components the delay adds to one point
+#: (delay_samples * sample_period / h).
+MAX_DELAY_SAMPLES = 100
+MAX_DELAY_COMPONENTS = 1000
+#: Smallest h [s]: below it even a run of 0.1 s exceeds twist_fmi.experiment.MAX_STEPS (1e8 steps).
+MIN_H = 1e-9
+
 
 def log_grid(lo: float, hi: float, per_decade: int = 3) -> list[float]:
     """Round log grid from lo to hi [s]: mantissas 1, 2, 5 per decade for per_decade = 3."""
@@ -137,8 +153,16 @@ def _num(key, v, lo=None, lo_open=False, integer=False):
 
 def _list(key, v, item):
     if not isinstance(v, list) or not v:
-        raise TwistFmiError(f"{key}: expected a non-empty list, got {v!r}")
+        raise TwistFmiError(f"{key}: expected a non-empty list, got {_short(v)}")
+    if len(v) > MAX_AXIS_VALUES:
+        raise TwistFmiError(f"{key}: expected at most {MAX_AXIS_VALUES} values, got {len(v)}")
     return tuple(item(f"{key}[{i}]", x) for i, x in enumerate(v))
+
+
+def _short(v, n: int = 80) -> str:
+    """``repr(v)``, cut to ``n`` characters (a hostile value stays one readable line)."""
+    r = repr(v)
+    return r if len(r) <= n else r[:n - 5] + " ...]"
 
 
 def _grid(i: int, g: dict, base: Path) -> Grid:
@@ -160,13 +184,23 @@ def _grid(i: int, g: dict, base: Path) -> Grid:
         unknown = set(hs) - {"from", "to", "per_decade"}
         if unknown:
             raise TwistFmiError(f"{key}.h.{sorted(unknown)[0]}: unknown key (expected from, to, per_decade)")
-        hs = log_grid(_num(f"{key}.h.from", hs.get("from", 1e-5), 0, True),
-                      _num(f"{key}.h.to", hs.get("to", 1e-2), 0, True), hs.get("per_decade", 3))
+        lo = _num(f"{key}.h.from", hs.get("from", 1e-5), 0, True)
+        hi = _num(f"{key}.h.to", hs.get("to", 1e-2), 0, True)
+        if lo < MIN_H:
+            raise TwistFmiError(f"{key}.h.from: expected h >= {MIN_H:g} s (below it even a 0.1 s run exceeds "
+                                f"1e8 steps), got {lo!r}")
+        if 0 < lo <= hi and math.log10(hi / lo) > MAX_AXIS_VALUES:   # before the grid is built
+            raise TwistFmiError(f"{key}.h: expected a log grid of at most {MAX_AXIS_VALUES} values, got from = "
+                                f"{lo!r} to {hi!r} ({math.log10(hi / lo):.0f} decades)")
+        hs = log_grid(lo, hi, hs.get("per_decade", 3))
+        if len(hs) > MAX_AXIS_VALUES:
+            raise TwistFmiError(f"{key}.h: expected a log grid of at most {MAX_AXIS_VALUES} values, got "
+                                f"{len(hs)} from {lo!r} to {hi!r}")
     else:
-        hs = list(_list(f"{key}.h", hs, lambda k, v: float(_num(k, v, 0, True))))
+        hs = list(_list(f"{key}.h", hs, lambda k, v: float(_num(k, v, MIN_H))))
     orderings = _list(f"{key}.orderings", g.get("orderings", ["gauss-seidel", "jacobi"]), _ordering)
     sps = _list(f"{key}.sample_periods", g.get("sample_periods", [0.0]), lambda k, v: float(_num(k, v, 0)))
-    ds = _list(f"{key}.delay_samples", g.get("delay_samples", [0]), lambda k, v: int(_num(k, v, 0, integer=True)))
+    ds = _list(f"{key}.delay_samples", g.get("delay_samples", [0]), _delay)
     acts = _list(f"{key}.actuator_T", g.get("actuator_T", [0.0]), lambda k, v: float(_num(k, v, 0)))
     dist = _list(f"{key}.disturbances", g.get("disturbances", [{"label": "file"}]), _disturbance)
     mm = _list(f"{key}.mismatch", g.get("mismatch", [0]), _mismatch)
@@ -180,14 +214,35 @@ def _grid(i: int, g: dict, base: Path) -> Grid:
         raise TwistFmiError(f"{key}.starts.file: expected true or false, got {starts['file']!r}")
     nb = starts.get("boundary", 0)
     _num(f"{key}.starts.boundary", nb, 0, integer=True)
+    if nb > MAX_BOUNDARY_STARTS:
+        raise TwistFmiError(f"{key}.starts.boundary: expected at most {MAX_BOUNDARY_STARTS} starts on V = R, got {nb}")
     interior = starts.get("interior", [])
     if not isinstance(interior, list) or not all(
             not isinstance(c, bool) and isinstance(c, (int, float)) and 0 < c < 1 for c in interior):
-        raise TwistFmiError(f"{key}.starts.interior: expected a list of levels c in (0, 1) (V = c R), got {interior!r}")
+        raise TwistFmiError(f"{key}.starts.interior: expected a list of levels c in (0, 1) (V = c R), got "
+                            f"{_short(interior)}")
+    if len(interior) > MAX_AXIS_VALUES:
+        raise TwistFmiError(f"{key}.starts.interior: expected at most {MAX_AXIS_VALUES} levels, got {len(interior)}")
+    for sp in sps:   # the pass-through components a delay adds to a point: delay_samples * sample_period / h
+        for h in hs:
+            if sp and (h > sp * (1 + 1e-9) or abs(sp / h - round(sp / h)) > 1e-6):
+                continue
+            m = int(round(sp / h)) if sp else 1
+            if max(ds) * m > MAX_DELAY_COMPONENTS:
+                raise TwistFmiError(f"{key}.delay_samples: {max(ds)} samples of {sp:g} s at h = {h:g} s would add "
+                                    f"{max(ds) * m} pass-through components to a point (expected at most "
+                                    f"{MAX_DELAY_COMPONENTS})")
     if not (starts.get("file", False) or nb or interior):
         raise TwistFmiError(f"{key}.starts: expected at least one start (file, boundary or interior)")
     return Grid(name, str(base / exp), tuple(hs), orderings, sps, ds, acts, dist, mm, T,
                 {"file": bool(starts.get("file", False)), "boundary": int(nb), "interior": [float(c) for c in interior]})
+
+
+def _delay(k, v):
+    d = int(_num(k, v, 0, integer=True))
+    if d > MAX_DELAY_SAMPLES:
+        raise TwistFmiError(f"{k}: expected at most {MAX_DELAY_SAMPLES} samples of delay, got {d}")
+    return d
 
 
 def _ordering(k, v):
@@ -347,8 +402,36 @@ def _plant_and_link(exp):
     raise TwistFmiError(f"{exp.source}: no connection from {ctrl} to a plant")
 
 
+def _h_for(g: Grid, sp: float) -> list:
+    """The h of a grid run with sample period ``sp``: all of them, or those that divide it (h <= sp)."""
+    return [h for h in g.h if not sp or not (h > sp * (1 + 1e-9) or abs(sp / h - round(sp / h)) > 1e-6)]
+
+
+def count_points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[int]:
+    """How many points each grid asks for, counted without making them (:func:`points` makes them).
+
+    Raises
+    ------
+    TwistFmiError
+        If all grids together ask for more than :data:`MAX_POINTS`: one line with the counts.
+    """
+    counts = []
+    for g in spec.grids:
+        exp = base_experiment(g.experiment, fmu_dir)
+        starts = (len(exp.initial_states) if g.starts["file"] else 0) + g.starts["boundary"] + \
+            4 * len(g.starts["interior"])
+        per = len(g.delay_samples) * len(g.actuator_T) * len(g.disturbances) * len(g.mismatch) * starts
+        counts.append(len(g.orderings) * sum(len(_h_for(g, sp)) for sp in g.sample_periods) * per)
+    if sum(counts) > MAX_POINTS:
+        each = ", ".join(f"{g.name} {n:,}" for g, n in zip(spec.grids, counts))
+        raise TwistFmiError(f"{spec.source or 'report'}: asks for {sum(counts):,} points ({each}), expected at most "
+                            f"{MAX_POINTS:,}: use fewer values on the axes")
+    return counts
+
+
 def points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
-    """Every point of every grid, in a stable order."""
+    """Every point of every grid, in a stable order (counted first: :func:`count_points`)."""
+    count_points(spec, fmu_dir)
     out = []
     for g in spec.grids:
         exp = base_experiment(g.experiment, fmu_dir)

@@ -180,9 +180,12 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
 
 
 # --- local pool ------------------------------------------------------------------
-def _worker(conn) -> None:  # pragma: no cover - runs in the child
+def _worker(conn, tmp: str | None = None) -> None:  # pragma: no cover - runs in the child
     import signal
+    import tempfile
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C and stops us
+    if tmp is not None:   # what the tasks unpack (FMUs, SSP archives) goes where the parent removes it
+        tempfile.tempdir = tmp
     try:
         conn.send(("ready", None))   # imports done: the per-point clock starts with the first point
     except (EOFError, OSError):
@@ -207,10 +210,10 @@ def _worker(conn) -> None:  # pragma: no cover - runs in the child
 
 
 class _Slot:
-    def __init__(self, ctx):
+    def __init__(self, ctx, tmp: str | None = None):
         self.conn, child = ctx.Pipe()
         with _single_threaded_blas():   # the pool is the parallelism: one BLAS thread per worker
-            self.proc = ctx.Process(target=_worker, args=(child,), daemon=True)
+            self.proc = ctx.Process(target=_worker, args=(child, tmp), daemon=True)
             self.proc.start()
         child.close()
         self.born = time.monotonic()
@@ -251,25 +254,38 @@ class Pool:
     """
 
     def __init__(self, jobs: int | None = None):
+        import tempfile
         self.jobs = max(1, int(jobs or os.cpu_count() or 1))
         self._ctx = mp.get_context("spawn")
-        self.slots = [_Slot(self._ctx) for _ in range(self.jobs)]
+        # the workers' temporary folder: they exit through os._exit (or are killed), which skips their own
+        # clean-up of the FMUs they unpacked, so the pool removes it all when it closes
+        self.tmp = tempfile.mkdtemp(prefix="twist-fmi-workers-")
+        self.slots = [_Slot(self._ctx, self.tmp) for _ in range(self.jobs)]
 
     def restart(self, k: int) -> _Slot:
-        self.slots[k] = _Slot(self._ctx)
+        self.slots[k] = _Slot(self._ctx, self.tmp)
         return self.slots[k]
 
     def close(self) -> None:
-        for s in self.slots:
-            try:
-                if s.task is None and s.proc.is_alive():
-                    s.conn.send(None)
-            except OSError:
-                pass
-        for s in self.slots:
-            s.proc.join(1 if s.task is None else 0)
-            s.kill()
-        self.slots = []
+        """Stop every worker (idle ones are asked, busy ones killed) and remove their temporary folder.
+
+        A signal in the meantime waits until the workers are gone (:func:`twist_fmi.signals.deferred`)."""
+        import shutil
+        from twist_fmi import signals
+        with signals.deferred():
+            for s in self.slots:
+                try:
+                    if s.task is None and s.proc.is_alive():
+                        s.conn.send(None)
+                except OSError:
+                    pass
+            for s in self.slots:
+                s.proc.join(1 if s.task is None else 0)
+                s.kill()
+            self.slots = []
+            if self.tmp is not None:
+                shutil.rmtree(self.tmp, ignore_errors=True)
+                self.tmp = None
 
     def __enter__(self):
         return self
