@@ -115,3 +115,20 @@ def _band_cache(tmp_path_factory):
         os.environ.pop("TWIST_FMI_CACHE", None)
     else:
         os.environ["TWIST_FMI_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def foreign_fmu(tmp_path_factory):
+    """``foreign_fmu(source, *options, feedthrough=False)``: the path of a pythonfmu FMU built from the
+    source text of a ``pythonfmu.Fmi2Slave`` subclass (:func:`foreign_fmus.build`), once per session."""
+    import hashlib
+    import foreign_fmus
+    built = {}
+
+    def make(source, *options, feedthrough=False):
+        key = hashlib.sha256(repr((source, options, feedthrough)).encode()).hexdigest()[:16]
+        if key not in built:
+            built[key] = foreign_fmus.build(source, tmp_path_factory.mktemp(f"foreign-{key}"), *options,
+                                            feedthrough=feedthrough)
+        return built[key]
+    return make

@@ -319,9 +319,11 @@ class Bar:
     def close(self):
         pass
 cosim._progress = lambda n, enabled: Bar()
-e = experiment.load(sys.argv[1]).with_overrides(h=1e-6, T=5.0)   # 5e6 steps: 1-2 s of work
+# 1e8 steps (the most a run may have), 100 RK4 substeps each: hours of work for any stepper, so the signal,
+# sent once the first block is done ("started"), always lands mid-run
+e = experiment.load(sys.argv[1]).with_overrides(h=1e-4, T=1e4)
 try:
-    cosim.run(e, 0, engine="c")
+    cosim.run(e, 0, engine="c", extra_parameters={"plant": {"max_step": 1e-6}})
     print("completed", flush=True)
 except KeyboardInterrupt as exc:
     print("interrupted", exc.recorded, Bar.n, e.n_steps, flush=True)

@@ -21,22 +21,30 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "examples" / "paper.toml"
 
 
-def _long_experiment(d: Path, T: str = "100.0", h: str = "1e-4") -> Path:
-    """The paper's system for T seconds at step h (one RK4 substep a step): 1e6 steps by default."""
+def _long_experiment(d: Path, T: str = "100.0", h: str = "1e-4", max_step: str = "1e-4") -> Path:
+    """The paper's system for T seconds at step h (RK4 substeps of max_step): 1e6 steps, one substep each,
+    by default."""
     text = PAPER.read_text().replace("T = 2.0 ", f"T = {T} ", 1).replace("h = 1e-3 ", f"h = {h} ", 1)
+    text = text.replace("max_step = 1e-4 ", f"max_step = {max_step} ", 1)
     text = text.replace("\n[[initial_states]]\nplant.q0 = 0.05415162454873646\nplant.qd0 = 0.0\n", "\n")
     f = d / "long.toml"
     f.write_text(text)
     return f
 
 
+#: The run the signals and the kill stop: 1e8 steps (the most a run may have) of 100 RK4 substeps each, hours
+#: of work for any stepper on any machine, so that whatever the load it is always mid-run when they land.
+LONG_STEPS = 100_000_000
+
+
 def _start(d: Path, fmu_dir) -> tuple[subprocess.Popen, Path]:
     out = d / "o"
-    p = subprocess.Popen([sys.executable, "-m", "twist_fmi.cli", "cosim", str(_long_experiment(d)), "--out",
+    p = subprocess.Popen([sys.executable, "-m", "twist_fmi.cli", "cosim",
+                          str(_long_experiment(d, T="1e4", max_step="1e-6")), "--out",
                           str(out), "--fmu-dir", str(fmu_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, cwd=ROOT)
     part = mcap_log.partial_path(out / "paper_0.mcap")
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 600   # a guard against a hang only: the run lasts hours
     while time.monotonic() < deadline:   # until the run has streamed two chunks
         if part.exists() and part.stat().st_size > 0:
             try:
@@ -47,7 +55,7 @@ def _start(d: Path, fmu_dir) -> tuple[subprocess.Popen, Path]:
         assert p.poll() is None, p.communicate()
         time.sleep(0.02)
     p.kill()
-    pytest.fail("the run streamed no chunk within 60 s")
+    pytest.fail("the run streamed no chunk within 600 s")
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
@@ -66,10 +74,11 @@ def test_sigint_and_sigterm_finish_the_log_with_interrupted_and_say_so_in_the_ex
     res = log.result
     assert res["status"] == "interrupted" and signal.Signals(sig).name in res["reason"]
     n = len(log.t)
-    assert 2 * mcap_log.CHUNK_ROWS <= n < 1_000_001 and res["points"] == n
+    assert 2 * mcap_log.CHUNK_ROWS <= n < LONG_STEPS + 1 and res["points"] == n
     assert np.array_equal(log.log_time_ns, mcap_log.log_times_ns(n, 1e-4))
-    assert log.experiment["n_steps"] == 1_000_000
+    assert log.experiment["n_steps"] == LONG_STEPS
     assert "run ended: interrupted" in mcap_log.inspect(f)
+    assert "run 0 of 1 was cut" in lines[0] and "not written: summary.json" in lines[0], err
 
 
 def test_after_sigkill_every_flushed_chunk_reads_and_inspect_says_unfinished(tmp_path, fmu_dir):
@@ -85,7 +94,7 @@ def test_after_sigkill_every_flushed_chunk_reads_and_inspect_says_unfinished(tmp
     n = len(log.t)
     assert not log.finished and n >= 2 * mcap_log.CHUNK_ROWS and n % mcap_log.CHUNK_ROWS == 0
     assert np.array_equal(log.log_time_ns, mcap_log.log_times_ns(n, 1e-4))
-    assert log.experiment["n_steps"] == 1_000_000 and log.result == {}
+    assert log.experiment["n_steps"] == LONG_STEPS and log.result == {}
     # mcap's own sequential reader gets the same messages, up to the cut
     count = 0
     with open(part, "rb") as fh:

@@ -230,17 +230,24 @@ def test_a_killed_report_resumes_with_only_the_missing_points(tmp_path, fmu_dir)
     pts = robustness.points(spec, str(fmu_dir))
     tasks = [*robustness.shared_tasks(spec, pts, quick=True), *pts]   # the prediction parts are cached too
     point_files = {f"{pt.key()}.json" for pt in pts}
-    p = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    from gates import H_ENV, Gate
+    gate = Gate(tmp_path)
+    # the points at h = 5e-5 (the 3rd h) wait at the gate: with one worker, the shared tasks and the points
+    # before them are done and cached when the worker reaches it (a fact the test waits on, not a time)
+    p = subprocess.Popen([sys.executable, "-c", "import gates; gates.main()", "points", *cmd[3:]],
+                         start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         env=gate.env(**{H_ENV: repr(5e-5)}), cwd=Path(__file__).resolve().parent.parent)
     cache = out / "cache"
-    deadline = time.monotonic() + 240
-    # the shared tasks run first: kill once two points are done too
-    while time.monotonic() < deadline and len({c.name for c in cache.glob("*.json")} & point_files) < 2 \
-            and p.poll() is None:
-        time.sleep(0.05)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait()
+    try:
+        gate.wait(p)
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+    finally:
+        gate.release()
+        p.kill()
     first = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
-    assert len(pts) == 12 and 2 <= len(set(first) & point_files) < len(pts), "the kill should land mid-sweep"
+    before_gate = {f"{pt.key()}.json" for pt in pts[:pts.index(next(q for q in pts if q.h == 5e-5))]}
+    assert len(pts) == 12 and set(first) & point_files == before_gate and len(before_gate) == 4
     assert subprocess.run(cmd, capture_output=True, timeout=300).returncode == 0
     after = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
     assert set(after) == {f"{t.key()}.json" for t in tasks} and all(after[k] == v for k, v in first.items())

@@ -222,7 +222,11 @@ def test_figures_drawn_in_the_workers_are_those_drawn_here(fmu_dir, tmp_path):
 
 def flaky_task(t: Task) -> dict:
     if t.name == "hang" and Path(os.environ["TWIST_HANG_FLAG"]).exists():
-        time.sleep(60)
+        time.sleep(600)   # far past any timeout below
+    if t.name == "slow" and os.environ.get("TWIST_RESTARTED_FLAG"):
+        end = time.monotonic() + 120   # a guard only: the flag comes at the other worker's restart
+        while not Path(os.environ["TWIST_RESTARTED_FLAG"]).exists() and time.monotonic() < end:
+            time.sleep(0.01)
     if t.name == "bad":
         raise ValueError("bad input")
     time.sleep(t.seconds)
@@ -260,7 +264,18 @@ def test_a_worker_restarted_after_the_last_task_was_given_does_not_stop_the_swee
                            pool=pool, timeout=60, progress=False)
         assert all(s.ready for s in pool.slots)
         monkeypatch.setattr(workers, "STARTUP_TIMEOUT", 0.0)   # any worker watched while starting: too slow
-        # one worker: w, then slow (1.5 s to 5 s); the other: hang, stopped at 4 s and restarted, idle
-        rows = workers.run_points([Task("w", seconds=1.5), Task("hang"), Task("slow", seconds=3.5)], fn=flaky_task,
-                                  identity=lambda t: {}, pool=pool, timeout=4.0, progress=False)
+        restarted = tmp_path / "restarted"
+        real = pool.restart
+
+        def restart(k):
+            slot = real(k)
+            restarted.write_text("")
+            return slot
+        monkeypatch.setattr(pool, "restart", restart)
+        monkeypatch.setenv("TWIST_RESTARTED_FLAG", str(restarted))
+        # one worker: w (0 to 4 s), then slow, which runs until the other worker has been restarted (a fact, not a
+        # time: the flag); the other: hang, stopped at its 8 s timeout and restarted, idle. Every margin is 4 s.
+        rows = workers.run_points([Task("w", seconds=4.0), Task("hang"), Task("slow", seconds=0.0)], fn=flaky_task,
+                                  identity=lambda t: {}, pool=pool, timeout=8.0, progress=False)
     assert [r["status"] for r in rows] == ["completed", "timeout", "completed"]
+    assert restarted.exists()

@@ -1,0 +1,110 @@
+"""Hooks a test waits on, so that "the child is mid-run" is a fact, never a time.
+
+A :class:`Gate` is a FIFO. The child process, at the point the test cares
+about (inside a figure, before a point of a sweep, inside an FMU's
+``do_step``: :mod:`foreign_fmus`), opens it for reading and reads it to its
+end; that open blocks until the test opens the FIFO for writing
+(:meth:`Gate.wait`). So when :meth:`Gate.wait` returns, the child is at the
+gate, and stays there until :meth:`Gate.release`: the test sends its signal
+knowing where the child is. The only clock is a wide guard against a child
+that never gets there (a hang or a crash), which fails the test.
+
+Run the CLI in a child with a gate installed::
+
+    python -c "import gates; gates.main()" points report FILE --out DIR ...
+
+``points`` gates the sweep's points whose h is ``TWIST_FMI_TEST_GATE_H``
+(the workers import this module by name, so it must be on ``sys.path``:
+``PYTHONPATH=tests``); ``fig2`` gates cosim's Fig. 2; ``none`` installs nothing.
+"""
+from __future__ import annotations
+
+import errno
+import os
+import sys
+import time
+from pathlib import Path
+
+ENV = "TWIST_FMI_TEST_GATE"
+H_ENV = "TWIST_FMI_TEST_GATE_H"
+#: How long a test waits for a child to reach its gate before failing [s]: a guard against a hang only.
+GUARD = 600.0
+
+
+class Gate:
+    """A FIFO in ``folder`` that a child blocks on (see the module docstring)."""
+
+    def __init__(self, folder: str | os.PathLike):
+        self.path = Path(folder) / "gate"
+        os.mkfifo(self.path)
+        self._fd: int | None = None
+
+    def env(self, **more) -> dict:
+        """The child's environment: this one, with the gate's path (and ``more``)."""
+        return {**os.environ, ENV: str(self.path), "PYTHONPATH": str(Path(__file__).parent), **more}
+
+    def wait(self, proc) -> None:
+        """Return once the child has opened the gate (it blocks reading it); fail if it exits first."""
+        end = time.monotonic() + GUARD
+        while True:
+            try:
+                self._fd = os.open(self.path, os.O_WRONLY | os.O_NONBLOCK)   # ENXIO until a reader is there
+                return
+            except OSError as exc:
+                if exc.errno != errno.ENXIO:
+                    raise
+            if proc.poll() is not None:
+                out, err = proc.communicate()
+                raise AssertionError(f"the child exited ({proc.returncode}) before reaching the gate:\n{out}\n{err}")
+            if time.monotonic() > end:
+                proc.kill()
+                raise AssertionError(f"the child did not reach the gate within {GUARD:g} s")
+            time.sleep(0.01)
+
+    def release(self) -> None:
+        """Let a child still at the gate go on (it reads the end of the FIFO)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def wait_here() -> None:
+    """In the child: block at the gate named by ``TWIST_FMI_TEST_GATE`` until the test releases it."""
+    path = os.environ.get(ENV)
+    if path:
+        with open(path) as fh:
+            fh.read()
+
+
+# --- what a child can gate -------------------------------------------------------------
+def run_task(task):
+    """:func:`twist_fmi.robustness.run_task`, with the gate before each point whose h is ``TWIST_FMI_TEST_GATE_H``."""
+    from twist_fmi import robustness
+    original = getattr(robustness, "_gates_original", robustness.run_task)   # a worker has the module unpatched
+    if isinstance(task, robustness.Point) and repr(task.h) == os.environ.get(H_ENV):
+        wait_here()
+    return original(task)
+
+
+def install(what: str) -> None:
+    if what == "points":
+        from twist_fmi import robustness
+        robustness._gates_original = robustness.run_task
+        robustness.run_task = run_task   # pickled by name: the workers import this module and gate there too
+    elif what == "fig2":
+        from twist_fmi import report
+        real = report.fig2
+
+        def fig2(*a, **kw):
+            wait_here()
+            return real(*a, **kw)
+        report.fig2 = fig2
+    elif what != "none":
+        raise ValueError(f"unknown gate {what!r}")
+
+
+def main() -> None:
+    """``python -c "import gates; gates.main()" WHAT CLI-ARGS...``: the CLI with gate WHAT installed."""
+    install(sys.argv[1])
+    from twist_fmi import cli
+    sys.exit(cli.main(sys.argv[2:]))
