@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.twist-fmi-installed
 
-.PHONY: all venv fmus cosim report test bench fuzz clean
+.PHONY: all venv fmus cosim report test test-under-load bench fuzz clean
 
 all: fmus
 
@@ -30,6 +30,11 @@ report: fmus
 
 test: fmus
 	$(BIN)/python -m pytest
+
+# `make test` 3 times in a row while 4 busy processes keep both cores busy; every run must pass (issue 24).
+# RUNS=n and HOGS=n change the counts. CI runs the plain `make test`.
+test-under-load: fmus
+	bash .ci/under-load
 
 # bench_engines: the compiled stepper vs the Python loop, libcosim and a pure C master (issue 10)
 bench: fmus
