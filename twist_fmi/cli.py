@@ -206,10 +206,15 @@ def _inspect_run(a):
     if not os.path.isfile(a.mcap):
         raise TwistFmiError(f"{a.mcap}: no such file")
     try:
-        text = mcap_log.inspect(a.mcap)
+        text, corrupt = mcap_log.describe(a.mcap)
     except (McapError, ValueError, EOFError, struct.error) as exc:  # a corrupt or non-MCAP file
         raise TwistFmiError(f"{a.mcap}: cannot read as MCAP ({exc})") from None
     print(text)
+    if corrupt:   # what reads is described above; the error names the chunks that do not
+        n, off, why = corrupt[0]
+        more = f" and {len(corrupt) - 1} more" if len(corrupt) > 1 else ""
+        raise TwistFmiError(f"{a.mcap}: chunk {n} at byte {off} is corrupt ({why}){more}; the chunks around it "
+                            f"read, and are described above")
     return 0
 
 

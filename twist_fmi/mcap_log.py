@@ -661,6 +661,35 @@ class _Scan:
     chunks: int = 0
     finished: bool = False
     trailing: int = 0                              # bytes after the last complete record
+    corrupt: list = field(default_factory=list)    # (chunk number from 1, byte offset, why) of unreadable chunks
+    skipped: int = 0                               # bytes passed over to find the next record after one
+
+
+class CorruptChunk(ValueError):
+    """A chunk of an MCAP file that does not decode (its compressed data or its CRC is wrong)."""
+
+    def __init__(self, number: int, offset: int, why: str):
+        super().__init__(f"chunk {number} (at byte {offset}) is corrupt ({why})")
+        self.number, self.offset, self.why = number, offset, why
+
+
+def _why(exc: BaseException) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+# where the next record may start after a corrupt one (a chunk, a metadata record, the data end): for
+# inspect to read the chunks after it when bytes were inserted or cut (the record lengths no longer match)
+_RESYNC = None
+
+
+def _resync_pattern():
+    global _RESYNC
+    if _RESYNC is None:
+        import re
+        _RESYNC = re.compile(rb"\x06(?s:.{36})(?:\x04\x00\x00\x00zstd|\x03\x00\x00\x00lz4)"
+                             rb"|\x0c(?s:.{8})[\x01-\x40]\x00\x00\x00[a-z_]|\x0f\x04\x00{7}")
+    return _RESYNC
 
 
 def _raw_records(fh) -> Iterator[tuple[int, bytes]]:
@@ -726,8 +755,17 @@ def _generic_record(scan: _Scan, rec) -> None:
         scan.times.setdefault(rec.channel_id, []).append(np.array([rec.log_time], dtype=np.int64))
 
 
-def _scan(path: Path, validate: bool = True) -> _Scan:
-    """Read every complete record of a file in order, finished or not."""
+_KNOWN_OPS = frozenset(int(o) for o in Opcode)
+
+
+def _scan(path: Path, validate: bool = True, tolerant: bool = False) -> _Scan:
+    """Read every complete record of a file in order, finished or not.
+
+    A chunk that does not decode raises :class:`CorruptChunk`; with
+    ``tolerant`` it is recorded in ``scan.corrupt`` instead, and the scan
+    goes on from the next record (found by its pattern if the lengths no
+    longer frame the records), so the chunks around it still read.
+    """
     from mcap.exceptions import InvalidMagic
     from mcap.records import Message
     readers = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.CHUNK: Chunk,
@@ -738,32 +776,107 @@ def _scan(path: Path, validate: bool = True) -> _Scan:
         magic = fh.read(8)
         if magic != _MAGIC:
             raise InvalidMagic(tuple(magic))
-        try:
-            for op, body in _raw_records(fh):
-                cls = readers.get(op)
-                if cls is None:
-                    continue
-                stream = ReadDataStream(BytesIO(body))
-                rec = cls.read(stream, len(body)) if cls is Message else cls.read(stream)
-                if isinstance(rec, Header):
-                    scan.header = rec
-                elif isinstance(rec, Chunk):
-                    scan.chunks += 1
-                    _chunk_rows(scan, rec, validate)
-                elif isinstance(rec, Metadata):
-                    scan.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Attachment):
-                    scan.attachments.append(rec)
-                elif isinstance(rec, Footer):
-                    scan.finished = fh.read(8) == _MAGIC
-                    break
-                else:
-                    _generic_record(scan, rec)
-        except _Cut as cut:
-            scan.trailing = cut.n
-        else:
-            scan.trailing = len(fh.read()) if not scan.finished else 0
-    return scan
+        while True:
+            start = fh.tell()
+            try:
+                for op, body in _raw_records(fh):
+                    if tolerant and op not in _KNOWN_OPS:
+                        raise ValueError(f"unknown opcode {op}")
+                    cls = readers.get(op)
+                    if cls is None:
+                        start = fh.tell()
+                        continue
+                    stream = ReadDataStream(BytesIO(body))
+                    rec = cls.read(stream, len(body)) if cls is Message else cls.read(stream)
+                    if isinstance(rec, Header):
+                        scan.header = rec
+                    elif isinstance(rec, Chunk):
+                        scan.chunks += 1
+                        try:
+                            _chunk_rows(scan, rec, validate)
+                        except Exception as exc:   # zstd, lz4, a CRC, a record cut inside the chunk
+                            scan.chunks -= 1
+                            scan.corrupt.append((scan.chunks + len(scan.corrupt) + 1, start, _why(exc)))
+                            if not tolerant:
+                                n, off, why = scan.corrupt[-1]
+                                raise CorruptChunk(n, off, why) from None
+                            raise _Lost(fh.tell()) from None
+                    elif isinstance(rec, Metadata):
+                        scan.metadata[rec.name] = dict(rec.metadata)
+                    elif isinstance(rec, Attachment):
+                        scan.attachments.append(rec)
+                    elif isinstance(rec, Footer):
+                        scan.finished = fh.read(8) == _MAGIC
+                        break
+                    else:
+                        _generic_record(scan, rec)
+                    start = fh.tell()
+            except _Cut as cut:
+                if not tolerant:
+                    scan.trailing = cut.n
+                    return scan
+                nxt = _next_record(fh, start + 1)
+                if nxt is None:
+                    scan.trailing = cut.n
+                    return scan
+                fh.seek(nxt)
+                scan.skipped += nxt - start
+                continue
+            except _Lost as lost:   # after a corrupt chunk: on from the record after it, or the next that reads
+                nxt = lost.end if _frames(fh, lost.end) else _next_record(fh, start + 1)
+                if nxt is None:
+                    return scan
+                scan.skipped += max(0, nxt - lost.end)
+                fh.seek(nxt)
+                continue
+            except (ValueError, struct.error, EOFError) as exc:   # a record that does not parse
+                if not tolerant:
+                    raise
+                nxt = _next_record(fh, start + 1)
+                if nxt is None:
+                    scan.trailing = max(0, fh.seek(0, 2) - start)
+                    return scan
+                scan.skipped += nxt - start
+                fh.seek(nxt)
+                continue
+            else:
+                scan.trailing = len(fh.read()) if not scan.finished else 0
+            return scan
+
+
+class _Lost(Exception):
+    def __init__(self, end: int):
+        self.end = end
+
+
+def _frames(fh, pos: int) -> bool:
+    """Whether a plausible record (a known opcode, a length within the file) starts at ``pos``."""
+    size = fh.seek(0, 2)
+    fh.seek(pos)
+    head = fh.read(9)
+    if len(head) < 9:
+        return len(head) == 8 and head == _MAGIC[:8]
+    op, length = struct.unpack("<BQ", head)
+    return op in _KNOWN_OPS and pos + 9 + length <= size
+
+
+def _next_record(fh, pos: int) -> int | None:
+    """The offset of the next chunk, metadata or data-end record at or after ``pos`` whose length fits, or None."""
+    pat = _resync_pattern()
+    size = fh.seek(0, 2)
+    window = 1 << 22
+    while pos < size:
+        fh.seek(pos)
+        data = fh.read(window + 64)
+        for m in pat.finditer(data):
+            at = pos + m.start()
+            (length,) = struct.unpack_from("<Q", data, m.start() + 1) if m.start() + 9 <= len(data) else (size,)
+            if at + 9 + length <= size:
+                return at
+        if len(data) <= 64:
+            return None
+        pos += window
+    return None
 
 
 def read_log(path: str | os.PathLike) -> Log:
@@ -823,23 +936,70 @@ def _from_summary(path: Path):
         return None
 
 
-def inspect(path: str | os.PathLike) -> str:
-    """A human-readable description of an MCAP file: topics, counts, time range, metadata.
+def _verify_chunks(path: Path) -> list:
+    """(chunk number from 1, byte offset, why) of each chunk in a finished file's index that does not
+    decode or whose CRC is wrong; [] if the index cannot be read (the ordered scan then finds them)."""
+    from mcap.reader import make_reader
+    from mcap.stream_reader import get_chunk_data_stream
+    bad = []
+    try:
+        with open(path, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+            indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset) if summary else []
+            for n, ci in enumerate(indexes, 1):
+                try:
+                    fh.seek(ci.chunk_start_offset)
+                    op, length = struct.unpack("<BQ", fh.read(9))
+                    if op != Opcode.CHUNK or length != ci.chunk_length - 9:
+                        raise ValueError(f"no chunk record at its indexed offset (opcode {op}, length {length})")
+                    chunk = Chunk.read(ReadDataStream(BytesIO(fh.read(length))))
+                    stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+                    stream.read(size)
+                except Exception as exc:
+                    bad.append((n, ci.chunk_start_offset, _why(exc)))
+    except Exception:
+        return []
+    return bad
 
-    A finished file is described from its summary (no chunk is read). An
-    unfinished one (no summary: a killed run) is read in order and described
-    from its complete chunks, and its second line says that it is unfinished.
+
+def describe(path: str | os.PathLike) -> tuple[str, list]:
+    """:func:`inspect`'s text and the corrupt chunks, ``[(number from 1, byte offset, why)]``.
+
+    Every chunk is decoded and its CRC checked. A corrupt one is named, and
+    the file is described from the chunks that read (those around it too).
     """
     path = Path(path)
     quick = _from_summary(path)
-    if quick is not None:
+    corrupt = _verify_chunks(path) if quick is not None else []
+    if quick is not None and not corrupt:
         scan, counts, (t0, t1) = quick
     else:
-        scan = _scan(path)
+        scan = _scan(path, tolerant=True)
+        corrupt = scan.corrupt or corrupt
         counts = {cid: sum(len(t) for t in ts) for cid, ts in scan.times.items()}
         ts = [t for tl in scan.times.values() for t in tl if len(t)]
         t0, t1 = (min(int(t.min()) for t in ts), max(int(t.max()) for t in ts)) if ts else (0, 0)
+    return _describe(path, scan, counts, t0, t1, corrupt), corrupt
+
+
+def inspect(path: str | os.PathLike) -> str:
+    """A human-readable description of an MCAP file: topics, counts, time range, metadata.
+
+    A finished file is described from its summary, after every chunk is
+    checked (a corrupt one is named on a ``CORRUPT`` line, and the counts are
+    then those of the chunks that read). An unfinished one (no summary: a
+    killed run) is read in order and described from its complete chunks, and
+    its second line says that it is unfinished.
+    """
+    return describe(path)[0]
+
+
+def _describe(path: Path, scan, counts, t0, t1, corrupt) -> str:
     lines = [f"{path}"]
+    for n, off, why in corrupt:
+        lines.append(f"  CORRUPT: chunk {n} at byte {off} does not read ({why}); its messages are left out")
+    if scan.skipped:
+        lines.append(f"  skipped {scan.skipped} bytes that frame no record, to read on after a corrupt one")
     res = scan.metadata.get("result")
     if not scan.finished:
         lines.append(f"  UNFINISHED: no summary or footer (the run was killed, or is still running); "
