@@ -50,6 +50,11 @@ def _pre(shown) -> str:
     return "" if shown is None else f"{shown}: "
 
 
+def _a(what: str) -> str:
+    """``an FMU``, ``an SSP archive``, ``an archive``: the article as it is said."""
+    return f"an {what}" if what[:1] in "aeiouAEIOUFHLMNRSX" else f"a {what}"
+
+
 def _mib(n: int) -> str:
     return f"{n / 2 ** 20:.4g} MiB"
 
@@ -69,7 +74,7 @@ def check(z: zipfile.ZipFile, shown, what: str = "archive") -> None:
                                 f"(path traversal)")
         total += info.file_size
         if total > cap:
-            raise TwistFmiError(f"{_pre(shown)}expected a {what} that unpacks to at most {_mib(cap)} "
+            raise TwistFmiError(f"{_pre(shown)}expected {_a(what)} that unpacks to at most {_mib(cap)} "
                                 f"(TWIST_FMI_MAX_UNPACKED), but its members declare {_mib(total)} or more, up to "
                                 f"{name!r} (a zip bomb?)")
 
@@ -121,7 +126,7 @@ def extract(path: str | os.PathLike, shown, what: str = "archive", prefix: str =
                             break
                         total += len(block)
                         if total > cap:
-                            raise TwistFmiError(f"{_pre(shown)}expected a {what} that unpacks to at most {_mib(cap)} "
+                            raise TwistFmiError(f"{_pre(shown)}expected {_a(what)} that unpacks to at most {_mib(cap)} "
                                                 f"(TWIST_FMI_MAX_UNPACKED); {info.filename!r} inflates past it, "
                                                 f"more than the archive declares (a zip bomb?)")
                         dst.write(block)

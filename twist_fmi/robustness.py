@@ -189,9 +189,9 @@ def _grid(i: int, g: dict, base: Path) -> Grid:
         if lo < MIN_H:
             raise TwistFmiError(f"{key}.h.from: expected h >= {MIN_H:g} s (below it even a 0.1 s run exceeds "
                                 f"1e8 steps), got {lo!r}")
-        if 0 < lo <= hi and math.log10(hi / lo) > MAX_AXIS_VALUES:   # before the grid is built
+        if 0 < lo <= hi and math.log10(hi) - math.log10(lo) > MAX_AXIS_VALUES:   # before the grid is built
             raise TwistFmiError(f"{key}.h: expected a log grid of at most {MAX_AXIS_VALUES} values, got from = "
-                                f"{lo!r} to {hi!r} ({math.log10(hi / lo):.0f} decades)")
+                                f"{lo!r} to {hi!r} ({math.log10(hi) - math.log10(lo):.0f} decades)")
         hs = log_grid(lo, hi, hs.get("per_decade", 3))
         if len(hs) > MAX_AXIS_VALUES:
             raise TwistFmiError(f"{key}.h: expected a log grid of at most {MAX_AXIS_VALUES} values, got "

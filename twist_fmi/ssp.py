@@ -273,7 +273,7 @@ def _resource(root: Path, src: str, where: str, what: str, ssp_dir: Path, allow_
     if not outside:
         return target
     if not allow_external:
-        raise TwistFmiError(f"{where}: source {src!r}: expected a {what} inside the archive, got one outside it "
+        raise TwistFmiError(f"{where}: source {src!r}: expected {'an' if what == 'FMU' else 'a'} {what} inside the archive, got one outside it "
                             f"(an absolute path or ../); pass --allow-external-fmus to allow it")
     return target if target.is_absolute() and len(u.scheme) > 1 else (ssp_dir / src).resolve()
 
