@@ -321,18 +321,21 @@ def test_a_full_disk_at_a_cache_write_names_the_file_and_leaves_no_truncated_tmp
     assert list(cache.iterdir()) == []
 
 
-def _mcap(tmp_path, fmu_dir) -> Path:
-    out = tmp_path / "o"
-    assert cli.main(["cosim", str(PAPER), "--out", str(out), "--fmu-dir", str(fmu_dir), "--T", "10"]) == 0
-    return out / "paper_0.mcap"   # 10,001 points: three chunks
+@pytest.fixture(scope="module")
+def log10s(tmp_path_factory, fmu_dir) -> Path:
+    """A finished log of 10,001 points: three chunks."""
+    from twist_fmi import cosim, experiment
+    f = tmp_path_factory.mktemp("log10s") / "paper_0.mcap"
+    res = cosim.run(experiment.load(PAPER, fmu_dir=fmu_dir).with_overrides(T=10.0), 0, mcap=f, progress=False)
+    assert res.ok
+    return f
 
 
 @pytest.mark.parametrize("chunk", [0, 1, 2])
 @pytest.mark.parametrize("how", ["inserted", "overwritten", "cut out"])
-def test_inspect_names_a_corrupt_chunk_and_reads_the_chunks_around_it(tmp_path, fmu_dir, capsys, chunk, how):
+def test_inspect_names_a_corrupt_chunk_and_reads_the_chunks_around_it(tmp_path, log10s, capsys, chunk, how):
     from mcap.reader import make_reader
-    f = _mcap(tmp_path, fmu_dir)
-    capsys.readouterr()
+    f = log10s
     with open(f, "rb") as fh:
         idx = sorted(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     assert len(idx) == 3

@@ -153,13 +153,30 @@ def _points_csv(path: Path) -> list:
     return [r[:k] + r[k + 1:] for r in rows]
 
 
+def _report_args(f, out, fmu_dir) -> list:
+    return ["report", f, "--out", out, "--jobs", "1", "--fmu-dir", fmu_dir, "--no-progress", "--quick"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory, fmu_dir) -> Path:
+    """points.csv of the report run without a signal."""
+    d = tmp_path_factory.mktemp("uninterrupted")
+    f = d / "r.toml"
+    f.write_text(REPORT.format(paper=PAPER))
+    r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", *map(str, _report_args(f, d / "out", fmu_dir))],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    return d / "out" / "points.csv"
+
+
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-def test_a_signal_in_report_says_what_is_cached_and_a_rerun_resumes_to_the_same_points(tmp_path, fmu_dir, sig):
+def test_a_signal_in_report_says_what_is_cached_and_a_rerun_resumes_to_the_same_points(tmp_path, fmu_dir, sig,
+                                                                                       uninterrupted):
     f = tmp_path / "r.toml"
     f.write_text(REPORT.format(paper=PAPER))
     out, tmp = tmp_path / "out", tmp_path / "tmp"
     tmp.mkdir()
-    args = ["report", f, "--out", out, "--jobs", "1", "--fmu-dir", fmu_dir, "--no-progress", "--quick"]
+    args = _report_args(f, out, fmu_dir)
     gate = Gate(tmp_path)
     # the points at h = 1e-2 (the last two) wait at the gate; every task before them is done and cached
     p = _child(gate, "points", *args, env=gate.env(**{H_ENV: repr(1e-2), "TMPDIR": str(tmp)}),
@@ -181,11 +198,6 @@ def test_a_signal_in_report_says_what_is_cached_and_a_rerun_resumes_to_the_same_
     assert not (out / "points.csv").exists() and list(tmp.iterdir()) == []   # no unpacked FMU left behind
     r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", *map(str, args)], capture_output=True, text=True,
                        cwd=ROOT, timeout=600, env={**os.environ, "TMPDIR": str(tmp)})
-    assert r.returncode == 0 and r.stderr == "", r.stderr
-    full = tmp_path / "full"
-    r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", *map(str, args[:2]), "--out", str(full),
-                        *map(str, args[4:])], capture_output=True, text=True, cwd=ROOT, timeout=600,
-                       env={**os.environ, "TMPDIR": str(tmp)})
-    assert r.returncode == 0, r.stderr
-    assert _points_csv(out / "points.csv") == _points_csv(full / "points.csv")
+    assert r.returncode == 0 and r.stderr == "", r.stderr   # no warning either
+    assert _points_csv(out / "points.csv") == _points_csv(uninterrupted)
     assert list(tmp.iterdir()) == []
