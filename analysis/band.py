@@ -114,6 +114,7 @@ gives a lower bound on it (``worst_c1``): the best box lies between the two.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -940,10 +941,18 @@ def _save(path: Path, band: Band) -> None:
     except ValueError:
         return
     V, I, Jc = band._cells
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez_compressed(tmp, meta=np.array(meta), V=V.astype(np.int8), I=I.astype(np.int32),
-                        J=Jc.astype(np.int32), worst=np.asarray(band._worst_trajectory, np.float32))
-    os.replace(tmp, path)
+    import tempfile
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.npz", dir=path.parent)   # a new file
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, meta=np.array(meta), V=V.astype(np.int8), I=I.astype(np.int32),
+                                J=Jc.astype(np.int32), worst=np.asarray(band._worst_trajectory, np.float32))
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def _load(path: Path) -> Band:

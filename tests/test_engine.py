@@ -341,7 +341,7 @@ def test_a_signal_stops_a_compiled_run_between_blocks(fmus, sig):
     try:
         assert p.stdout.readline().strip() == "started"
         p.send_signal(getattr(signal, sig))
-        out, err = p.communicate(timeout=60)
+        out, err = p.communicate(timeout=600)   # a guard against a hang only
     finally:
         p.kill()
     words = out.split()

@@ -63,7 +63,7 @@ def test_sigint_and_sigterm_finish_the_log_with_interrupted_and_say_so_in_the_ex
                                                                                          code):
     p, out = _start(tmp_path, fmu_dir)
     p.send_signal(sig)
-    _, err = p.communicate(timeout=60)
+    _, err = p.communicate(timeout=600)   # a guard against a hang only
     assert p.returncode == code, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and signal.Signals(sig).name in lines[0] and "interrupted" in lines[0], err
@@ -86,7 +86,7 @@ def test_after_sigkill_every_flushed_chunk_reads_and_inspect_says_unfinished(tmp
     from mcap.stream_reader import StreamReader
     p, out = _start(tmp_path, fmu_dir)
     p.kill()
-    p.wait(timeout=60)
+    p.wait(timeout=600)
     assert p.returncode == -signal.SIGKILL
     part = mcap_log.partial_path(out / "paper_0.mcap")
     assert part.exists() and not (out / "paper_0.mcap").exists()

@@ -174,14 +174,19 @@ def _group(t):
 
 def test_one_worker_warms_up_while_the_other_has_other_work():
     tasks = [Task(f"g{i}", "heavy") for i in range(15)] + [Task(f"p{i}", seconds=0.03) for i in range(100)]
-    rows = workers.run_points(tasks, jobs=2, timeout=60, fn=run_task, identity=lambda t: {}, group=_group,
-                              progress=False)
+    # both workers started before the sweep (a fact, not a race between their imports and the first tasks)
+    with workers.Pool(2) as pool:
+        pool.wait_ready()
+        rows = workers.run_points(tasks, pool=pool, timeout=60, fn=run_task, identity=lambda t: {}, group=_group,
+                                  progress=False)
     assert all(r["status"] == "completed" for r in rows)
     assert len({r["pid"] for r in rows[:15]}) == 1          # only one process paid the set-up
     assert len({r["pid"] for r in rows[15:]}) == 2          # and both did the rest
     # with nothing else to do, the second worker warms up too rather than idle
-    rows = workers.run_points([Task(f"g{i}", "heavy", 0.1) for i in range(30)], jobs=2, timeout=60, fn=run_task,
-                              identity=lambda t: {}, group=_group, progress=False)
+    with workers.Pool(2) as pool:
+        pool.wait_ready()
+        rows = workers.run_points([Task(f"g{i}", "heavy", 0.1) for i in range(30)], pool=pool, timeout=60,
+                                  fn=run_task, identity=lambda t: {}, group=_group, progress=False)
     assert len({r["pid"] for r in rows}) == 2
 
 
@@ -260,6 +265,7 @@ def test_a_worker_restarted_after_the_last_task_was_given_does_not_stop_the_swee
     flag.write_text("")
     monkeypatch.setenv("TWIST_HANG_FLAG", str(flag))
     with workers.Pool(2) as pool:
+        pool.wait_ready()
         workers.run_points([Task(f"w{i}", seconds=0.2) for i in range(10)], fn=flaky_task, identity=lambda t: {},
                            pool=pool, timeout=60, progress=False)
         assert all(s.ready for s in pool.slots)

@@ -399,8 +399,8 @@ def package(m: Model, model_dir: Path, gen_dir: Path, fmi: int, binary: Path, fm
     platform_dir = fmpy.platform if fmi == 2 else fmpy.platform_tuple
     md = model_description_fmi2(m) if fmi == 2 else model_description_fmi3(m)
     fmu.parent.mkdir(parents=True, exist_ok=True)
-    tmp = fmu.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    from twist_fmi.output import replacing
+    with replacing(fmu) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:   # a new temporary file
         z.writestr("modelDescription.xml", md)
         z.write(binary, f"binaries/{platform_dir}/{m.identifier}{fmpy.sharedLibraryExtension}")
         for f in _source_files(model_dir, fmi) + _headers(model_dir) + sorted(gen_dir.glob("*.h")):
@@ -408,7 +408,6 @@ def package(m: Model, model_dir: Path, gen_dir: Path, fmi: int, binary: Path, fm
         if fmi == 3:
             z.writestr("sources/buildDescription.xml", build_description_fmi3(m))
         z.writestr("documentation/index.html", documentation(m, fmi))
-    os.replace(tmp, fmu)
 
 
 def stepper_path(out: str | Path = ROOT / "build" / "fmus") -> Path:

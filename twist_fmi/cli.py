@@ -170,7 +170,7 @@ def _cosim_run(a):
         stage = "print"
         _cosim_print(a, exp, rows)
     except KeyboardInterrupt as exc:   # one true line: what completed, what was cut, what was not written
-        with signals.deferred():
+        with signals.held():
             message = interrupts.cosim(exc, exp, a.out, not a.no_mcap, stage, plan, written)
         raise signals.stopping(exc, message) from None
     failed = [r for r in results if not r.ok]
@@ -315,8 +315,12 @@ def _report_run(a):
                                         render=robustness_report.pool_renderer(pool) if pool else None,
                                         written=written)
     except KeyboardInterrupt as exc:   # one true line: the points cached, the rerun that resumes, the files
-        with signals.deferred():
-            message = interrupts.report(spec, a.fmu_dir, cache_dir, a.out, written, stage)
+        with signals.held():
+            try:
+                message = interrupts.report(spec, a.fmu_dir, cache_dir, a.out, written, stage)
+            except Exception:   # pragma: no cover - the file loaded a moment ago; say what is sure
+                message = (f"the points finished are cached in {cache_dir}/, and the same command resumes from them"
+                           if cache_dir else "nothing is cached (--no-cache)")
         raise signals.stopping(exc, message) from None
     for v in s["verdict"]:
         print(v)

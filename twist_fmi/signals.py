@@ -131,3 +131,16 @@ def deferred():
         if pending is not None and _state.depth == 0:
             _state.pending = None
             raise Interrupted(pending)
+
+
+@contextlib.contextmanager
+def held():
+    """Hold :data:`SIGNALS` inside the block and let them go after it: for what a command does once it is
+    already stopping (composing its one line), where the first signal has decided and another adds nothing."""
+    _state.depth = _depth() + 1
+    try:
+        yield
+    finally:
+        _state.depth -= 1
+        if _state.depth == 0:
+            _state.pending = None

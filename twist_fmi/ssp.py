@@ -154,14 +154,13 @@ def export(exp, out: str | os.PathLike, run: int = 0) -> Path:
     ET.indent(tree)
     ssd = ET.tostring(root, xml_declaration=True, encoding="UTF-8")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".part")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    from twist_fmi.output import replacing
+    with replacing(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:   # a new temporary file
         z.writestr("SystemStructure.ssd", ssd)
         for path, name in files.items():
             z.write(path, name)
         for name, data in ssvs.items():
             z.writestr(name, data)
-    tmp.replace(out)
     return out
 
 

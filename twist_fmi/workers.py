@@ -262,6 +262,25 @@ class Pool:
         self.tmp = tempfile.mkdtemp(prefix="twist-fmi-workers-")
         self.slots = [_Slot(self._ctx, self.tmp) for _ in range(self.jobs)]
 
+    def wait_ready(self, timeout: float | None = None) -> None:
+        """Block until every worker has started (imported what it needs) and said so.
+
+        Raises
+        ------
+        TwistFmiError
+            If one does not within ``timeout`` [s] (default :data:`STARTUP_TIMEOUT`), or dies first.
+        """
+        end = time.monotonic() + (STARTUP_TIMEOUT if timeout is None else timeout)
+        for s in self.slots:
+            while not s.ready:
+                if not s.conn.poll(max(0.0, min(1.0, end - time.monotonic()))):
+                    if not s.proc.is_alive():
+                        raise TwistFmiError(f"a worker process died while starting (exit code {s.proc.exitcode})")
+                    if time.monotonic() > end:
+                        raise TwistFmiError(f"a worker process did not start within {STARTUP_TIMEOUT:g} s")
+                    continue
+                s.ready = s.conn.recv()[0] == "ready"
+
     def restart(self, k: int) -> _Slot:
         self.slots[k] = _Slot(self._ctx, self.tmp)
         return self.slots[k]
