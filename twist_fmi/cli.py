@@ -50,8 +50,9 @@ def _plot_proof_sets(res, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from twist_fmi.output import save_figure
     ax, _ = proof_sets.proof_sets(res.R, res.rho, res.delta, res.mu2).plot()
-    ax.figure.savefig(path, dpi=130)
+    save_figure(ax.figure, path, dpi=130)   # a full disk names the file; no half-written one
     plt.close(ax.figure)
 
 
@@ -459,8 +460,9 @@ def _band_run(a):
     if a.plot:
         import matplotlib
         matplotlib.use("Agg")
+        from twist_fmi.output import save_figure
         ax = r.plot(h=a.h)
-        ax.figure.savefig(a.plot, dpi=150)
+        save_figure(ax.figure, a.plot, dpi=150)
     if a.json:
         print(dumps(out, indent=2))
         return 0

@@ -101,6 +101,16 @@ def replacing(path: str | os.PathLike):
         raise
 
 
+def save_figure(fig, path: str | os.PathLike, **kw) -> Path:
+    """``fig.savefig`` through :func:`replacing` (format from the name's suffix, PNG without one), without
+    matplotlib's warnings (:func:`quiet_figures`)."""
+    p = Path(path)
+    kw.setdefault("format", p.suffix[1:].lower() or "png")
+    with quiet_figures(), replacing(p) as tmp:
+        fig.savefig(tmp, **kw)
+    return p
+
+
 @contextlib.contextmanager
 def quiet_figures():
     """Draw figures without matplotlib's warnings on stderr (a successful run prints nothing there).
