@@ -177,14 +177,19 @@ def _group(t):
 
 def test_one_worker_warms_up_while_the_other_has_other_work():
     tasks = [Task(f"g{i}", "heavy") for i in range(15)] + [Task(f"p{i}", seconds=0.03) for i in range(100)]
-    rows = workers.run_points(tasks, jobs=2, timeout=60, fn=run_task, identity=lambda t: {}, group=_group,
-                              progress=False)
+    # both workers started before the sweep (a fact, not a race between their imports and the first tasks)
+    with workers.Pool(2) as pool:
+        pool.wait_ready()
+        rows = workers.run_points(tasks, pool=pool, timeout=60, fn=run_task, identity=lambda t: {}, group=_group,
+                                  progress=False)
     assert all(r["status"] == "completed" for r in rows)
     assert len({r["pid"] for r in rows[:15]}) == 1          # only one process paid the set-up
     assert len({r["pid"] for r in rows[15:]}) == 2          # and both did the rest
     # with nothing else to do, the second worker warms up too rather than idle
-    rows = workers.run_points([Task(f"g{i}", "heavy", 0.1) for i in range(30)], jobs=2, timeout=60, fn=run_task,
-                              identity=lambda t: {}, group=_group, progress=False)
+    with workers.Pool(2) as pool:
+        pool.wait_ready()
+        rows = workers.run_points([Task(f"g{i}", "heavy", 0.1) for i in range(30)], pool=pool, timeout=60,
+                                  fn=run_task, identity=lambda t: {}, group=_group, progress=False)
     assert len({r["pid"] for r in rows}) == 2
 
 
@@ -225,7 +230,11 @@ def test_figures_drawn_in_the_workers_are_those_drawn_here(fmu_dir, tmp_path):
 
 def flaky_task(t: Task) -> dict:
     if t.name == "hang" and Path(os.environ["TWIST_HANG_FLAG"]).exists():
-        time.sleep(60)
+        time.sleep(600)   # far past any timeout below
+    if t.name == "slow" and os.environ.get("TWIST_RESTARTED_FLAG"):
+        end = time.monotonic() + 120   # a guard only: the flag comes at the other worker's restart
+        while not Path(os.environ["TWIST_RESTARTED_FLAG"]).exists() and time.monotonic() < end:
+            time.sleep(0.01)
     if t.name == "bad":
         raise ValueError("bad input")
     time.sleep(t.seconds)
@@ -259,11 +268,23 @@ def test_a_worker_restarted_after_the_last_task_was_given_does_not_stop_the_swee
     flag.write_text("")
     monkeypatch.setenv("TWIST_HANG_FLAG", str(flag))
     with workers.Pool(2) as pool:
+        pool.wait_ready()
         workers.run_points([Task(f"w{i}", seconds=0.2) for i in range(10)], fn=flaky_task, identity=lambda t: {},
                            pool=pool, timeout=60, progress=False)
         assert all(s.ready for s in pool.slots)
         monkeypatch.setattr(workers, "STARTUP_TIMEOUT", 0.0)   # any worker watched while starting: too slow
-        # one worker: w, then slow (1.5 s to 5 s); the other: hang, stopped at 4 s and restarted, idle
-        rows = workers.run_points([Task("w", seconds=1.5), Task("hang"), Task("slow", seconds=3.5)], fn=flaky_task,
-                                  identity=lambda t: {}, pool=pool, timeout=4.0, progress=False)
+        restarted = tmp_path / "restarted"
+        real = pool.restart
+
+        def restart(k):
+            slot = real(k)
+            restarted.write_text("")
+            return slot
+        monkeypatch.setattr(pool, "restart", restart)
+        monkeypatch.setenv("TWIST_RESTARTED_FLAG", str(restarted))
+        # one worker: w (0 to 4 s), then slow, which runs until the other worker has been restarted (a fact, not a
+        # time: the flag); the other: hang, stopped at its 8 s timeout and restarted, idle. Every margin is 4 s.
+        rows = workers.run_points([Task("w", seconds=4.0), Task("hang"), Task("slow", seconds=0.0)], fn=flaky_task,
+                                  identity=lambda t: {}, pool=pool, timeout=8.0, progress=False)
     assert [r["status"] for r in rows] == ["completed", "timeout", "completed"]
+    assert restarted.exists()

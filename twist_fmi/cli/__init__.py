@@ -66,10 +66,16 @@ def main(argv=None) -> int:
     except MemoryError:
         print("twist-fmi: error: out of memory (shorten run.T or enlarge run.h)", file=sys.stderr)
         return 2
+    except RecursionError:   # input nested deeper than any check expects (the files' own checks catch most)
+        print(f"twist-fmi: error: {args.command}: expected input nested less deeply (Python's recursion limit "
+              f"was reached)", file=sys.stderr)
+        return 2
     except KeyboardInterrupt as exc:   # SIGINT (Ctrl-C) or SIGTERM (signals.Interrupted)
-        print(f"twist-fmi: interrupted by {signals.name_of(exc)}: the run's log is finished with result "
-              f"'interrupted'", file=sys.stderr)
-        return EXIT_SIGNAL_BASE + signals.signum_of(exc)
+        # the first signal received is the user's decision, whatever was raised since
+        signum = signals.received() or signals.signum_of(exc)
+        what = getattr(exc, "message", None) or "stopped before it finished"
+        print(f"twist-fmi: interrupted by {signals.describe(signum)}: {what}", file=sys.stderr)
+        return EXIT_SIGNAL_BASE + signum
 
 
 if __name__ == "__main__":

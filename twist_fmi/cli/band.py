@@ -40,8 +40,9 @@ def run(a):
     if a.plot:
         import matplotlib
         matplotlib.use("Agg")
+        from twist_fmi.core.output import save_figure
         cplt = r.plot(h=a.h)
-        cplt.figure.savefig(a.plot, dpi=150)
+        save_figure(cplt.figure, a.plot, dpi=150)
     if a.json:
         print(dumps(out, indent=2))
         return 0

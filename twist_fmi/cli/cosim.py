@@ -26,20 +26,43 @@ def add_arguments(p):
     p.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs (e.g. to time a run)")
     p.add_argument("--engine", choices=("c", "python"), default=None,
                    help="plan executor: the compiled stepper (default, where built) or the Python reference")
+    p.add_argument("--allow-external-fmus", action="store_true",
+                   help="let an SSP archive name FMUs and parameter files outside itself (an absolute path, or "
+                        "../ resolved from the archive's folder); default: refused")
 
 
 def run(a):
-    from twist_fmi.orchestration import cosim
     from twist_fmi import files
+    from twist_fmi.cli import interrupts
+    from twist_fmi.core import signals
+    from twist_fmi.core.output import OutputLock
+    from twist_fmi.orchestration import cosim, run_summary
+    exp, stage, plan, written = None, "load", [], []
+    try:
+        # the overrides go in before the file's checks: --ordering jacobi is what an algebraic loop is checked against
+        exp = files.load(a.experiment, fmu_dir=a.fmu_dir, allow_external=a.allow_external_fmus,
+                         overrides={"h": a.h, "ordering": a.ordering, "fmi": a.fmi, "T": a.T})
+        with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
+            stage = "runs"
+            results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
+            stage, plan = "files", run_summary.planned(results)
+            rows = run_summary.write(results, a.out, written)
+        stage = "print"
+        _print(a, exp, rows)
+    except KeyboardInterrupt as exc:   # one true line: what completed, what was cut, what was not written
+        with signals.held():
+            message = interrupts.cosim(exc, exp, a.out, not a.no_mcap, stage, plan, written)
+        raise signals.stopping(exc, message) from None
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {r.points} of {r.n_steps + 1} points: {r.reason}",
+              file=sys.stderr)
+    return EXIT_FAILED if failed else 0
+
+
+def _print(a, exp, rows) -> None:
     from twist_fmi.orchestration import run_summary
     from twist_fmi.system import twisting
-    from twist_fmi.core.output import OutputLock
-    # the overrides go in before the file's checks: --ordering jacobi is what an algebraic loop is checked against
-    exp = files.load(a.experiment, fmu_dir=a.fmu_dir, overrides={"h": a.h, "ordering": a.ordering, "fmi": a.fmi,
-                                                                 "T": a.T})
-    with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
-        results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
-        rows = run_summary.write(results, a.out)
     if a.json:
         print(dumps(rows, indent=2))
     else:
@@ -52,8 +75,3 @@ def run(a):
         if twisting.controller_of(exp.system):
             print(twisting.theorem1_statement(exp))
         print(run_summary.format_table(rows, exp))
-    failed = [r for r in results if not r.ok]
-    for r in failed:
-        print(f"twist-fmi: run {r.index} stopped ({r.status}) after {r.points} of {r.n_steps + 1} points: {r.reason}",
-              file=sys.stderr)
-    return EXIT_FAILED if failed else 0

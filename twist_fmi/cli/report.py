@@ -33,46 +33,55 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print summary.json instead of the verdict lines")
 
 
-def _sigterm(*_):
-    raise KeyboardInterrupt
-
-
 def run(a):
-    import signal
     import contextlib
-    from twist_fmi.studies import report_file
-    from twist_fmi.studies import sweep
-    from twist_fmi.studies import report_page
-    from twist_fmi.studies import workers
+    from dataclasses import replace
+    from twist_fmi.cli import interrupts
+    from twist_fmi.core import signals
     from twist_fmi.core.output import OutputLock
+    from twist_fmi.studies import report_file, report_page, sweep, workers
     if a.jobs is not None and a.jobs < 1:
         raise TwistFmiError(f"--jobs: expected an integer >= 1, got {a.jobs}")
     if a.timeout is not None and not a.timeout > 0:
         raise TwistFmiError(f"--timeout: expected a number > 0 [s], got {a.timeout}")
     if a.band_timeout is not None and not a.band_timeout > 0:
         raise TwistFmiError(f"--band-timeout: expected a number > 0 [s], got {a.band_timeout}")
-    spec = report_file.load(a.report)
-    if a.band_timeout is not None:
-        from dataclasses import replace
-        spec = replace(spec, band_timeout=a.band_timeout)
-    if a.quick:
-        spec = report_file.quick(spec)
-    sweep.check(spec, a.fmu_dir)   # every grid's steps, before the output folder or any run
-    # SIGTERM stops the sweep like Ctrl-C: finished points are already in the cache
-    signal.signal(signal.SIGTERM, _sigterm)
-    with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
-        # local workers, started now and kept for the figures; Dask draws them here
-        pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
-        rows, cert = sweep.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
-                               timeout=a.timeout or spec.timeout,
-                               cache_dir=None if a.no_cache else f"{a.out}/cache", progress=a.progress)
-        meta = sweep.metadata(spec, a.fmu_dir)
-        meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
-        meta["shared_tasks"] = sweep.shared_counts(spec, a.fmu_dir)
-        meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
-            f"twist-fmi report {a.report} --out {a.out}"
-        s = report_page.build(spec, rows, a.out, meta=meta, certified_bands=cert,
-                              render=report_page.pool_renderer(pool) if pool else None)
+    spec, stage, written = None, "load", []
+    cache_dir = None if a.no_cache else f"{a.out}/cache"
+    try:
+        spec = report_file.load(a.report)
+        if a.band_timeout is not None:
+            spec = replace(spec, band_timeout=a.band_timeout)
+        if a.quick:
+            spec = report_file.quick(spec)
+        counts = sweep.count_points(spec, a.fmu_dir)   # more than MAX_POINTS: one line, exit 2
+        sweep.check(spec, a.fmu_dir)   # every point's system, starts, model error and step, before any run
+        # SIGINT and SIGTERM (signals.handled) stop the sweep: finished points are already in the cache
+        with OutputLock(a.out), contextlib.ExitStack() as stack:   # a second report into this folder stops here
+            if not a.json:
+                print(f"{a.report}: {sum(counts)} points in {len(counts)} grid{'s' if len(counts) > 1 else ''} "
+                      f"({', '.join(f'{g.name} {n}' for g, n in zip(spec.grids, counts))}) -> {a.out}/", flush=True)
+            # local workers, started now and kept for the figures; Dask draws them here
+            pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
+            stage = "sweep"
+            rows, cert = sweep.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
+                                   timeout=a.timeout or spec.timeout, cache_dir=cache_dir, progress=a.progress)
+            stage = "build"
+            meta = sweep.metadata(spec, a.fmu_dir)
+            meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
+            meta["shared_tasks"] = sweep.shared_counts(spec, a.fmu_dir)
+            meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
+                f"twist-fmi report {a.report} --out {a.out}"
+            s = report_page.build(spec, rows, a.out, meta=meta, certified_bands=cert,
+                                  render=report_page.pool_renderer(pool) if pool else None, written=written)
+    except KeyboardInterrupt as exc:   # one true line: the points cached, the rerun that resumes, the files
+        with signals.held():
+            try:
+                message = interrupts.report(spec, a.fmu_dir, cache_dir, a.out, written, stage)
+            except Exception:   # pragma: no cover - the file loaded a moment ago; say what is sure
+                message = (f"the points finished are cached in {cache_dir}/, and the same command resumes from them"
+                           if cache_dir else "nothing is cached (--no-cache)")
+        raise signals.stopping(exc, message) from None
     failed = [r for r in s["rows"] if r.get("status") in NOT_RUN]
     if a.json:
         print(dumps(s, indent=1))

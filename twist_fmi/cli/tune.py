@@ -36,8 +36,9 @@ def _plot_proof_sets(res, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from twist_fmi.core.output import save_figure
     cplt = proof_sets.proof_sets(res.R, res.rho, res.delta, res.mu2).plot()
-    cplt.figure.savefig(path, dpi=130)
+    save_figure(cplt.figure, path, dpi=130)   # a full disk names the file; no half-written one
     plt.close(cplt.figure)
 
 

@@ -7,7 +7,7 @@ import :mod:`twist_fmi.observer` (the log's field names), :mod:`twist_fmi.system
 """
 
 
-def load(path, fmu_dir=None, overrides=None):
+def load(path, fmu_dir=None, overrides=None, *, allow_external: bool = False):
     """Load and check an experiment file (TOML) or an SSP archive (``.ssp``), by its suffix.
 
     Parameters
@@ -18,6 +18,8 @@ def load(path, fmu_dir=None, overrides=None):
         Where the FMUs named by model lie (``fmi2/``, ``fmi3/``); default: the build's.
     overrides : dict, optional
         Command-line values of ``h``, ``T``, ``ordering``, ``fmi``, applied before the file's checks.
+    allow_external : bool
+        Let an SSP archive name FMUs outside itself (:func:`twist_fmi.files.ssp.load`).
 
     Raises
     ------
@@ -28,6 +30,6 @@ def load(path, fmu_dir=None, overrides=None):
     from twist_fmi.files import experiment
     if Path(path).suffix.lower() == ".ssp":
         from twist_fmi.files import ssp
-        return ssp.load(path, fmu_dir=fmu_dir, overrides=overrides)
+        return ssp.load(path, fmu_dir=fmu_dir, overrides=overrides, allow_external=allow_external)
     return experiment.load(path, fmu_dir=experiment.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir,
                            overrides=overrides)

@@ -37,21 +37,32 @@ h divides T), 1, 2, 3, 5, 7 at 5 and every 1..9 at 9. With a sample period
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from analysis import mismatch as mismatch_mod
 from twist_fmi.core.errors import TwistFmiError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 DEFAULT_TIMEOUT = 300.0
 #: The certified bands' own time budget [s]: a band at full resolution takes minutes on a loaded 2-core machine.
 DEFAULT_BAND_TIMEOUT = 1800.0
+
+# Limits checked when a report file is loaded, before any point runs (one line naming the key otherwise):
+#: Most points one report file may ask for, all grids together (the example asks for about 300; at about a
+#: second a point on two cores, the limit is a day of work).
+MAX_POINTS = 100_000
+#: Most values of one axis (h after its log grid is expanded, orderings, sample_periods, delay_samples,
+#: actuator_T, disturbances, mismatch, starts.interior).
+MAX_AXIS_VALUES = 100
+#: Most starts on V = R (starts.boundary).
+MAX_BOUNDARY_STARTS = 360
+#: Largest delay_samples, and most pass-through components the delay adds to one point
+#: (delay_samples * sample_period / h).
+MAX_DELAY_SAMPLES = 100
+MAX_DELAY_COMPONENTS = 1000
+#: Smallest h [s]: below it even a run of 0.1 s exceeds twist_fmi.experiment.MAX_STEPS (1e8 steps).
+MIN_H = 1e-9
+
 _TOP = ("title", "V_target", "timeout", "band_timeout", "grid")
 _GRID = ("name", "experiment", "h", "orderings", "sample_periods", "delay_samples", "actuator_T",
          "disturbances", "mismatch", "T", "fmi", "starts")
@@ -112,8 +123,16 @@ def _num(key, v, lo=None, lo_open=False, integer=False):
 
 def _list(key, v, item):
     if not isinstance(v, list) or not v:
-        raise TwistFmiError(f"{key}: expected a non-empty list, got {v!r}")
+        raise TwistFmiError(f"{key}: expected a non-empty list, got {_short(v)}")
+    if len(v) > MAX_AXIS_VALUES:
+        raise TwistFmiError(f"{key}: expected at most {MAX_AXIS_VALUES} values, got {len(v)}")
     return tuple(item(f"{key}[{i}]", x) for i, x in enumerate(v))
+
+
+def _short(v, n: int = 80) -> str:
+    """``repr(v)``, cut to ``n`` characters (a hostile value stays one readable line)."""
+    r = repr(v)
+    return r if len(r) <= n else r[:n - 5] + " ...]"
 
 
 def _grid(i: int, g: dict, base: Path) -> Grid:
@@ -135,13 +154,23 @@ def _grid(i: int, g: dict, base: Path) -> Grid:
         unknown = set(hs) - {"from", "to", "per_decade"}
         if unknown:
             raise TwistFmiError(f"{key}.h.{sorted(unknown)[0]}: unknown key (expected from, to, per_decade)")
-        hs = log_grid(_num(f"{key}.h.from", hs.get("from", 1e-5), 0, True),
-                      _num(f"{key}.h.to", hs.get("to", 1e-2), 0, True), hs.get("per_decade", 3))
+        lo = _num(f"{key}.h.from", hs.get("from", 1e-5), 0, True)
+        hi = _num(f"{key}.h.to", hs.get("to", 1e-2), 0, True)
+        if lo < MIN_H:
+            raise TwistFmiError(f"{key}.h.from: expected h >= {MIN_H:g} s (below it even a 0.1 s run exceeds "
+                                f"1e8 steps), got {lo!r}")
+        if 0 < lo <= hi and math.log10(hi) - math.log10(lo) > MAX_AXIS_VALUES:   # before the grid is built
+            raise TwistFmiError(f"{key}.h: expected a log grid of at most {MAX_AXIS_VALUES} values, got from = "
+                                f"{lo!r} to {hi!r} ({math.log10(hi) - math.log10(lo):.0f} decades)")
+        hs = log_grid(lo, hi, hs.get("per_decade", 3))
+        if len(hs) > MAX_AXIS_VALUES:
+            raise TwistFmiError(f"{key}.h: expected a log grid of at most {MAX_AXIS_VALUES} values, got "
+                                f"{len(hs)} from {lo!r} to {hi!r}")
     else:
-        hs = list(_list(f"{key}.h", hs, lambda k, v: float(_num(k, v, 0, True))))
+        hs = list(_list(f"{key}.h", hs, lambda k, v: float(_num(k, v, MIN_H))))
     orderings = _list(f"{key}.orderings", g.get("orderings", ["gauss-seidel", "jacobi"]), _ordering)
     sps = _list(f"{key}.sample_periods", g.get("sample_periods", [0.0]), lambda k, v: float(_num(k, v, 0)))
-    ds = _list(f"{key}.delay_samples", g.get("delay_samples", [0]), lambda k, v: int(_num(k, v, 0, integer=True)))
+    ds = _list(f"{key}.delay_samples", g.get("delay_samples", [0]), _delay)
     acts = _list(f"{key}.actuator_T", g.get("actuator_T", [0.0]), lambda k, v: float(_num(k, v, 0)))
     dist = _list(f"{key}.disturbances", g.get("disturbances", [{"label": "file"}]), _disturbance)
     mm = _list(f"{key}.mismatch", g.get("mismatch", [0]), _mismatch)
@@ -158,10 +187,24 @@ def _grid(i: int, g: dict, base: Path) -> Grid:
                             f"initial-state indices, got {file_starts!r}")
     nb = starts.get("boundary", 0)
     _num(f"{key}.starts.boundary", nb, 0, integer=True)
+    if nb > MAX_BOUNDARY_STARTS:
+        raise TwistFmiError(f"{key}.starts.boundary: expected at most {MAX_BOUNDARY_STARTS} starts on V = R, got {nb}")
     interior = starts.get("interior", [])
     if not isinstance(interior, list) or not all(
             not isinstance(c, bool) and isinstance(c, (int, float)) and 0 < c < 1 for c in interior):
-        raise TwistFmiError(f"{key}.starts.interior: expected a list of levels c in (0, 1) (V = c R), got {interior!r}")
+        raise TwistFmiError(f"{key}.starts.interior: expected a list of levels c in (0, 1) (V = c R), got "
+                            f"{_short(interior)}")
+    if len(interior) > MAX_AXIS_VALUES:
+        raise TwistFmiError(f"{key}.starts.interior: expected at most {MAX_AXIS_VALUES} levels, got {len(interior)}")
+    for sp in sps:   # the pass-through components a delay adds to a point: delay_samples * sample_period / h
+        for h in hs:
+            if sp and (h > sp * (1 + 1e-9) or abs(sp / h - round(sp / h)) > 1e-6):
+                continue
+            m = int(round(sp / h)) if sp else 1
+            if max(ds) * m > MAX_DELAY_COMPONENTS:
+                raise TwistFmiError(f"{key}.delay_samples: {max(ds)} samples of {sp:g} s at h = {h:g} s would add "
+                                    f"{max(ds) * m} pass-through components to a point (expected at most "
+                                    f"{MAX_DELAY_COMPONENTS})")
     if not (file_starts or nb or interior):
         raise TwistFmiError(f"{key}.starts: expected at least one start (file, boundary or interior)")
     fmi = g.get("fmi")
@@ -170,6 +213,13 @@ def _grid(i: int, g: dict, base: Path) -> Grid:
     files = file_starts if isinstance(file_starts, bool) else [int(i) for i in file_starts]
     return Grid(name, str(base / exp), tuple(hs), orderings, sps, ds, acts, dist, mm, T,
                 {"file": files, "boundary": int(nb), "interior": [float(c) for c in interior]}, fmi)
+
+
+def _delay(k, v):
+    d = int(_num(k, v, 0, integer=True))
+    if d > MAX_DELAY_SAMPLES:
+        raise TwistFmiError(f"{k}: expected at most {MAX_DELAY_SAMPLES} samples of delay, got {d}")
+    return d
 
 
 def _ordering(k, v):
@@ -265,13 +315,9 @@ def parse(data: dict, base_dir: Path, source: str | None = None) -> ReportSpec:
 
 def load(path) -> ReportSpec:
     """Load a report file (module docstring)."""
+    from twist_fmi.core import tomlfile
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise TwistFmiError(f"{path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TwistFmiError(f"{path}: not valid TOML ({exc})") from None
+    data, _text = tomlfile.read(p, "report file")   # unreadable, not UTF-8, not TOML, nested too deep
     try:
         return parse(data, p.parent, str(p))
     except TwistFmiError as exc:

@@ -39,7 +39,7 @@ import numpy as np
 
 from analysis import chattering, loop_prediction, verdict
 from twist_fmi.core.errors import TwistFmiError
-from twist_fmi.studies.report_file import Grid, ReportSpec
+from twist_fmi.studies.report_file import MAX_POINTS, Grid, ReportSpec
 
 #: Part of every cache key (:func:`code_version`, with the sources' digest).
 POINT_VERSION = "3"
@@ -165,8 +165,36 @@ def _plant_and_link(exp):
     raise TwistFmiError(f"{exp.source}: no connection from {ctrl} to a plant")
 
 
+def _h_for(g: Grid, sp: float) -> list:
+    """The h of a grid run with sample period ``sp``: all of them, or those that divide it (h <= sp)."""
+    return [h for h in g.h if not sp or not (h > sp * (1 + 1e-9) or abs(sp / h - round(sp / h)) > 1e-6)]
+
+
+def count_points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[int]:
+    """How many points each grid asks for, counted without making them (:func:`points` makes them).
+
+    Raises
+    ------
+    TwistFmiError
+        If all grids together ask for more than :data:`MAX_POINTS`: one line with the counts.
+    """
+    counts = []
+    for g in spec.grids:
+        exp = base_experiment(g.experiment, fmu_dir)
+        starts = (len(exp.initial_states) if g.starts["file"] else 0) + g.starts["boundary"] + \
+            4 * len(g.starts["interior"])
+        per = len(g.delay_samples) * len(g.actuator_T) * len(g.disturbances) * len(g.mismatch) * starts
+        counts.append(len(g.orderings) * sum(len(_h_for(g, sp)) for sp in g.sample_periods) * per)
+    if sum(counts) > MAX_POINTS:
+        each = ", ".join(f"{g.name} {n:,}" for g, n in zip(spec.grids, counts))
+        raise TwistFmiError(f"{spec.source or 'report'}: asks for {sum(counts):,} points ({each}), expected at most "
+                            f"{MAX_POINTS:,}: use fewer values on the axes")
+    return counts
+
+
 def points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
-    """Every point of every grid, in a stable order."""
+    """Every point of every grid, in a stable order (counted first: :func:`count_points`)."""
+    count_points(spec, fmu_dir)
     out = []
     for g in spec.grids:
         exp = base_experiment(g.experiment, fmu_dir)

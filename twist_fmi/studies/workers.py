@@ -75,11 +75,12 @@ class Cache:
             return None   # missing, or torn by a kill before the rename: recompute
 
     def put(self, key: str, row: dict) -> None:
+        """Write one row atomically (a new temporary file, then a rename): a full disk raises an OSError
+        naming ``<key>.json`` and leaves no truncated temporary file."""
         if self.root is None:
             return
-        tmp = self.root / f".{key}.{os.getpid()}.tmp"
-        tmp.write_text(jsonout.dumps(row))
-        os.replace(tmp, self.root / f"{key}.json")
+        from twist_fmi.core.output import write_text_atomic
+        write_text_atomic(self.root / f"{key}.json", jsonout.dumps(row), sync=False)
 
 
 # what the machine did to a task, not what the task gave: not cached, so a rerun tries it again
@@ -191,9 +192,12 @@ def run_points(points: Sequence, *, jobs: int | None = None, dask: str | None = 
 
 
 # --- local pool ------------------------------------------------------------------
-def _worker(conn) -> None:  # pragma: no cover - runs in the child
+def _worker(conn, tmp: str | None = None) -> None:  # pragma: no cover - runs in the child
     import signal
+    import tempfile
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C and stops us
+    if tmp is not None:   # what the tasks unpack (FMUs, SSP archives) goes where the parent removes it
+        tempfile.tempdir = tmp
     try:
         conn.send(("ready", None))   # imports done: the per-point clock starts with the first point
     except (EOFError, OSError):
@@ -218,10 +222,10 @@ def _worker(conn) -> None:  # pragma: no cover - runs in the child
 
 
 class _Slot:
-    def __init__(self, ctx):
+    def __init__(self, ctx, tmp: str | None = None):
         self.conn, child = ctx.Pipe()
         with _single_threaded_blas():   # the pool is the parallelism: one BLAS thread per worker
-            self.proc = ctx.Process(target=_worker, args=(child,), daemon=True)
+            self.proc = ctx.Process(target=_worker, args=(child, tmp), daemon=True)
             self.proc.start()
         child.close()
         self.born = time.monotonic()
@@ -262,25 +266,57 @@ class Pool:
     """
 
     def __init__(self, jobs: int | None = None):
+        import tempfile
         self.jobs = max(1, int(jobs or os.cpu_count() or 1))
         self._ctx = mp.get_context("spawn")
-        self.slots = [_Slot(self._ctx) for _ in range(self.jobs)]
+        # the workers' temporary folder: they exit through os._exit (or are killed), which skips their own
+        # clean-up of the FMUs they unpacked, so the pool removes it all when it closes
+        self.tmp = tempfile.mkdtemp(prefix="twist-fmi-workers-")
+        self.slots = [_Slot(self._ctx, self.tmp) for _ in range(self.jobs)]
+
+    def wait_ready(self, timeout: float | None = None) -> None:
+        """Block until every worker has started (imported what it needs) and said so.
+
+        Raises
+        ------
+        TwistFmiError
+            If one does not within ``timeout`` [s] (default :data:`STARTUP_TIMEOUT`), or dies first.
+        """
+        end = time.monotonic() + (STARTUP_TIMEOUT if timeout is None else timeout)
+        for s in self.slots:
+            while not s.ready:
+                if not s.conn.poll(max(0.0, min(1.0, end - time.monotonic()))):
+                    if not s.proc.is_alive():
+                        raise TwistFmiError(f"a worker process died while starting (exit code {s.proc.exitcode})")
+                    if time.monotonic() > end:
+                        raise TwistFmiError(f"a worker process did not start within {STARTUP_TIMEOUT:g} s")
+                    continue
+                s.ready = s.conn.recv()[0] == "ready"
 
     def restart(self, k: int) -> _Slot:
-        self.slots[k] = _Slot(self._ctx)
+        self.slots[k] = _Slot(self._ctx, self.tmp)
         return self.slots[k]
 
     def close(self) -> None:
-        for s in self.slots:
-            try:
-                if s.task is None and s.proc.is_alive():
-                    s.conn.send(None)
-            except OSError:
-                pass
-        for s in self.slots:
-            s.proc.join(1 if s.task is None else 0)
-            s.kill()
-        self.slots = []
+        """Stop every worker (idle ones are asked, busy ones killed) and remove their temporary folder.
+
+        A signal in the meantime waits until the workers are gone (:func:`twist_fmi.signals.deferred`)."""
+        import shutil
+        from twist_fmi.core import signals
+        with signals.deferred():
+            for s in self.slots:
+                try:
+                    if s.task is None and s.proc.is_alive():
+                        s.conn.send(None)
+                except OSError:
+                    pass
+            for s in self.slots:
+                s.proc.join(1 if s.task is None else 0)
+                s.kill()
+            self.slots = []
+            if self.tmp is not None:
+                shutil.rmtree(self.tmp, ignore_errors=True)
+                self.tmp = None
 
     def __enter__(self):
         return self
