@@ -132,7 +132,34 @@ def run_verdict(t, x1, x2, mu2: float, R: float, Ts: float, V_target: float = 0.
         escaped = bool(out.size)
         t_esc = float(t[first + out[0]]) if out.size else None
     ts = chattering.level_settling_time(t, x1, x2, mu2, V_target * R)
-    T = float(t[-1])
+    V_esc = float(V[first + out[0]]) if out.size else None
+    return judge(float(V[0]), R, boundary, excursion, t_return, float(V.max()), escaped, t_esc, V_esc, ts,
+                 float(t[-1]), Ts, V_target, hold)
+
+
+def judge(V0: float, R: float, boundary: bool, excursion, t_return, max_V: float, escaped: bool, t_esc, V_esc,
+          ts: float, T: float, Ts: float, V_target: float, hold: float) -> RunVerdict:
+    """The verdict from a run's measured facts (:func:`run_verdict` measures them on arrays,
+    :class:`analysis.streaming.VerdictStream` block by block).
+
+    Parameters
+    ----------
+    V0, max_V : float
+        V(x(0)) and max V over the run.
+    boundary : bool
+        A boundary start.
+    excursion, t_return : float or None
+        The boundary excursion and the first return to V <= R.
+    escaped : bool
+    t_esc, V_esc : float or None
+        Time and V of the first sample counted as an escape (None: none, or never returned).
+    ts : float
+        :func:`analysis.chattering.level_settling_time` into V_target R (inf: never).
+    T : float
+        Time of the last sample [s].
+    Ts, V_target, hold : float
+        As in :func:`run_verdict` (hold already resolved).
+    """
     ts_rec = None if math.isinf(ts) else float(ts)
     if ts_rec is not None and ts_rec <= Ts:
         settling = "settled" if T >= ts_rec + hold else "too short"
@@ -144,7 +171,7 @@ def run_verdict(t, x1, x2, mu2: float, R: float, Ts: float, V_target: float = 0.
     passed = (not escaped) and before
     why = ""
     if escaped:
-        why = (f"left G_R: V = {float(V[first + out[0]]) / R:.6g} R at t = {t_esc:.4g} s" if out.size
+        why = (f"left G_R: V = {V_esc / R:.6g} R at t = {t_esc:.4g} s" if V_esc is not None
                else "V never came back to <= R after the boundary start")
     elif settling == "too short":
         why = f"too short: the run ends at T = {T:g} s" + (
@@ -154,7 +181,7 @@ def run_verdict(t, x1, x2, mu2: float, R: float, Ts: float, V_target: float = 0.
         why = f"never settled into V <= {V_target:g} R for good"
     elif not before:
         why = f"settled into V <= {V_target:g} R only at {ts_rec:.4g} s, after Ts = {Ts:g} s"
-    return RunVerdict(float(V[0] / R), boundary, excursion, t_return, float(V.max()), escaped, t_esc,
+    return RunVerdict(float(V0 / R), boundary, excursion, t_return, float(max_V), escaped, t_esc,
                       ts_rec, settling, bool(before), bool(passed), why)
 
 
