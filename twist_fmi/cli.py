@@ -153,12 +153,14 @@ def _cosim_args(p):
 
 
 def _cosim_run(a):
-    from twist_fmi import cosim, experiment, report, twisting
+    from twist_fmi import cosim, experiment, metrics_observer, report, twisting
     from twist_fmi.output import OutputLock
     exp = experiment.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(h=a.h, ordering=a.ordering, fmi=a.fmi,
                                                                          T=a.T)
     with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
-        results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
+        # the summary and the figures from every point, as each run goes (bounded memory)
+        results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap,
+                                observers=lambda i: [metrics_observer.summary_observer(exp, i, dir=a.out)])
         rows = report.write(results, a.out)
     if a.json:
         print(dumps(rows, indent=2))

@@ -84,6 +84,10 @@ class RunResult:
     cpu_time : float
         CPU seconds of this process in the step loop (what other processes on a
         shared machine do not change; for benchmarks).
+    streamed : twist_fmi.metrics_observer.Streamed or None
+        What a :class:`~twist_fmi.metrics_observer.MetricsObserver` computed
+        from every row of a completed run (the summary's metrics, the figures'
+        decimated data); None without one, or when the run stopped early.
     """
 
     index: int
@@ -106,6 +110,7 @@ class RunResult:
     points: int | None = None
     engine: str = "python"
     cpu_time: float = 0.0
+    streamed: object = None
 
     @property
     def ok(self) -> bool:
@@ -447,10 +452,15 @@ def experiment_metadata(exp: Experiment, index: int, calculated: dict) -> dict:
 
 
 def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, progress: bool | None = None,
-            engine: str | None = None, mcap: bool = True) -> list[RunResult]:
-    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None or not mcap)."""
+            engine: str | None = None, mcap: bool = True, observers=None) -> list[RunResult]:
+    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None or not mcap).
+
+    ``observers(index)``, if given, returns the extra observers of run ``index``
+    (e.g. :func:`twist_fmi.metrics_observer.summary_observer`).
+    """
     results = []
     for i in range(len(exp.initial_states)):
         mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{i}.mcap"
-        results.append(run(exp, i, mcap=mc, progress=progress, engine=engine))
+        obs = [o for o in (observers(i) if observers is not None else []) if o is not None]
+        results.append(run(exp, i, mcap=mc, progress=progress, engine=engine, observers=obs))
     return results

@@ -1,5 +1,9 @@
 """Reports of co-simulation runs: summary.json, the printed table, Fig. 1, Fig. 2 and Fig. 3.
 
+Fig. 2 and Fig. 3 are drawn from decimated copies of every point that ink the
+same pixels as the whole series (:mod:`analysis.decimate`): per pixel column
+the range of x1, x2 and u, and in the phase portraits every sample's pixel.
+
 Summary entry of one run (``summary.json`` holds a list of these)
 ------------------------------------------------------------------
 ``run``, ``mcap``
@@ -11,9 +15,12 @@ Summary entry of one run (``summary.json`` holds a list of these)
     What was run and how it ended.
 ``points``, ``stride``
     Communication points recorded (all in the MCAP log), and the spacing of
-    those the metrics below are computed on: 1, or for a run longer than
-    :data:`twist_fmi.buffer.KEEP_ROWS` points every ``stride``-th point (the
-    bounded memory of a long run; :mod:`twist_fmi.buffer`).
+    those the metrics below are computed on. A completed run of ``twist-fmi
+    cosim`` has them computed from every point as it runs, in bounded memory
+    (:mod:`twist_fmi.metrics_observer`): stride 1, whatever its length. A run
+    that stopped early, or a result without that observer, has them computed
+    from the rows it kept: 1, or for a run longer than
+    :data:`twist_fmi.buffer.KEEP_ROWS` points every ``stride``-th point.
 ``band_x1`` [rad], ``band_x2`` [rad/s]
     Steady chattering band: max |x1| and max |x2| over the last quarter of the
     run, ``t >= 0.75 T`` (:func:`analysis.chattering.steady_band`).
@@ -65,8 +72,30 @@ def _short_names(state: dict) -> dict:
     return {(b if bare.count(b) == 1 else k): v for k, b, v in zip(state, bare, state.values())}
 
 
+def controller_gains(exp, index: int, calculated: dict) -> tuple:
+    """(mu1, mu2) the controller ran with: its calculated ``mu1_used`` / ``mu2_used``, else Theorem 1's."""
+    p = twisting.parameters(exp, index)
+    th = twisting.theorem1(p) if "mu1_used" not in calculated else None
+    return (calculated.get("mu1_used", th.mu1 if th else None),
+            calculated.get("mu2_used", th.mu2 if th else None))
+
+
+def _streamed(res, mu2, R, level):
+    """The run's :class:`twist_fmi.metrics_observer.Streamed`, if it was computed for these mu2, R and level."""
+    st = getattr(res, "streamed", None)
+    if st is None or st.V_column is None or st.mu2 != mu2 or st.R != R or st.level != level:
+        return None
+    return st
+
+
 def summarize(res, V_target: float = V_TARGET) -> dict:
-    """The summary entry of one :class:`twist_fmi.cosim.RunResult` (see the module docstring)."""
+    """The summary entry of one :class:`twist_fmi.cosim.RunResult` (see the module docstring).
+
+    A completed run observed by :func:`twist_fmi.metrics_observer.summary_observer`
+    has its metrics computed from every point as it ran (``res.streamed``:
+    ``stride`` 1, equal bit for bit to the batch functions on the whole run);
+    otherwise they are computed here from the rows the result kept.
+    """
     exp = res.experiment
     row = {"run": res.index, "mcap": res.mcap.name if res.mcap else None, "state": dict(res.state),
            **_short_names(res.state), "h": res.h, "T": res.T,
@@ -77,20 +106,25 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
         return row
     p = twisting.parameters(exp, res.index)
     calc = res.calculated.get(ctrl, {})
-    th = twisting.theorem1(p) if "mu1_used" not in calc else None
-    mu1 = calc.get("mu1_used", th.mu1 if th else None)
-    mu2 = calc.get("mu2_used", th.mu2 if th else None)
+    mu1, mu2 = controller_gains(exp, res.index, calc)
     R, Ts = p["R"], p["Ts"]
     row.update({"controller": ctrl, "mu1": mu1, "mu2": mu2, "R": R, "Ts": Ts, "T2": calc.get("T2")})
-    if len(res.t) < 2:
+    st = _streamed(res, mu2, R, V_target * R)
+    if st is None and len(res.t) < 2:
         row.update({"band_x1": None, "band_x2": None, "settling_time": None, "settled_before_Ts": False,
                     "max_V": None, "stayed_in_G_R": None})
         return row
-    t, x1, x2, u, V = (res.t, res[f"{ctrl}.x1"], res[f"{ctrl}.x2"], res[f"{ctrl}.u"], res[f"{ctrl}.V"])
     with np.errstate(over="ignore", invalid="ignore"):   # a run that blew up gives inf, never OverflowError
-        c = chattering.analyze(t, x1, x2, u, mu2=mu2, R=R, window=WINDOW, k=K_BAND)
+        if st is not None:      # every point, as the run went
+            c, tv = st.chattering, st.settling_time_V
+            max_V, V0, stayed = st.V_column.max, st.V_column.first, st.V_column.all_le_R
+            row["stride"] = 1
+        else:
+            t, x1, x2, u, V = (res.t, res[f"{ctrl}.x1"], res[f"{ctrl}.x2"], res[f"{ctrl}.u"], res[f"{ctrl}.V"])
+            c = chattering.analyze(t, x1, x2, u, mu2=mu2, R=R, window=WINDOW, k=K_BAND)
+            tv = chattering.level_settling_time(t, x1, x2, mu2, V_target * R)
+            max_V, V0, stayed = float(V.max()), float(V[0]), bool(np.all(V <= R))
         V_band = (np.float64(mu2) * c.band.x1 + np.float64(c.band.x2) ** 2 / 2) / R
-        tv = chattering.level_settling_time(t, x1, x2, mu2, V_target * R)
     ts = c.settling_time if V_band < 1.0 else math.inf  # a band as large as G_R settles nowhere
     row.update({
         "band_x1": c.band.x1, "band_x2": c.band.x2, "band_window": [c.band.t_start, c.band.t_end],
@@ -99,7 +133,7 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
         "settled_before_Ts": bool(res.ok and ts <= Ts),
         "V_target": V_target, "settling_time_V": None if math.isinf(tv) else tv,
         # the level set from the controller's own V (eq. LyapTwisting, as the FMU computes it)
-        "max_V": float(V.max()), "V0": float(V[0]), "stayed_in_G_R": bool(np.all(V <= R)),
+        "max_V": max_V, "V0": V0, "stayed_in_G_R": stayed,
         "period_x1_median": None if math.isnan(c.cycles_x1.period_median) else c.cycles_x1.period_median,
         "amplitude_x1_median": None if math.isnan(c.cycles_x1.amplitude_median) else c.cycles_x1.amplitude_median,
         "switching_rate_u": c.switching_rate,
@@ -171,18 +205,65 @@ def _params(results):
     return exp, p, calc.get("mu1_used", th and th.mu1), calc.get("mu2_used", th and th.mu2)
 
 
-def fig2(results: Sequence, path: str | os.PathLike) -> Path:
-    """Fig. 2: x1, x2 and u against time for every run, with Ts marked."""
+#: Resolution of Fig. 2 and Fig. 3 [dpi]: the pixels their decimation is computed for.
+DPI = 130
+#: Agg draws a path in pieces of this many vertices: the dense u of a long run takes 15 MB, not 40
+#: (the picture is the same; benchmarks/bench_long_runs.py).
+AGG_CHUNK = 5000
+
+
+def _save(fig, path) -> Path:
+    import matplotlib
+    from twist_fmi.output import replacing
+    p = Path(path)
+    with replacing(p) as tmp, matplotlib.rc_context({"agg.path.chunksize": AGG_CHUNK}):
+        fig.savefig(tmp, dpi=DPI, format="png")
+    return p
+
+
+def _series(res) -> list:
+    """[(t, x1), (t, x2), (t, u)] decimated for Fig. 2 (:class:`analysis.decimate.M4`), from every point
+    of a streamed run, else from the rows the result kept."""
+    from analysis import decimate
+    st = getattr(res, "streamed", None)
+    if st is not None and st.m4 is not None:
+        return [(st.t(k), v) for k, v in (st.m4.series(j) for j in range(3))]
+    m = decimate.M4.of(np.vstack(_xu(res)))
+    return [(res.t[k], v) for k, v in (m.series(j) for j in range(3))]
+
+
+def _phase(res):
+    """(chunks, x0, extent, band) of a run for Fig. 3: ``chunks()`` yields (m, 2) blocks of (x1, x2) of
+    every point (streamed) or of the kept rows; extent = (x1 min, x1 max, x2 min, x2 max) of the finite values."""
+    st = getattr(res, "streamed", None)
+    if st is not None and st.phase is not None:
+        ext = [st.m4.extent(j) for j in (0, 1)]
+        return st.phase_chunks, st.x0, (*ext[0], *ext[1]), st.chattering.band
+    x1, x2, _u = _xu(res)
+    xy = np.column_stack([x1, x2])
+
+    def chunks():
+        return (xy[i:i + (1 << 18)] for i in range(0, len(xy), 1 << 18))
+    ext = []
+    for x in (x1, x2):
+        f = x[np.isfinite(x)]
+        ext += [float(f.min()), float(f.max())] if len(f) else [math.nan, math.nan]
+    band = chattering.steady_band(res.t, x1, x2, WINDOW) if len(res.t) > 1 else None
+    return chunks, (float(x1[0]), float(x2[0])), tuple(ext), band
+
+
+def draw_fig2(results: Sequence):
+    """Fig. 2 as a matplotlib Figure (:func:`fig2` saves it)."""
     plt = _plt()
     exp, p, mu1, mu2 = _params(results)
     Ts = p["Ts"]
-    fig, axes = plt.subplots(3, 1, figsize=(7.0, 7.5), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 7.5), sharex=True, dpi=DPI)
     for res in results:
         lab = _label(res)
-        x1, x2, u = _xu(res)
-        axes[0].plot(res.t, x1, lw=0.9, label=lab)
-        axes[1].plot(res.t, x2, lw=0.9, label=lab)
-        axes[2].step(res.t, u, where="post", lw=0.6, label=lab)
+        (t1, x1), (t2, x2), (tu, u) = _series(res)
+        axes[0].plot(t1, x1, lw=0.9, label=lab)
+        axes[1].plot(t2, x2, lw=0.9, label=lab)
+        axes[2].step(tu, u, where="post", lw=0.6, label=lab)
     for ax, yl in zip(axes, ["$x_1$ [rad]", "$x_2$ [rad/s]", "$u$ [rad/s$^2$]"]):
         ax.axvline(Ts, color="k", ls="--", lw=0.8)
         ax.set_ylabel(yl)
@@ -194,34 +275,46 @@ def fig2(results: Sequence, path: str | os.PathLike) -> Path:
     fig.suptitle(f"Twisting controller on {plants or 'its plant'} ({exp.ordering}, FMI {exp.fmi}, h = {exp.h:g} s): "
                  f"$\\mu_1$ = {mu1:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
-    from twist_fmi.output import replacing
-    p = Path(path)
-    with replacing(p) as tmp:
-        fig.savefig(tmp, dpi=130, format="png")
+    return fig
+
+
+def fig2(results: Sequence, path: str | os.PathLike) -> Path:
+    """Fig. 2: x1, x2 and u against time for every run, with Ts marked.
+
+    Each curve is the M4 decimation of every point (:class:`analysis.decimate.M4`):
+    per bin, narrower than a pixel column, its first, last, smallest and largest
+    sample, so the picture is that of the whole series.
+    """
+    plt = _plt()
+    fig = draw_fig2(results)
+    p = _save(fig, path)
     plt.close(fig)
     return p
 
 
-def fig3(results: Sequence, path: str | os.PathLike) -> Path:
-    """Fig. 3: the phase portrait with the boundary of G_R (V = R), and a zoom near the origin."""
+def draw_fig3(results: Sequence):
+    """Fig. 3 as a matplotlib Figure, and what was drawn: ``(fig, [(main, zoom) PhaseDrawing per run])``."""
+    from analysis import decimate
     plt = _plt()
     exp, p, _mu1, mu2 = _params(results)
     R = p["R"]
     x2b = np.linspace(-math.sqrt(2 * R), math.sqrt(2 * R), 801)
     x1b = (R - 0.5 * x2b**2) / mu2
-    fig, (ax, az) = plt.subplots(1, 2, figsize=(10.0, 4.5))
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(10.0, 4.5), dpi=DPI)
     for a in (ax, az):
         a.plot(x1b, x2b, "k-", lw=1.0, label="$\\partial G_R$: V = R")
         a.plot(-x1b, x2b, "k-", lw=1.0)
     z1 = z2 = 0.0
-    for res in results:
-        x1, x2, _u = _xu(res)
-        ax.plot(x1, x2, lw=0.8, label=_label(res))
-        ax.plot(x1[0], x2[0], "o", ms=4, color=ax.lines[-1].get_color())
-        az.plot(x1, x2, lw=0.6, marker=".", ms=1.5)
-        if len(res.t) > 1:
-            b = chattering.steady_band(res.t, x1, x2, WINDOW)
+    runs = [_phase(res) for res in results]
+    for _chunks, x0, ext, b in runs:
+        # the axes' limits, as plotting every point would set them
+        if all(math.isfinite(v) for v in ext):
+            ax.update_datalim([(ext[0], ext[2]), (ext[1], ext[3])])
+        if all(math.isfinite(v) for v in x0):
+            ax.update_datalim([x0])
+        if b is not None:
             z1, z2 = max(z1, 4 * b.x1), max(z2, 4 * b.x2)
+    ax.autoscale_view()
     # the zoom: four times the largest steady band
     az.set_xlim(-(z1 or R / mu2), z1 or R / mu2)
     az.set_ylim(-(z2 or math.sqrt(2 * R)), z2 or math.sqrt(2 * R))
@@ -234,13 +327,35 @@ def fig3(results: Sequence, path: str | os.PathLike) -> Path:
         a.set_ylabel("$x_2$ [rad/s]")
         a.set_title(title, fontsize=9)
         a.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
     fig.suptitle(f"R = {R:g}, $\\mu_2$ = {mu2:g}", fontsize=9)
     fig.tight_layout()
-    from twist_fmi.output import replacing
-    p = Path(path)
-    with replacing(p) as tmp:
-        fig.savefig(tmp, dpi=130, format="png")
+    for a in (ax, az):   # the pixels are fixed from here on: decimate for them
+        a.set_xlim(a.get_xlim())
+        a.set_ylim(a.get_ylim())
+        a.set_autoscale_on(False)
+    drawn = []
+    for i, (res, (chunks, x0, _ext, _b)) in enumerate(zip(results, runs)):
+        col = f"C{i % 10}"
+        main, zoom = decimate.phase_pixels(chunks(), [(a.transData.get_matrix(), a.bbox.extents) for a in (ax, az)])
+        ax.plot(main.line_x1, main.line_x2, lw=0.8, color=col, label=_label(res))
+        ax.plot(main.dot_x1, main.dot_x2, ls="none", marker="o", ms=0.8, mew=0, color=col)
+        ax.plot(x0[0], x0[1], "o", ms=4, color=col)
+        az.plot(zoom.line_x1, zoom.line_x2, lw=0.6, marker=".", ms=1.5, color=col)
+        az.plot(zoom.dot_x1, zoom.dot_x2, ls="none", marker=".", ms=1.5, color=col)
+        drawn.append((main, zoom))
+    ax.legend(fontsize=8, loc="upper right")
+    return fig, drawn
+
+
+def fig3(results: Sequence, path: str | os.PathLike) -> Path:
+    """Fig. 3: the phase portrait with the boundary of G_R (V = R), and a zoom near the origin.
+
+    Drawn for the figure's pixels from every point (:func:`analysis.decimate.phase_pixels`):
+    every sample inside an axes inks its pixel, as the whole polyline would.
+    """
+    plt = _plt()
+    fig, _ = draw_fig3(results)
+    p = _save(fig, path)
     plt.close(fig)
     return p
 
