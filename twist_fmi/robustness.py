@@ -465,13 +465,16 @@ def base_row(pt: Point) -> dict:
 def run_point(pt: Point) -> dict:
     """Co-simulate one point and judge it; never raises for a failed run (status and reason say why)."""
     import time as _time
-    from twist_fmi import cosim, twisting
+    from twist_fmi import cosim, metrics_observer, twisting
     t0 = _time.perf_counter()
     row = base_row(pt)
     try:
         exp, index, (ctrl, plant) = point_experiment(pt)
         p = twisting.parameters(exp, index)
-        res = cosim.run(exp, index, progress=False)
+        # the verdict, metrics and portrait from every point as the run goes: bounded memory per point
+        obs = metrics_observer.point_observer(exp, index, ctrl, r=p.get("r", 0.0), V_target=pt.V_target,
+                                              window=WINDOW, diverged=DIVERGED)
+        res = cosim.run(exp, index, progress=False, observers=[obs])
     except TwistFmiError as exc:
         row.update({"status": "error", "reason": str(exc), "wall_time": _time.perf_counter() - t0})
         return row
@@ -484,7 +487,10 @@ def run_point(pt: Point) -> dict:
     row.update({"status": res.status, "reason": res.reason, "T": res.T, "mu1": mu1, "mu2": mu2, "R": R, "Ts": Ts,
                 "T2": calc.get("T2"), "n_components": len(exp.system.components)})
     t = res.t
-    if len(t) >= 2:
+    st = res.streamed if res.streamed is not None and res.streamed.mu2 == mu2 else None
+    if st is not None:      # a completed run: every point
+        row.update(_streamed_row(st, R))
+    elif len(t) >= 2:       # a run that stopped early: the rows the result kept
         x1 = res[f"{ctrl}.q"] - r
         x2 = res[f"{ctrl}.qd"]
         u = res[f"{ctrl}.u"]
@@ -516,6 +522,28 @@ def run_point(pt: Point) -> dict:
         row["why"] = f"{row['status']}: {row.get('reason')}"
     # the predictions are attached by the parent (:func:`attach_predictions`): each part is computed once
     row["wall_time"] = _time.perf_counter() - t0
+    return row
+
+
+def _streamed_row(st, R: float) -> dict:
+    """The fields :func:`run_point` computes, from a completed run's :class:`twist_fmi.metrics_observer.Streamed`."""
+    row = {"x0": [st.x0[0], st.x0[1]]}
+    if st.diverged_at is not None:
+        row.update({"status": "diverged", "reason": f"V > {DIVERGED:g} R or not finite at t = "
+                    f"{float(st.t(st.diverged_at)):.4g} s", "max_V": None})
+        return row
+    v = st.verdict
+    row.update(v.as_dict())
+    row["max_V_over_R"] = v.max_V / R
+    c, mu2 = st.chattering, st.mu2
+    row.update({"band_x1": c.band.x1, "band_x2": c.band.x2,
+                "V_band_over_R": (mu2 * c.band.x1 + c.band.x2 ** 2 / 2) / R,
+                "settling_time_band_relative": None if math.isinf(c.settling_time) else c.settling_time,
+                "period_x1_median": _finite(c.cycles_x1.period_median),
+                "switching_rate_u": c.switching_rate})
+    tr = st.trajectory
+    row["trajectory"] = {"x1": tr.vals[0].tolist(), "x2": tr.vals[1].tolist(),
+                         "tail_x1": tr.last()[0].tolist(), "tail_x2": tr.last()[1].tolist()}
     return row
 
 
