@@ -34,7 +34,9 @@ and the channels are written first, outside any chunk; then every
 two message indexes, written to the file at once. So a file cut anywhere (a
 SIGKILL, a full disk) holds every chunk completed before the cut, readable
 with a sequential reader; :func:`read_log` and :func:`inspect` read such a
-file and say it is unfinished. :meth:`LogWriter.finish` writes the data end,
+file and say it is unfinished. :func:`iter_chunks` reads a log chunk by
+chunk, in the memory of one chunk whatever the log's length (``inspect``
+counts an unfinished log's messages that way). :meth:`LogWriter.finish` writes the data end,
 the summary (schemas, channels, statistics, chunk / attachment / metadata
 indexes, summary offsets) and the footer, exactly as ``mcap.writer.Writer``
 lays them out.
@@ -656,6 +658,20 @@ class _Scan:
     chunks: int = 0
     finished: bool = False
     trailing: int = 0                              # bytes after the last complete record
+    keep: bool = True                              # keep the values (else only count them: inspect)
+    counts: dict = field(default_factory=dict)     # channel id -> messages read
+    t_range: list = field(default_factory=lambda: [None, None])   # min and max log time read [ns]
+
+    def add(self, cid: int, vals: np.ndarray, times: np.ndarray) -> None:
+        """Messages of channel ``cid``: values (m, n_fields) and log times (m,)."""
+        self.counts[cid] = self.counts.get(cid, 0) + len(times)
+        if len(times):
+            lo, hi = int(times.min()), int(times.max())
+            self.t_range = [lo if self.t_range[0] is None else min(lo, self.t_range[0]),
+                            hi if self.t_range[1] is None else max(hi, self.t_range[1])]
+        if self.keep:
+            self.values.setdefault(cid, []).append(vals)
+            self.times.setdefault(cid, []).append(times)
 
 
 def _raw_records(fh) -> Iterator[tuple[int, bytes]]:
@@ -696,8 +712,7 @@ def _chunk_rows(scan: _Scan, chunk: Chunk, validate: bool) -> None:
                    and np.all(r[f"m{j}_ch"] == j + 1) and np.all(r[f"m{j}_cdr"] == _CDR_LE_U32)
                    for j, nf in enumerate(nfs)):
                 for j, cid in enumerate(ids):
-                    scan.values.setdefault(cid, []).append(np.array(r[f"m{j}_val"], dtype=np.float64))
-                    scan.times.setdefault(cid, []).append(r[f"m{j}_log"].astype(np.int64))
+                    scan.add(cid, np.array(r[f"m{j}_val"], dtype=np.float64), r[f"m{j}_log"].astype(np.int64))
                 return
     for rec in breakup_chunk(chunk, validate_crc=validate):
         _generic_record(scan, rec)
@@ -717,18 +732,18 @@ def _generic_record(scan: _Scan, rec) -> None:
         nf = len(_fields_of(scan.schemas[ch[1]].data))
         if len(d) != 4 + 8 * nf or d[:2] != b"\x00\x01":
             raise ValueError(f"{ch[0]}: expected little-endian CDR messages of {nf} float64 fields")
-        scan.values.setdefault(rec.channel_id, []).append(np.frombuffer(d, dtype="<f8", offset=4).reshape(1, nf))
-        scan.times.setdefault(rec.channel_id, []).append(np.array([rec.log_time], dtype=np.int64))
+        scan.add(rec.channel_id, np.frombuffer(d, dtype="<f8", offset=4).reshape(1, nf),
+                 np.array([rec.log_time], dtype=np.int64))
 
 
-def _scan(path: Path, validate: bool = True) -> _Scan:
-    """Read every complete record of a file in order, finished or not."""
+def _walk(path: Path, scan: _Scan, validate: bool = True) -> Iterator[None]:
+    """Read every complete record of a file in order into ``scan``, finished or not; yields after
+    each chunk and each message outside a chunk (so that a reader can take the values chunk by chunk)."""
     from mcap.exceptions import InvalidMagic
     from mcap.records import Message
     readers = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.CHUNK: Chunk,
                Opcode.MESSAGE: Message, Opcode.METADATA: Metadata, Opcode.ATTACHMENT: Attachment,
                Opcode.FOOTER: Footer}
-    scan = _Scan()
     with open(path, "rb") as fh:
         magic = fh.read(8)
         if magic != _MAGIC:
@@ -745,6 +760,7 @@ def _scan(path: Path, validate: bool = True) -> _Scan:
                 elif isinstance(rec, Chunk):
                     scan.chunks += 1
                     _chunk_rows(scan, rec, validate)
+                    yield
                 elif isinstance(rec, Metadata):
                     scan.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Attachment):
@@ -754,11 +770,74 @@ def _scan(path: Path, validate: bool = True) -> _Scan:
                     break
                 else:
                     _generic_record(scan, rec)
+                    if isinstance(rec, Message):
+                        yield
         except _Cut as cut:
             scan.trailing = cut.n
         else:
             scan.trailing = len(fh.read()) if not scan.finished else 0
+
+
+def _scan(path: Path, validate: bool = True, keep: bool = True) -> _Scan:
+    """Read every complete record of a file in order, finished or not (``keep=False``: count the messages only)."""
+    scan = _Scan(keep=keep)
+    for _ in _walk(path, scan, validate):
+        pass
     return scan
+
+
+@dataclass
+class LogChunk:
+    """The messages of one chunk of a log (:func:`iter_chunks`).
+
+    Attributes
+    ----------
+    log_time_ns : ndarray of int64
+        Their log times [ns] (the same on every topic).
+    t : ndarray
+        ``log_time_ns * 1e-9`` [s].
+    topics : dict of str -> dict of str -> ndarray
+        ``{topic: {field: values}}``; ``chunk["plant"]`` is ``chunk.topics["/plant"]``.
+    """
+
+    log_time_ns: np.ndarray
+    t: np.ndarray
+    topics: dict
+
+    def __getitem__(self, component: str) -> dict:
+        return self.topics[f"/{component}"]
+
+
+def iter_chunks(path: str | os.PathLike, validate: bool = True) -> Iterator[LogChunk]:
+    """The messages of a twist-fmi log, chunk by chunk in file order: memory of one chunk whatever the log's size.
+
+    Like :func:`read_log` (values bit-exact; a file left by a killed run gives its
+    complete chunks), but without holding the whole log: for long runs.
+
+    Raises
+    ------
+    ValueError
+        If a message is not a flat float64 CDR message, or the topics' log times differ within a chunk.
+    mcap.exceptions.McapError
+        If the file is not MCAP.
+    """
+    path = Path(path)
+    scan = _Scan()
+    for _ in _walk(path, scan, validate):
+        if not scan.values:
+            continue
+        topics, times = {}, []
+        for cid, vals in sorted(scan.values.items()):
+            topic, sid, _enc = scan.channels[cid]
+            names = _fields_of(scan.schemas[sid].data)
+            v = np.concatenate(vals)
+            topics[topic] = {f: np.ascontiguousarray(v[:, i]) for i, f in enumerate(names)}
+            times.append(np.concatenate(scan.times[cid]))
+        scan.values.clear()
+        scan.times.clear()
+        if any(not np.array_equal(times[0], x) for x in times[1:]):
+            raise ValueError(f"{path}: the topics' log times differ in chunk {scan.chunks}")
+        yield LogChunk(log_time_ns=times[0], t=times[0] * 1e-9, topics=topics)
 
 
 def read_log(path: str | os.PathLike) -> Log:
@@ -822,18 +901,18 @@ def inspect(path: str | os.PathLike) -> str:
     """A human-readable description of an MCAP file: topics, counts, time range, metadata.
 
     A finished file is described from its summary (no chunk is read). An
-    unfinished one (no summary: a killed run) is read in order and described
-    from its complete chunks, and its second line says that it is unfinished.
+    unfinished one (no summary: a killed run) is read in order, chunk by chunk
+    (counting the messages, not keeping them: bounded memory), and described
+    from its complete chunks; its second line says that it is unfinished.
     """
     path = Path(path)
     quick = _from_summary(path)
     if quick is not None:
         scan, counts, (t0, t1) = quick
-    else:
-        scan = _scan(path)
-        counts = {cid: sum(len(t) for t in ts) for cid, ts in scan.times.items()}
-        ts = [t for tl in scan.times.values() for t in tl if len(t)]
-        t0, t1 = (min(int(t.min()) for t in ts), max(int(t.max()) for t in ts)) if ts else (0, 0)
+    else:   # read chunk by chunk, counting: bounded memory whatever the log's size
+        scan = _scan(path, keep=False)
+        counts = dict(scan.counts)
+        t0, t1 = (scan.t_range[0], scan.t_range[1]) if scan.t_range[0] is not None else (0, 0)
     lines = [f"{path}"]
     res = scan.metadata.get("result")
     if not scan.finished:
