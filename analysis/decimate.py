@@ -259,6 +259,7 @@ class PhasePixels:
         a, b = self.a, self.box
         self._s = np.array([a[0, 0], a[1, 1]], dtype=np.float32)
         self._o = np.array([a[0, 2] - b[0], a[1, 2] - b[1]], dtype=np.float32)
+        self._ts = self._to = np.zeros(0, dtype=np.float32)
 
     def add(self, xy: np.ndarray) -> None:
         """The next samples, shape (m, 2): (x1, x2)."""
@@ -298,13 +299,19 @@ class PhasePixels:
 
     def _cells(self, xy, finite: bool):
         """Pixel coordinates (float32), cell ids (int64: in the axes row * W + column, else a code < 0), in view."""
-        pp = np.multiply(xy, self._s, dtype=np.float32)
-        pp += self._o
+        n = len(xy)
+        if len(self._ts) < 2 * n:                       # the scale and offset, tiled: one flat multiply-add
+            self._ts = np.tile(self._s, n)
+            self._to = np.tile(self._o, n)
+        flat = np.ascontiguousarray(xy, dtype=np.float32).reshape(-1)
+        pp = np.multiply(flat, self._ts[:2 * n])
+        pp += self._to[:2 * n]
+        pp = pp.reshape(n, 2)
         if not finite:
             bad = ~np.isfinite(pp).all(axis=1)
             pp = np.clip(np.where(bad[:, None], np.float32(-1e15), pp), -1e15, 1e15)
-        c = np.floor(pp).astype(np.int64)
-        cx, cy = c[:, 0], c[:, 1]
+        c = np.floor(pp).astype(np.int64).T            # (2, n): columns and rows of the pixels
+        cx, cy = np.ascontiguousarray(c[0]), np.ascontiguousarray(c[1])
         iv = (cx.view(np.uint64) < self.W) & (cy.view(np.uint64) < self.H)
         ids = cy * self.W + cx
         if not iv.all():
@@ -327,24 +334,31 @@ class PhasePixels:
             return
         slot = np.where(vin, vid, self.off)
         dense_now = self.counts[slot] > self.dense
-        np.add.at(self.counts, slot[~dense_now], 1)   # visits, used from the next chunk on (a dense one stays)
-        self.counts[self.off] = 0
-        if self._last is not None:
+        sel = slot[~dense_now]                          # visits, used from the next chunk on (a dense one stays)
+        if len(sel) > 4096:
+            self.counts += np.bincount(sel, minlength=len(self.counts)).astype(np.int32)
+        else:
+            np.add.at(self.counts, sel, 1)
+        self.counts[self.off] = 0                       # outside the axes: never dense
+        if self._last is not None:                      # the segment from the previous chunk's last vertex
             lxy, lpx, lpy, lid, lin = self._last
-            vxy = np.concatenate([np.asarray(lxy, dtype=vxy.dtype)[None, :], vxy])
-            vpx, vpy = np.concatenate([[lpx], vpx]), np.concatenate([[lpy], vpy])
-            vid, vin = np.concatenate([[lid], vid]), np.concatenate([[lin], vin])
-            dense_now = np.concatenate([[bool(lin and self.counts[lid] > self.dense)], dense_now])
-        if len(vid) >= 2:
+            ld = bool(lin and self.counts[lid] > self.dense)
+            if not (ld and dense_now[0]):
+                ks = self._keep(np.array([0]), np.array([lpx, vpx[0]]), np.array([lpy, vpy[0]]),
+                                np.array([lid, vid[0]]), np.array([lin, vin[0]]))
+                if len(ks):
+                    self._out_x.append(np.array([lxy[0], vxy[0, 0], np.nan]))
+                    self._out_y.append(np.array([lxy[1], vxy[0, 1], np.nan]))
+        if n >= 2:
             cand = np.nonzero(~(dense_now[:-1] & dense_now[1:]))[0]     # a sparse (or outside) end
             if not inner:
-                cand = cand[cand != len(vid) - 2]
+                cand = cand[cand != n - 2]
             if len(cand):
                 ks = self._keep(cand, vpx, vpy, vid, vin)
                 if len(ks):
                     self._out_x.append(_segments(vxy[:, 0], ks))
                     self._out_y.append(_segments(vxy[:, 1], ks))
-        self._last = (vxy[-1].copy(), vpx[-1], vpy[-1], int(vid[-1]), bool(vin[-1]))
+        self._last = (np.asarray(vxy[-1], dtype=np.float64), vpx[-1], vpy[-1], int(vid[-1]), bool(vin[-1]))
 
     def _keep(self, ci, px, py, ids, inview) -> np.ndarray:
         """Of the candidate segments ci (vertex i -> i + 1), those that reach the axes and are not repeats."""
@@ -356,8 +370,14 @@ class PhasePixels:
         ci = ci[reach]
         both = inview[ci] & inview[ci + 1]
         ia, ib = ids[ci], ids[ci + 1]
-        dx, dy = ib % W - ia % W, ib // W - ia // W
-        short = both & (np.abs(dx) <= 2) & (np.abs(dy) <= 2)
+        d = np.where(both, ib - ia, 1 << 40)            # short: |dx|, |dy| <= 2, i.e. d = dy W + dx close to 0
+        near = np.abs(d) <= 2 * W + 2
+        dx = np.zeros(len(ci), dtype=np.int64)
+        dy = np.zeros(len(ci), dtype=np.int64)
+        if near.any():
+            dy[near] = ib[near] // W - ia[near] // W
+            dx[near] = d[near] - dy[near] * W
+        short = near & (np.abs(dx) <= 2) & (np.abs(dy) <= 2)
         if short.any():
             si = np.nonzero(short)[0]
             bit = ((dx[si] + 2) * 5 + (dy[si] + 2)).astype(np.uint32)
@@ -385,9 +405,11 @@ class PhasePixels:
 
 def _segments(v: np.ndarray, ks: np.ndarray) -> np.ndarray:
     """The polyline of the segments ks (increasing; segment i: v[i] -> v[i + 1]), NaN between runs."""
-    keep = np.zeros(len(v) - 1, dtype=bool)
-    keep[ks] = True
-    return _pieces(np.asarray(v, dtype=np.float64), keep) if len(ks) > len(v) // 8 else _sparse_pieces(v, ks)
+    if len(ks) > len(v) // 8:
+        keep = np.zeros(len(v) - 1, dtype=bool)
+        keep[ks] = True
+        return _pieces(v, keep)
+    return _sparse_pieces(v, ks)
 
 
 def _sparse_pieces(v: np.ndarray, ks: np.ndarray) -> np.ndarray:

@@ -184,3 +184,24 @@ def test_the_window_starts_where_steady_band_starts_it():
             assert same(b.t_start, float(t[k])) and (k == 0 or t[k - 1] < b.t_start)
         else:
             assert math.isclose(k * h, 0.75 * (n - 1) * h, rel_tol=1e-12)
+
+
+def test_segments_that_cross_the_axes_between_points_outside_them_are_always_drawn():
+    from analysis import decimate
+    affine = np.array([[100.0, 0, 50.0], [0, 100.0, 50.0], [0, 0, 1]])   # data [-0.5, 0.5] -> pixels [0, 100]
+    p = decimate.PhasePixels(affine, (0, 0, 100, 100))
+    n = 40
+    far = np.tile([[-3.0, -2.0], [3.0, 2.5]], (n, 1))           # back and forth across the axes, 2n - 1 crossings
+    for k in range(0, len(far), 8):                              # several chunks: the visits are counted between them
+        p.add(far[k:k + 8])
+    d = p.result()
+    drawn = np.isfinite(d.line_x1)
+    # every crossing drawn: both ends of each of the 2n - 1 segments (pieces joined or separated by NaN)
+    assert drawn.sum() >= 2 * n and d.in_view == 0 and not len(d.dot_x1)
+    # a pixel crossed again and again inside the axes becomes a dot, and its repeated short segments go
+    q = decimate.PhasePixels(affine, (0, 0, 100, 100))
+    loop = np.tile([[0.001, 0.001], [0.021, 0.001], [0.021, 0.021]], (200, 1))
+    for k in range(0, len(loop), 50):
+        q.add(loop[k:k + 50])
+    e = q.result()
+    assert len(e.dot_x1) == 3 and np.isfinite(e.line_x1).sum() < 30

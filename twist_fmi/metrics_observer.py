@@ -30,6 +30,8 @@ Hook points: :func:`summary_observer` (``twist-fmi cosim``,
 """
 from __future__ import annotations
 
+import queue
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +41,8 @@ from twist_fmi.observers import Observer
 
 #: Samples of (x1, x2) read back per chunk for Fig. 3.
 PHASE_CHUNK = 1 << 18
+#: Blocks a threaded observer holds at most: one being copied, the others queued or being processed.
+BUFFERS = 3
 
 
 @dataclass
@@ -130,17 +134,24 @@ class MetricsObserver(Observer):
         Also the report's portrait samples (:class:`analysis.decimate.EvenSamples`).
     dir : path-like, optional
         Directory of the temporary files (default: the system's).
+    threaded : bool
+        Run the accumulators in a worker thread (default), while the stepper
+        computes the next block: :meth:`rows` only copies the block's four
+        columns, the rest overlaps with the step loop (numpy and the compiled
+        stepper release the GIL). At most :data:`BUFFERS` blocks are in flight.
+        An error in the worker is raised by the next :meth:`rows` or by :meth:`finish`.
     """
 
     def __init__(self, columns, *, mu2, R: float, offset: float | None = None, window: float = 0.25,
                  k: float = 2.0, level: float | None = None, figures: bool = False, verdict=None,
-                 diverged: float | None = None, trajectory: bool = False, dir=None):
+                 diverged: float | None = None, trajectory: bool = False, dir=None, threaded: bool = True):
         self.names = tuple(columns)
         self._mu2_of, self.R, self.offset = mu2, R, offset
         self.window, self.k, self.level = window, k, level
         self.figures, self._verdict_args, self._diverged = figures, verdict, diverged
-        self._trajectory, self.dir = trajectory, dir
+        self._trajectory, self.dir, self.threaded = trajectory, dir, threaded
         self._cols = None
+        self._q = None
         self.seen = 0
 
     def begin(self, run, columns: dict, metadata: dict) -> None:
@@ -156,8 +167,18 @@ class MetricsObserver(Observer):
             if self._verdict_args is not None and self.N >= 2 else None
         self.div = streaming.Divergence(self.mu2, self._diverged) if self._diverged is not None else None
         self.traj = decimate.EvenSamples(self.N) if self._trajectory else None
-        self._buf = None
+        self._pair = None
         self.x0 = None
+        self._error = None
+        self._failed = False
+        self._free = queue.Queue()
+        for _ in range(BUFFERS):
+            self._free.put(np.empty((4, 0)))
+        self._q = None
+        if self.threaded:
+            self._q = queue.Queue()
+            self._thread = threading.Thread(target=self._work, name="twist-fmi metrics", daemon=True)
+            self._thread.start()
 
     def rows(self, run, k0: int, block: np.ndarray) -> None:
         if self._cols is None:
@@ -165,21 +186,61 @@ class MetricsObserver(Observer):
         m = len(block)
         if not m:
             return
-        if self._buf is None or self._buf.shape[1] < m:
-            self._buf = np.empty((3, m))
-            self._pair = np.empty((m, 2), dtype=np.float32)
-        b = self._buf[:, :m]
-        for i in range(3):                    # contiguous copies: every accumulator reads them
-            np.copyto(b[i], block[:, self._cols[i]])
-        if self.offset is not None:
-            np.subtract(b[0], self.offset, out=b[0])
-        x1, x2, u = b[0], b[1], b[2]
-        V = block[:, self._cols[3]] if self._cols[3] is not None else None   # reductions only: no copy
-        if k0 == 0:
-            self.x0 = (float(x1[0]), float(x2[0]))
-        with np.errstate(over="ignore", invalid="ignore"):   # a run that blew up: inf and NaN, as in summarize
-            self._add(k0, x1, x2, u, V, b)
+        self._raise()
+        buf = self._free.get()                 # at most BUFFERS blocks in flight: bounded memory
+        if buf.shape[1] < m:
+            buf = np.empty((4, m))
+        b = buf[:, :m]
+        for i, c in enumerate(self._cols):     # the only work on the row buffer, which is given back next
+            if c is not None:
+                np.copyto(b[i], block[:, c])
         self.seen = k0 + m
+        if self._q is not None:
+            self._q.put((k0, buf, m))
+        else:
+            self._work_one(k0, buf, m)
+
+    def _work_one(self, k0: int, buf: np.ndarray, m: int) -> None:
+        try:
+            b = buf[:, :m]
+            if self.offset is not None:
+                np.subtract(b[0], self.offset, out=b[0])
+            x1, x2, u = b[0], b[1], b[2]
+            V = b[3] if self._cols[3] is not None else None
+            if k0 == 0:
+                self.x0 = (float(x1[0]), float(x2[0]))
+            with np.errstate(over="ignore", invalid="ignore"):   # a run that blew up: inf and NaN, as in summarize
+                self._add(k0, x1, x2, u, V, b)
+        finally:
+            self._free.put(buf)
+
+    def _work(self) -> None:
+        """The worker thread: the accumulators of each block while the stepper computes the next."""
+        while True:
+            job = self._q.get()
+            if job is None:
+                return
+            if self._error is None:
+                try:
+                    self._work_one(*job)
+                except BaseException as exc:   # raised in the run's thread, at the next block or at the end
+                    self._error = exc
+                    self._free.put(job[1])
+            else:
+                self._free.put(job[1])
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            exc, self._error = self._error, None
+            self._failed = True
+            raise exc
+
+    def _stop(self) -> None:
+        """End the worker thread once it has processed every block given to it."""
+        if self._q is not None:
+            self._q.put(None)
+            self._thread.join()
+            self._q = None
 
     def _add(self, k0, x1, x2, u, V, b) -> None:
         Vs = self.chat.add(k0, x1, x2, u, V)
@@ -190,7 +251,10 @@ class MetricsObserver(Observer):
         if self.m4 is not None:
             self.m4.add(k0, b[:3])
         if self.phase is not None:
-            pair = self._pair[:len(x1)]
+            pair = self._pair[:len(x1)] if self._pair is not None and len(self._pair) >= len(x1) else None
+            if pair is None:
+                self._pair = np.empty((len(x1), 2), dtype=np.float32)
+                pair = self._pair
             pair[:, 0], pair[:, 1] = x1, x2
             self.phase.append(pair)
         if self.traj is not None:
@@ -199,15 +263,18 @@ class MetricsObserver(Observer):
     def _close(self) -> None:
         if self._cols is None:
             return
+        self._stop()
         self.chat.close()
         if self.phase is not None:
             self.phase.close()
 
     def finish(self, run, result, metadata: dict) -> None:
-        if self._cols is None or result.status != "completed" or self.seen != self.N:
+        self._stop()
+        if self._cols is None or result.status != "completed" or self.seen != self.N or self._failed:
             self._close()
             return
         try:
+            self._raise()
             c = self.chat.result()
             tv = self.chat.level_settling_time() if self.level is not None else None
             result.streamed = Streamed(
