@@ -32,12 +32,14 @@ test: fmus
 	$(BIN)/python -m pytest
 
 # bench_engines: the compiled stepper vs the Python loop, libcosim and a pure C master (issue 10)
+# bench_long_runs: the whole cosim command against the stepping alone, 2e6 and 2e7 steps a run (issue 23)
 bench: fmus
 	$(BIN)/python benchmarks/bench_engines.py
 	$(BIN)/python benchmarks/bench_step_loop.py
 	$(BIN)/python benchmarks/bench_mcap_log.py
 	$(BIN)/python benchmarks/bench_memory.py
 	$(BIN)/python benchmarks/bench_workers.py
+	$(BIN)/python benchmarks/bench_long_runs.py
 
 # libFuzzer + ASan + UBSan on every FMU (FMI 2 and 3) and the compiled stepper, FUZZ_SECONDS in all,
 # then llvm-cov line coverage.

@@ -200,3 +200,17 @@ def test_the_whole_command_stays_in_bounded_memory_over_long_runs(tmp_path, fmu_
     w = 12                                            # the paper's buffer width
     kept = 2 * (2 ** 18 + 2) * w * 8                  # the rows the two results keep (twist_fmi.buffer)
     assert big - base < kept + 40 * 2 ** 20, (big - base) / 2 ** 20
+
+
+def test_an_error_in_the_observers_worker_thread_stops_the_run_and_is_raised(exp, tmp_path, monkeypatch):
+    from analysis import decimate
+
+    def broken(self, k0, x):
+        raise RuntimeError("M4 broke")
+    monkeypatch.setattr(decimate.M4, "add", broken)
+    f = tmp_path / "run.mcap"
+    with pytest.raises(RuntimeError, match="M4 broke"):
+        cosim.run(exp.with_overrides(T=0.5), 0, mcap=f, progress=False,
+                  observers=[metrics_observer.summary_observer(exp, 0, dir=tmp_path)])
+    log = mcap_log.read_log(f)                      # the log is finished, and says so
+    assert log.finished and log.result["status"] == "error" and "M4 broke" in log.result["reason"]

@@ -333,10 +333,14 @@ def draw_fig3(results: Sequence):
         a.set_xlim(a.get_xlim())
         a.set_ylim(a.get_ylim())
         a.set_autoscale_on(False)
+    panels = [(a.transData.get_matrix(), a.bbox.extents) for a in (ax, az)]
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=max(1, min(len(runs), os.cpu_count() or 1))) as pool:
+        # each run read back from its own file; numpy releases the GIL: the runs side by side on the cores
+        pixels = list(pool.map(lambda r: decimate.phase_pixels(r[0](), panels), runs))
     drawn = []
-    for i, (res, (chunks, x0, _ext, _b)) in enumerate(zip(results, runs)):
+    for i, (res, (_chunks, x0, _ext, _b), (main, zoom)) in enumerate(zip(results, runs, pixels)):
         col = f"C{i % 10}"
-        main, zoom = decimate.phase_pixels(chunks(), [(a.transData.get_matrix(), a.bbox.extents) for a in (ax, az)])
         ax.plot(main.line_x1, main.line_x2, lw=0.8, color=col, label=_label(res))
         ax.plot(main.dot_x1, main.dot_x2, ls="none", marker="o", ms=0.8, mew=0, color=col)
         ax.plot(x0[0], x0[1], "o", ms=4, color=col)
