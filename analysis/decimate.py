@@ -238,7 +238,8 @@ class PhasePixels:
     first sample (so within a quarter pixel of every sample, also when they
     straddle a pixel's edge), and one whose samples are all far outside the
     axes by its first and last; both are judged from the chunk's bounding box.
-    Pixel coordinates are computed in float32 (to 1e-4 px inside the axes).
+    Pixel coordinates are computed in float32 (to 1e-4 px inside the axes; samples beyond 1e9 pixels
+    are clipped there, which moves nothing inside the axes).
     Memory: the visit counts and the short segments kept (8 B per pixel) and the kept segments.
     """
 
@@ -259,7 +260,6 @@ class PhasePixels:
         a, b = self.a, self.box
         self._s = np.array([a[0, 0], a[1, 1]], dtype=np.float32)
         self._o = np.array([a[0, 2] - b[0], a[1, 2] - b[1]], dtype=np.float32)
-        self._ts = self._to = np.zeros(0, dtype=np.float32)
 
     def add(self, xy: np.ndarray) -> None:
         """The next samples, shape (m, 2): (x1, x2)."""
@@ -276,7 +276,7 @@ class PhasePixels:
             p = np.array([a[0, 0] * lo[0], a[0, 0] * hi[0]]) + (a[0, 2] - b[0])
             q = np.array([a[1, 1] * lo[1], a[1, 1] * hi[1]]) + (a[1, 2] - b[1])
         pl, ph, ql, qh = p.min(), p.max(), q.min(), q.max()
-        finite = bool(np.isfinite([pl, ph, ql, qh]).all()) and max(abs(pl), abs(ph), abs(ql), abs(qh)) < 1e15
+        finite = bool(np.isfinite([pl, ph, ql, qh]).all()) and max(abs(pl), abs(ph), abs(ql), abs(qh)) < 1e9
         if finite:
             if ph - pl < POINT_PX and qh - ql < POINT_PX:        # the whole chunk draws as one point
                 self._vertices(xy[:1], *self._cells(xy[:1], True))
@@ -286,8 +286,9 @@ class PhasePixels:
                 ends = xy[[0, -1]]
                 self._vertices(ends, *self._cells(ends, True), inner=False)
                 return
-        px, py, ids, iv = self._cells(xy, finite)
-        self.in_view += int(np.count_nonzero(iv))
+        inside = finite and pl >= 0 and ph < self.W and ql >= 0 and qh < self.H
+        px, py, ids, iv = self._cells(xy, finite, inside)
+        self.in_view += m if inside else int(np.count_nonzero(iv))
         change = np.empty(m, dtype=bool)
         change[0] = self._last is None or ids[0] != self._last[3]
         np.not_equal(ids[1:], ids[:-1], out=change[1:])
@@ -297,28 +298,31 @@ class PhasePixels:
             k = np.nonzero(change)[0]
             self._vertices(xy[k], px[k], py[k], ids[k], iv[k])
 
-    def _cells(self, xy, finite: bool):
-        """Pixel coordinates (float32), cell ids (int64: in the axes row * W + column, else a code < 0), in view."""
-        n = len(xy)
-        if len(self._ts) < 2 * n:                       # the scale and offset, tiled: one flat multiply-add
-            self._ts = np.tile(self._s, n)
-            self._to = np.tile(self._o, n)
-        flat = np.ascontiguousarray(xy, dtype=np.float32).reshape(-1)
-        pp = np.multiply(flat, self._ts[:2 * n])
-        pp += self._to[:2 * n]
-        pp = pp.reshape(n, 2)
-        if not finite:
-            bad = ~np.isfinite(pp).all(axis=1)
-            pp = np.clip(np.where(bad[:, None], np.float32(-1e15), pp), -1e15, 1e15)
-        c = np.floor(pp).astype(np.int64).T            # (2, n): columns and rows of the pixels
-        cx, cy = np.ascontiguousarray(c[0]), np.ascontiguousarray(c[1])
-        iv = (cx.view(np.uint64) < self.W) & (cy.view(np.uint64) < self.H)
-        ids = cy * self.W + cx
+    def _cells(self, xy, finite: bool, inside: bool = False):
+        """Pixel coordinates (float32), cell ids (in the axes row * W + column, else a code < 0), in view.
+
+        ``finite``: every coordinate is finite and within 1e9 pixels (from the chunk's bounding box);
+        ``inside``: every sample is inside the axes.
+        """
+        out = []
+        for j, lim in ((0, self.W), (1, self.H)):
+            p = np.multiply(xy[:, j], self._s[j], dtype=np.float32)     # strided in, contiguous out
+            p += self._o[j]
+            if not finite:
+                p = np.clip(np.where(np.isfinite(p), p, np.float32(-1e9)), -1e9, 1e9)
+            c = np.floor(p).astype(np.int32)
+            out += [p, c]
+        px, cx, py, cy = out
+        if inside:
+            return px, py, cy * self.W + cx, np.ones(len(px), dtype=bool)
+        iv = (cx.view(np.uint32) < self.W) & (cy.view(np.uint32) < self.H)
+        ids = cy.astype(np.int64) * self.W + cx
         if not iv.all():
-            ids = np.where(iv, ids, -1 - ((cy & 0xFFFFFFF) << 28 | (cx & 0xFFFFFFF)))
+            ids = np.where(iv, ids, -1 - ((cy.astype(np.int64) & 0xFFFFFFF) << 28 | (cx & 0xFFFFFFF)))
         if not finite:
+            bad = ~(np.isfinite(xy[:, 0]) & np.isfinite(xy[:, 1]))
             ids[bad] = -(1 << 62)
-        return pp[:, 0], pp[:, 1], ids, iv
+        return px, py, ids, iv
 
     def _vertices(self, vxy, vpx, vpy, vid, vin, inner: bool = True) -> None:
         """Vertices in time order (the first may repeat the last one's cell); keep the segments that matter.
@@ -332,7 +336,7 @@ class PhasePixels:
         n = len(vid)
         if not n:
             return
-        slot = np.where(vin, vid, self.off)
+        slot = vid if vin.all() else np.where(vin, vid, self.off)
         dense_now = self.counts[slot] > self.dense
         sel = slot[~dense_now]                          # visits, used from the next chunk on (a dense one stays)
         if len(sel) > 4096:
