@@ -20,8 +20,7 @@ Settling time into k times the band
     later sample) answers "last sample above c" for any c. Once inside the
     window, entries at most k times the band so far can no longer be the
     answer and are dropped. What remains are the transient's descending
-    flanks (about 155,000 entries, 2.5 MB, for the paper's run at
-    h = 1e-6 s); beyond :data:`STACK_ROWS` the oldest go to a temporary file.
+    flanks (16 B each); beyond :data:`STACK_ROWS` the oldest go to a temporary file.
 Level settling time, max V, G_R
     A known level: the last sample above it, running max and argmax.
 Cycles

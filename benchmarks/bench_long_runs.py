@@ -23,6 +23,9 @@ run, with or without the log; whole <= 1.3 x stepping + 3 s of fixed start-up)::
     .venv/bin/python benchmarks/bench_long_runs.py            # all cases (about 5 min)
     .venv/bin/python benchmarks/bench_long_runs.py --quick    # 2e6 steps and the default run only
     .venv/bin/python benchmarks/bench_long_runs.py --source DIR   # another checkout's code (e.g. main)
+    .venv/bin/python benchmarks/bench_long_runs.py --repeats 5 --cases 1e-3:2   # best of 5: the default run
+    .venv/bin/python benchmarks/bench_long_runs.py --stages --cases 1e-6:6      # CPU of each stage, per thread
+    .venv/bin/python benchmarks/bench_long_runs.py --point --cases 1e-6:20      # a report worker's peak RSS
 """
 from __future__ import annotations
 
@@ -49,6 +52,66 @@ for i in range(len(exp.initial_states)):
     wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
     assert res.ok, res.reason
 print(json.dumps({"wall": wall, "cpu": cpu}))
+"""
+
+
+_STAGES = """
+import json, sys, time, numpy as np
+from twist_fmi import cosim, experiment, metrics_observer, report
+wt = []
+_work = metrics_observer.MetricsObserver._work
+def work(self):
+    _work(self)
+    wt.append(time.thread_time())        # the worker thread's CPU, when it ends
+metrics_observer.MetricsObserver._work = work
+exp = experiment.load(sys.argv[1], fmu_dir=sys.argv[2]).with_overrides(h=float(sys.argv[3]), T=float(sys.argv[4]))
+n = 2 * exp.n_steps
+cosim.run(exp.with_overrides(T=min(exp.T, 0.01)), 0, progress=False)
+c, tt = time.process_time, time.thread_time
+t = tt(); plain = [cosim.run(exp, i, progress=False) for i in range(2)]; t_plain = tt() - t
+del plain
+t = tt()
+res = [cosim.run(exp, i, progress=False, observers=[metrics_observer.summary_observer(exp, i, dir=sys.argv[5])])
+       for i in range(2)]
+t_obs = tt() - t
+out = [f"stages of twist-fmi cosim in one process: {n:,} steps (two runs of h = {exp.h:g} s, T = {exp.T:g} s),"
+       f" CPU seconds per thread",
+       f"  stepping alone (run's thread)              {t_plain:7.2f} s  {t_plain / n * 1e9:6.0f} ns/step",
+       f"  stepping + observer (run's thread)         {t_obs:7.2f} s  {t_obs / n * 1e9:6.0f} ns/step",
+       f"  observer's worker threads                  {sum(wt):7.2f} s  {sum(wt) / n * 1e9:6.0f} ns/step"]
+for name, f in (("summaries", lambda: [report.summarize(r) for r in res]),
+                ("Fig. 1", lambda: report.fig1(res, sys.argv[5] + "/f1.png")),
+                ("Fig. 2", lambda: report.fig2(res, sys.argv[5] + "/f2.png"))):
+    t = c(); f(); out.append(f"  {name:<42} {c() - t:7.2f} s")
+t = c(); w = time.perf_counter(); fig, drawn = report.draw_fig3(res)
+out.append(f"  Fig. 3: pixel reduction and drawing        {c() - t:7.2f} s  (wall {time.perf_counter() - w:.2f} s, "
+           f"both runs at once)")
+t = c(); report._save(fig, sys.argv[5] + "/f3.png"); out.append(f"  Fig. 3: saving                             {c() - t:7.2f} s")
+for i, (main, zoom) in enumerate(drawn):
+    out.append(f"  Fig. 3, run {i}: {main.samples} samples -> main axes {int(np.isfinite(main.line_x1).sum())} "
+               f"vertices + {len(main.dot_x1)} dots, zoom {int(np.isfinite(zoom.line_x1).sum())} vertices + "
+               f"{len(zoom.dot_x1)} dots")
+# Agg in pieces (report.AGG_CHUNK) against in one: the same picture, less memory
+import matplotlib, resource
+from PIL import Image
+pics = []
+for chunk in (0, report.AGG_CHUNK):
+    f = report.draw_fig2(res)
+    with matplotlib.rc_context({"agg.path.chunksize": chunk}):
+        f.savefig(sys.argv[5] + f"/f2_{chunk}.png", dpi=report.DPI)
+    pics.append(np.asarray(Image.open(sys.argv[5] + f"/f2_{chunk}.png").convert("RGB")).astype(int))
+diff = (np.abs(pics[0] - pics[1]).max(axis=2) > 32).mean()
+out.append(f"  Fig. 2 drawn by Agg in pieces of {report.AGG_CHUNK} vertices against in one: {diff:.1e} of the pixels differ")
+print(chr(10).join(out))
+"""
+
+_POINT = """
+import json, sys, time
+from twist_fmi import robustness
+pt = robustness.Point("g", sys.argv[1], sys.argv[2], "gauss-seidel", float(sys.argv[3]), float(sys.argv[4]), 0.0, 0,
+                      0.0, ("file", ()), ("nominal", ()), ("file", 0), 0.05)
+r = robustness.run_point(pt)
+print(f"{r['status']}, band_x1 = {r.get('band_x1'):.6g} rad")
 """
 
 
@@ -82,6 +145,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="only 2e6 steps per run and the default run")
     ap.add_argument("--source", default=None, help="run this checkout's twist_fmi and analysis (PYTHONPATH)")
     ap.add_argument("--cases", default=None, help="h:T pairs, e.g. 1e-6:2,1e-6:20 (default: the issue's)")
+    ap.add_argument("--repeats", type=int, default=1, help="best of this many of each, interleaved (default 1)")
+    ap.add_argument("--stages", action="store_true",
+                    help="instead: the CPU of each stage of the command, per thread, in one process (this checkout)")
+    ap.add_argument("--point", action="store_true",
+                    help="instead: the peak RSS of a report worker's point (robustness.run_point) per case")
     a = ap.parse_args()
     from twist_fmi import build
     result = build.build_all()
@@ -95,6 +163,16 @@ def main() -> None:
     else:
         cases = [(1e-3, 2.0), (1e-6, 2.0)] + ([] if a.quick else [(1e-6, 20.0)])
     exp = ROOT / "examples" / "paper.toml"
+    if a.stages or a.point:
+        for h, T in cases:
+            with tempfile.TemporaryDirectory() as d:
+                mode = "stages" if a.stages else "point"
+                _w, rss, out, _c = _run_child([sys.executable, "-c", _STAGES if a.stages else _POINT, str(exp),
+                                               str(fmu_dir), repr(h), repr(T), d], env, d)
+                print(out.rstrip() if mode == "stages" else
+                      f"report point (robustness.run_point), {exp.name} state 0, h = {h:g} s, T = {T:g} s "
+                      f"({round(T / h):.0e} steps): {out.strip()}, peak RSS {rss / 2**20:.0f} MB", flush=True)
+        return
     cli = [sys.executable, "-c", "import sys; from twist_fmi.cli import main; sys.exit(main())"]
     print(f"examples/paper.toml, both initial states; code: {a.source or ROOT}; {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.2f}")
@@ -103,14 +181,19 @@ def main() -> None:
           f"{'CPU step [s]':>12} {'CPU whole [s]':>13}")
     for h, T in cases:
         for log in ("off", "on"):
-            with tempfile.TemporaryDirectory() as d:
-                _sw, srss, out, _sc = _run_child([sys.executable, "-c", _STEP, str(exp), str(fmu_dir), repr(h), repr(T),
-                                            log, d], env, d)
-                step, step_cpu = json.loads(out)["wall"], json.loads(out)["cpu"]
-            with tempfile.TemporaryDirectory() as d:
-                cmd = cli + ["cosim", str(exp), "--h", repr(h), "--T", repr(T), "--fmu-dir", str(fmu_dir),
-                             "--out", str(Path(d) / "out")] + (["--no-mcap"] if log == "off" else [])
-                whole, rss, _, whole_cpu = _run_child(cmd, env, d)
+            step = step_cpu = whole = whole_cpu = float("inf")
+            rss = srss = 0
+            for _ in range(max(1, a.repeats)):
+                with tempfile.TemporaryDirectory() as d:
+                    _sw, r1, out, _sc = _run_child([sys.executable, "-c", _STEP, str(exp), str(fmu_dir), repr(h),
+                                                    repr(T), log, d], env, d)
+                    step, step_cpu = min(step, json.loads(out)["wall"]), min(step_cpu, json.loads(out)["cpu"])
+                with tempfile.TemporaryDirectory() as d:
+                    cmd = cli + ["cosim", str(exp), "--h", repr(h), "--T", repr(T), "--fmu-dir", str(fmu_dir),
+                                 "--out", str(Path(d) / "out")] + (["--no-mcap"] if log == "off" else [])
+                    w, r2, _, c = _run_child(cmd, env, d)
+                    whole, whole_cpu = min(whole, w), min(whole_cpu, c)
+                rss, srss = max(rss, r2), max(srss, r1)
             n = round(T / h)
             print(f"{h:>6g} {T:>5g} {n:>10.0e} {log:>4} {step:>12.2f} {whole:>9.2f} {whole / step:>10.2f} "
                   f"{whole - 1.3 * step:>18.2f} {rss / 2**20:>14.0f} {srss / 2**20:>17.0f} "
