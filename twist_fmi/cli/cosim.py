@@ -44,7 +44,9 @@ def run(a):
                          overrides={"h": a.h, "ordering": a.ordering, "fmi": a.fmi, "T": a.T})
         with OutputLock(a.out):   # a second run into the same folder stops here, naming this process
             stage = "runs"
-            results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap)
+            # the summary and the figures from every point, as each run goes (bounded memory)
+            results = cosim.run_all(exp, a.out, engine=a.engine, mcap=not a.no_mcap,
+                                    observers=lambda i: [run_summary.observer(exp, i, dir=a.out)])
             stage, plan = "files", run_summary.planned(results)
             rows = run_summary.write(results, a.out, written)
         stage = "print"

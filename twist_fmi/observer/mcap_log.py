@@ -34,7 +34,9 @@ and the channels are written first, outside any chunk; then every
 two message indexes, written to the file at once. So a file cut anywhere (a
 SIGKILL, a full disk) holds every chunk completed before the cut, readable
 with a sequential reader; :func:`read_log` and :func:`inspect` read such a
-file and say it is unfinished. :meth:`LogWriter.finish` writes the data end,
+file and say it is unfinished. :func:`iter_chunks` reads a log chunk by
+chunk, in the memory of one chunk whatever the log's length (``inspect``
+counts an unfinished log's messages that way). :meth:`LogWriter.finish` writes the data end,
 the summary (schemas, channels, statistics, chunk / attachment / metadata
 indexes, summary offsets) and the footer, exactly as ``mcap.writer.Writer``
 lays them out.
@@ -663,6 +665,20 @@ class _Scan:
     trailing: int = 0                              # bytes after the last complete record
     corrupt: list = field(default_factory=list)    # (chunk number from 1, byte offset, why) of unreadable chunks
     skipped: int = 0                               # bytes passed over to find the next record after one
+    keep: bool = True                              # keep the values (else only count them: inspect)
+    counts: dict = field(default_factory=dict)     # channel id -> messages read
+    t_range: list = field(default_factory=lambda: [None, None])   # min and max log time read [ns]
+
+    def add(self, cid: int, vals: np.ndarray, times: np.ndarray) -> None:
+        """Messages of channel ``cid``: values (m, n_fields) and log times (m,)."""
+        self.counts[cid] = self.counts.get(cid, 0) + len(times)
+        if len(times):
+            lo, hi = int(times.min()), int(times.max())
+            self.t_range = [lo if self.t_range[0] is None else min(lo, self.t_range[0]),
+                            hi if self.t_range[1] is None else max(hi, self.t_range[1])]
+        if self.keep:
+            self.values.setdefault(cid, []).append(vals)
+            self.times.setdefault(cid, []).append(times)
 
 
 class CorruptChunk(ValueError):
@@ -730,8 +746,7 @@ def _chunk_rows(scan: _Scan, chunk: Chunk, validate: bool) -> None:
                    and np.all(r[f"m{j}_ch"] == j + 1) and np.all(r[f"m{j}_cdr"] == _CDR_LE_U32)
                    for j, nf in enumerate(nfs)):
                 for j, cid in enumerate(ids):
-                    scan.values.setdefault(cid, []).append(np.array(r[f"m{j}_val"], dtype=np.float64))
-                    scan.times.setdefault(cid, []).append(r[f"m{j}_log"].astype(np.int64))
+                    scan.add(cid, np.array(r[f"m{j}_val"], dtype=np.float64), r[f"m{j}_log"].astype(np.int64))
                 return
     for rec in breakup_chunk(chunk, validate_crc=validate):
         _generic_record(scan, rec)
@@ -751,15 +766,16 @@ def _generic_record(scan: _Scan, rec) -> None:
         nf = len(_fields_of(scan.schemas[ch[1]].data))
         if len(d) != 4 + 8 * nf or d[:2] != b"\x00\x01":
             raise ValueError(f"{ch[0]}: expected little-endian CDR messages of {nf} float64 fields")
-        scan.values.setdefault(rec.channel_id, []).append(np.frombuffer(d, dtype="<f8", offset=4).reshape(1, nf))
-        scan.times.setdefault(rec.channel_id, []).append(np.array([rec.log_time], dtype=np.int64))
+        scan.add(rec.channel_id, np.frombuffer(d, dtype="<f8", offset=4).reshape(1, nf),
+                 np.array([rec.log_time], dtype=np.int64))
 
 
 _KNOWN_OPS = frozenset(int(o) for o in Opcode)
 
 
-def _scan(path: Path, validate: bool = True, tolerant: bool = False) -> _Scan:
-    """Read every complete record of a file in order, finished or not.
+def _walk(path: Path, scan: _Scan, validate: bool = True, tolerant: bool = False) -> Iterator[None]:
+    """Read every complete record of a file in order into ``scan``, finished or not; yields after
+    each chunk and each message outside a chunk (so that a reader can take the values chunk by chunk).
 
     A chunk that does not decode raises :class:`CorruptChunk`; with
     ``tolerant`` it is recorded in ``scan.corrupt`` instead, and the scan
@@ -771,7 +787,6 @@ def _scan(path: Path, validate: bool = True, tolerant: bool = False) -> _Scan:
     readers = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.CHUNK: Chunk,
                Opcode.MESSAGE: Message, Opcode.METADATA: Metadata, Opcode.ATTACHMENT: Attachment,
                Opcode.FOOTER: Footer}
-    scan = _Scan()
     with open(path, "rb") as fh:
         magic = fh.read(8)
         if magic != _MAGIC:
@@ -801,6 +816,9 @@ def _scan(path: Path, validate: bool = True, tolerant: bool = False) -> _Scan:
                                 n, off, why = scan.corrupt[-1]
                                 raise CorruptChunk(n, off, why) from None
                             raise _Lost(fh.tell()) from None
+                        start = fh.tell()
+                        yield
+                        continue
                     elif isinstance(rec, Metadata):
                         scan.metadata[rec.name] = dict(rec.metadata)
                     elif isinstance(rec, Attachment):
@@ -810,22 +828,26 @@ def _scan(path: Path, validate: bool = True, tolerant: bool = False) -> _Scan:
                         break
                     else:
                         _generic_record(scan, rec)
+                        if isinstance(rec, Message):
+                            start = fh.tell()
+                            yield
+                            continue
                     start = fh.tell()
             except _Cut as cut:
                 if not tolerant:
                     scan.trailing = cut.n
-                    return scan
+                    return
                 nxt = _next_record(fh, start + 1)
                 if nxt is None:
                     scan.trailing = cut.n
-                    return scan
+                    return
                 fh.seek(nxt)
                 scan.skipped += nxt - start
                 continue
             except _Lost as lost:   # after a corrupt chunk: on from the record after it, or the next that reads
                 nxt = lost.end if _frames(fh, lost.end) else _next_record(fh, start + 1)
                 if nxt is None:
-                    return scan
+                    return
                 scan.skipped += max(0, nxt - lost.end)
                 fh.seek(nxt)
                 continue
@@ -835,13 +857,22 @@ def _scan(path: Path, validate: bool = True, tolerant: bool = False) -> _Scan:
                 nxt = _next_record(fh, start + 1)
                 if nxt is None:
                     scan.trailing = max(0, fh.seek(0, 2) - start)
-                    return scan
+                    return
                 scan.skipped += nxt - start
                 fh.seek(nxt)
                 continue
             else:
                 scan.trailing = len(fh.read()) if not scan.finished else 0
-            return scan
+            return
+
+
+def _scan(path: Path, validate: bool = True, tolerant: bool = False, keep: bool = True) -> _Scan:
+    """Read every complete record of a file in order, finished or not (:func:`_walk`; ``keep=False``:
+    count the messages only, in the memory of one chunk)."""
+    scan = _Scan(keep=keep)
+    for _ in _walk(path, scan, validate, tolerant):
+        pass
+    return scan
 
 
 class _Lost(Exception):
@@ -877,6 +908,60 @@ def _next_record(fh, pos: int) -> int | None:
             return None
         pos += window
     return None
+
+
+@dataclass
+class LogChunk:
+    """The messages of one chunk of a log (:func:`iter_chunks`).
+
+    Attributes
+    ----------
+    log_time_ns : ndarray of int64
+        Their log times [ns] (the same on every topic).
+    t : ndarray
+        ``log_time_ns * 1e-9`` [s].
+    topics : dict of str -> dict of str -> ndarray
+        ``{topic: {field: values}}``; ``chunk["plant"]`` is ``chunk.topics["/plant"]``.
+    """
+
+    log_time_ns: np.ndarray
+    t: np.ndarray
+    topics: dict
+
+    def __getitem__(self, component: str) -> dict:
+        return self.topics[f"/{component}"]
+
+
+def iter_chunks(path: str | os.PathLike, validate: bool = True) -> Iterator[LogChunk]:
+    """The messages of a twist-fmi log, chunk by chunk in file order: memory of one chunk whatever the log's size.
+
+    Like :func:`read_log` (values bit-exact; a file left by a killed run gives its
+    complete chunks), but without holding the whole log: for long runs.
+
+    Raises
+    ------
+    ValueError
+        If a message is not a flat float64 CDR message, or the topics' log times differ within a chunk.
+    mcap.exceptions.McapError
+        If the file is not MCAP.
+    """
+    path = Path(path)
+    scan = _Scan()
+    for _ in _walk(path, scan, validate):
+        if not scan.values:
+            continue
+        topics, times = {}, []
+        for cid, vals in sorted(scan.values.items()):
+            topic, sid, _enc = scan.channels[cid]
+            names = _fields_of(scan.schemas[sid].data)
+            v = np.concatenate(vals)
+            topics[topic] = {f: np.ascontiguousarray(v[:, i]) for i, f in enumerate(names)}
+            times.append(np.concatenate(scan.times[cid]))
+        scan.values.clear()
+        scan.times.clear()
+        if any(not np.array_equal(times[0], x) for x in times[1:]):
+            raise ValueError(f"{path}: the topics' log times differ in chunk {scan.chunks}")
+        yield LogChunk(log_time_ns=times[0], t=times[0] * 1e-9, topics=topics)
 
 
 def read_log(path: str | os.PathLike) -> Log:
@@ -974,11 +1059,10 @@ def describe(path: str | os.PathLike) -> tuple[str, list]:
     if quick is not None and not corrupt:
         scan, counts, (t0, t1) = quick
     else:
-        scan = _scan(path, tolerant=True)
+        scan = _scan(path, tolerant=True, keep=False)   # chunk by chunk, counting: bounded memory
         corrupt = scan.corrupt or corrupt
-        counts = {cid: sum(len(t) for t in ts) for cid, ts in scan.times.items()}
-        ts = [t for tl in scan.times.values() for t in tl if len(t)]
-        t0, t1 = (min(int(t.min()) for t in ts), max(int(t.max()) for t in ts)) if ts else (0, 0)
+        counts = dict(scan.counts)
+        t0, t1 = (scan.t_range[0], scan.t_range[1]) if scan.t_range[0] is not None else (0, 0)
     return _describe(path, scan, counts, t0, t1, corrupt), corrupt
 
 
@@ -988,7 +1072,8 @@ def inspect(path: str | os.PathLike) -> str:
     A finished file is described from its summary, after every chunk is
     checked (a corrupt one is named on a ``CORRUPT`` line, and the counts are
     then those of the chunks that read). An unfinished one (no summary: a
-    killed run) is read in order and described from its complete chunks, and
+    killed run) is read in order, chunk by chunk (counting the messages, not
+    keeping them: bounded memory), and described from its complete chunks, and
     its second line says that it is unfinished.
     """
     return describe(path)[0]

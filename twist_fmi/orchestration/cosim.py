@@ -90,6 +90,10 @@ class RunResult:
     cpu_time : float
         CPU seconds of this process in the step loop (what other processes on a
         shared machine do not change; for benchmarks).
+    streamed : twist_fmi.observer.metrics.Streamed or None
+        What a :class:`~twist_fmi.observer.metrics.MetricsObserver` computed
+        from every row of a completed run (the summary's metrics, the figures'
+        decimated data); None without one, or when the run stopped early.
     """
 
     index: int
@@ -112,6 +116,7 @@ class RunResult:
     points: int | None = None
     engine: str = "python"
     cpu_time: float = 0.0
+    streamed: object = None
 
     @property
     def ok(self) -> bool:
@@ -428,7 +433,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
 
 
 def _by_signal(exc: BaseException, warnings: list):
-    """The :class:`~twist_fmi.signals.Interrupted` that replaces a failed call when a signal was received
+    """The :class:`~twist_fmi.core.signals.Interrupted` that replaces a failed call when a signal was received
     (the FMU failed because the handler raised inside it, or the signal came while it failed), or None."""
     sig = signals.received()
     if sig is None:
@@ -483,14 +488,19 @@ def check_no_feedthrough(component, inst, warnings: list) -> None:
 
 
 def run_all(exp: Experiment, out_dir: str | os.PathLike | None, *, progress: bool | None = None,
-            engine: str | None = None, mcap: bool = True) -> list[RunResult]:
-    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None or not mcap)."""
+            engine: str | None = None, mcap: bool = True, observers=None) -> list[RunResult]:
+    """Run every initial state; logs go to ``<out_dir>/<name>_<i>.mcap`` (none if out_dir is None or not mcap).
+
+    ``observers(index)``, if given, returns the extra observers of run ``index``
+    (e.g. :func:`twist_fmi.orchestration.run_summary.observer`).
+    """
     results = []
     for i in range(len(exp.initial_states)):
         mc = None if out_dir is None or not mcap else Path(out_dir) / f"{exp.name}_{i}.mcap"
+        obs = [o for o in (observers(i) if observers is not None else []) if o is not None]
         try:
             signals.check()   # no run starts after a signal
-            results.append(run(exp, i, mcap=mc, progress=progress, engine=engine))
+            results.append(run(exp, i, mcap=mc, progress=progress, engine=engine, observers=obs))
         except KeyboardInterrupt as exc:   # the runs before it completed; run i was cut (or never started)
             exc.completed, exc.cut = list(results), i
             raise
