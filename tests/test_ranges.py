@@ -25,6 +25,9 @@ ALL = [(name, fmi) for fmi in (2, 3) for name in build.MODELS.values()]
 def _system_verdict(fmu_dir, model, fmi, name, value):
     """The experiment file's verdict on ``name = value`` for a component ``c`` of ``model``: None or its line."""
     data = {"run": {"fmi": fmi}, "components": [{"name": "c", "fmu": model, "parameters": {name: value}}]}
+    if model == "TwistingController":   # a controller measures something: its q and qd must be connected
+        data["components"].append({"name": "p", "fmu": "DoubleIntegrator"})
+        data["connections"] = [{"from": "p.x1", "to": "c.q"}, {"from": "p.x2", "to": "c.qd"}]
     try:
         experiment.parse(data, fmu_dir=fmu_dir)
         return None
