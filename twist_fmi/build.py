@@ -12,7 +12,11 @@ and each FMI version (2.0, 3.0) this
 3. compiles the binary as C99 with ``-Wall -Wextra -Wpedantic ... -Werror`` against the FMI
    headers of the installed fmpy (``fmpy/c-code``);
 4. zips binary, ``sources/`` (from which ``fmpy.build.build_platform_binary``
-   rebuilds it) and ``documentation/index.html`` into ``build/fmus/fmi{2,3}/NAME.fmu``.
+   rebuilds it) and ``documentation/index.html`` into ``build/fmus/fmi{2,3}/NAME.fmu``,
+   reproducibly: fixed time stamps and member order, no path of this machine in the
+   binary, so the same sources and compiler give the same bytes.
+
+:mod:`twist_fmi.dist` builds the same FMUs with the binaries of every platform.
 
 It also compiles the master's stepper (``twist_fmi/_stepper/stepper.c``, not an
 FMU: the compiled step loop of :mod:`twist_fmi.stepper`) with the same flags
@@ -48,8 +52,11 @@ COMMON = FMU_SRC / "common"
 #: model directory -> FMU name
 MODELS = {"controller": "TwistingController", "pendulum": "Pendulum", "double_integrator": "DoubleIntegrator",
           "actuator": "Actuator"}
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow",
-          "-Wconversion", "-Werror"]
+#: -ffp-contract=off: every compiler rounds each operation, fusing none into an FMA (gcc does not in ISO C
+#: mode, clang does by default where the target has FMA, as aarch64 has), so every platform's binary gives
+#: the same numbers
+CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-contract=off", "-Wall", "-Wextra",
+          "-Wpedantic", "-Wshadow", "-Wconversion", "-Werror"]
 #: flags for describe.c, a program run at build time (not part of an FMU)
 CFLAGS_PROGRAM = ["-std=c99", "-O0", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wconversion", "-Werror"]
 GENERATION_TOOL = f"twist-fmi {__version__}"
@@ -384,30 +391,60 @@ def _headers(model_dir: Path) -> list[Path]:
     return sorted(COMMON.glob("*.h")) + sorted(model_dir.glob("*.h"))
 
 
-def compile_binary(model_dir: Path, gen_dir: Path, fmi: int, out: Path) -> None:
-    cmd = [compiler(), *CFLAGS, f"-I{gen_dir}", f"-I{model_dir}", f"-I{COMMON}", f"-I{fmi_headers()}",
-           *map(str, _source_files(model_dir, fmi)), "-o", str(out), "-lm"]
+def compile_binary(model_dir: Path, gen_dir: Path, fmi: int, out: Path, cc: list[str] | None = None,
+                   extra: tuple[str, ...] = (), what: str = "") -> None:
+    """Compile a model's FMI ``fmi`` binary into ``out`` with ``cc`` (default the system compiler), flags
+    :data:`CFLAGS` then ``extra``. The FMI headers are system headers (their warnings are not ours), and
+    the source directories map to ``.`` so that no path of this machine gets into the binary."""
+    cc = [compiler()] if cc is None else cc
+    dirs = (gen_dir, model_dir, COMMON, fmi_headers())
+    cmd = [*cc, *CFLAGS, *extra, *(f"-ffile-prefix-map={d}=." for d in dirs), f"-I{gen_dir}", f"-I{model_dir}",
+           f"-I{COMMON}", "-isystem", str(fmi_headers()), *map(str, _source_files(model_dir, fmi)), "-o", str(out),
+           "-lm"]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as exc:
-        raise TwistFmiError(f"C compiler {compiler()!r} not found: {exc}") from None
+        raise TwistFmiError(f"C compiler {cc[0]!r} not found: {exc}") from None
     if res.returncode != 0 or res.stderr.strip():
-        raise TwistFmiError(f"compiling {model_dir.name} for FMI {fmi} failed:\n{res.stderr}")
+        raise TwistFmiError(f"compiling {model_dir.name} for FMI {fmi}{what} failed:\n{res.stderr}")
 
 
-def package(m: Model, model_dir: Path, gen_dir: Path, fmi: int, binary: Path, fmu: Path) -> None:
-    platform_dir = fmpy.platform if fmi == 2 else fmpy.platform_tuple
+#: The time stamp of every member of an FMU: the zip format's earliest, so that an FMU's bytes depend on its
+#: contents alone (the same sources give the same FMU).
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def _add(z: zipfile.ZipFile, name: str, data: bytes | str) -> None:
+    """Add member ``name``: fixed time stamp, permissions and creator system, deflated."""
+    info = zipfile.ZipInfo(name, date_time=ZIP_TIME)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.create_system = 3              # Unix, so that external_attr holds the permissions
+    info.external_attr = 0o644 << 16    # rw-r--r--
+    z.writestr(info, data)
+
+
+def package(m: Model, model_dir: Path, gen_dir: Path, fmi: int, binary: Path | None, fmu: Path,
+            binaries: dict[str, Path] | None = None) -> None:
+    """Zip an FMU: modelDescription.xml, the binaries, sources/, documentation/, in that order.
+
+    ``binaries`` maps ``binaries/`` directories (``win64``, ``x86_64-linux``, ...) to the
+    files to put there, named ``<modelIdentifier><their extension>``; by default ``binary``
+    for this machine."""
+    if binaries is None:
+        binaries = {fmpy.platform if fmi == 2 else fmpy.platform_tuple: binary}
     md = model_description_fmi2(m) if fmi == 2 else model_description_fmi3(m)
     fmu.parent.mkdir(parents=True, exist_ok=True)
     tmp = fmu.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("modelDescription.xml", md)
-        z.write(binary, f"binaries/{platform_dir}/{m.identifier}{fmpy.sharedLibraryExtension}")
+    with zipfile.ZipFile(tmp, "w") as z:
+        _add(z, "modelDescription.xml", md)
+        for platform_dir in sorted(binaries):
+            path = binaries[platform_dir]
+            _add(z, f"binaries/{platform_dir}/{m.identifier}{path.suffix}", path.read_bytes())
         for f in _source_files(model_dir, fmi) + _headers(model_dir) + sorted(gen_dir.glob("*.h")):
-            z.write(f, f"sources/{f.name}")
+            _add(z, f"sources/{f.name}", f.read_bytes())
         if fmi == 3:
-            z.writestr("sources/buildDescription.xml", build_description_fmi3(m))
-        z.writestr("documentation/index.html", documentation(m, fmi))
+            _add(z, "sources/buildDescription.xml", build_description_fmi3(m))
+        _add(z, "documentation/index.html", documentation(m, fmi))
     os.replace(tmp, fmu)
 
 
@@ -468,6 +505,23 @@ def fmu_path(name: str, fmi: int, out: str | Path = ROOT / "build" / "fmus") -> 
     return Path(out) / f"fmi{fmi}" / f"{name}.fmu"
 
 
+def prepare_model(model_subdir: str, name: str, tmp: Path) -> tuple[Path, Path, Model]:
+    """(model directory, its generated headers' directory, its description) of model ``model_subdir``.
+
+    Writes ``paper_defaults.h`` and ``guid.h`` into ``tmp/gen/<model_subdir>``."""
+    model_dir = FMU_SRC / model_subdir
+    gen_dir = tmp / "gen" / model_subdir
+    gen_dir.mkdir(parents=True)
+    (gen_dir / "paper_defaults.h").write_text(paper_defaults_header())
+    m = describe(model_dir, gen_dir, tmp)
+    if m.name != name:
+        raise TwistFmiError(f"{model_subdir}/config.h names the model {m.name!r}, expected {name!r}")
+    (gen_dir / "guid.h").write_text(
+        "/* Generated by twist_fmi/build.py: the GUID / instantiationToken of this variable table. */\n"
+        f'#define MODEL_GUID "{m.guid}"\n')
+    return model_dir, gen_dir, m
+
+
 def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) -> BuildResult:
     """Build every model of :data:`MODELS` for FMI 2 and 3 into ``out`` (incremental unless ``force``)."""
     out = Path(out)
@@ -482,18 +536,8 @@ def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) ->
         return BuildResult(fmus, built=False, stepper=stepper)
     with tempfile.TemporaryDirectory(prefix="twist-fmi-build-") as tmp:
         tmp = Path(tmp)
-        gen_root = tmp / "gen"
         for model_subdir, name in MODELS.items():
-            model_dir = FMU_SRC / model_subdir
-            gen_dir = gen_root / model_subdir
-            gen_dir.mkdir(parents=True)
-            (gen_dir / "paper_defaults.h").write_text(paper_defaults_header())
-            m = describe(model_dir, gen_dir, tmp)
-            if m.name != name:
-                raise TwistFmiError(f"{model_subdir}/config.h names the model {m.name!r}, expected {name!r}")
-            (gen_dir / "guid.h").write_text(
-                "/* Generated by twist_fmi/build.py: the GUID / instantiationToken of this variable table. */\n"
-                f'#define MODEL_GUID "{m.guid}"\n')
+            model_dir, gen_dir, m = prepare_model(model_subdir, name, tmp)
             for fmi in (2, 3):
                 binary = tmp / f"{name}{fmi}{fmpy.sharedLibraryExtension}"
                 compile_binary(model_dir, gen_dir, fmi, binary)
