@@ -10,6 +10,7 @@
 #include <math.h>
 
 #include "fmu.h"
+#include "twist_math.h" /* tw_sin, tw_expm1: the same bits on every platform */
 
 Status model_initialize(Instance *inst) {
     REQUIRE(V(u_max) == 0.0 || fabs(V(y0)) <= V(u_max),
@@ -46,7 +47,7 @@ void model_calculate(Instance *inst) {
 Status model_do_step(Instance *inst, double h) {
     if (V(T_a) > 0.0) {
         const double uc = command(inst);
-        V(x) += (uc - V(x)) * -expm1(-h / V(T_a)); /* the exact step of the lag, u_c held */
+        V(x) += (uc - V(x)) * -tw_expm1(-h / V(T_a)); /* the exact step of the lag, u_c held */
     }
     return OK;
 }

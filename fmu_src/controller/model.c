@@ -4,6 +4,7 @@
 
 #include "fmu.h"
 #include "tuning.h"
+#include "twist_math.h" /* tw_sin, tw_expm1: the same bits on every platform */
 
 static double sgn(double x) { return (x > 0.0) - (x < 0.0); } /* sign(0) = 0 */
 
@@ -51,7 +52,7 @@ static void sample(Instance *inst) {
     /* the compensating torque, eq. tau, with 1/b = m l^2 + J; without compensation only the
      * inertia scaling u/b, still a torque in N.m (a double integrator takes u itself) */
     V(tau) = u * (V(m) * V(l) * V(l) + V(J));
-    if (V(compensate) != 0.0) V(tau) += V(fv) * x2 + V(m) * V(g) * V(l) * sin(x1 + V(r));
+    if (V(compensate) != 0.0) V(tau) += V(fv) * x2 + V(m) * V(g) * V(l) * tw_sin(x1 + V(r));
 }
 
 void model_calculate(Instance *inst) {

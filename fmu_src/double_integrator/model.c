@@ -10,6 +10,7 @@
 
 #include "fmu.h"
 #include "rk4.h"
+#include "twist_math.h" /* tw_sin, tw_expm1: the same bits on every platform */
 
 /* The code held by `disturbance`, or -1 if it is not one of the codes. */
 static int kind_of(double code) {
@@ -67,7 +68,7 @@ static double disturbance(const Instance *inst, double t, double x1, double x2) 
     switch (kind) {
     case DIST_NONE: return 0.0;
     case DIST_CONSTANT: return v[vr_w_const];
-    case DIST_SINE: return v[vr_A] * sin(v[vr_w] * t + v[vr_phase]);
+    case DIST_SINE: return v[vr_A] * tw_sin(v[vr_w] * t + v[vr_phase]);
     default: break;
     }
     q = quadrant(x1, x2);

@@ -4,6 +4,7 @@
 
 #include "fmu.h"
 #include "rk4.h"
+#include "twist_math.h" /* tw_sin, tw_expm1: the same bits on every platform */
 
 Status model_initialize(Instance *inst) {
     /* each parameter's own range is checked before, from the table in config.h (fmu.c) */
@@ -18,8 +19,8 @@ Status model_initialize(Instance *inst) {
 /* eq. pend: q'' = b (tau - fv q' - m g l sin q + A sin(w t) + d_ext) */
 static double accel(const Instance *inst, double t, double q, double qd) {
     const double *v = inst->s.v;
-    return v[vr_b] * (v[vr_tau] - v[vr_fv] * qd - v[vr_m] * v[vr_g] * v[vr_l] * sin(q) +
-                      v[vr_A] * sin(v[vr_w] * t) + v[vr_d_ext]);
+    return v[vr_b] * (v[vr_tau] - v[vr_fv] * qd - v[vr_m] * v[vr_g] * v[vr_l] * tw_sin(q) +
+                      v[vr_A] * tw_sin(v[vr_w] * t) + v[vr_d_ext]);
 }
 
 void model_calculate(Instance *inst) {
@@ -28,7 +29,7 @@ void model_calculate(Instance *inst) {
         V(q) = V(q0);
         V(qd) = V(qd0);
     }
-    V(omega) = V(b) * (V(A) * sin(V(w) * inst->s.time) + V(d_ext)); /* eq. varphipendulum */
+    V(omega) = V(b) * (V(A) * tw_sin(V(w) * inst->s.time) + V(d_ext)); /* eq. varphipendulum */
     V(der_q) = V(qd);
     V(der_qd) = accel(inst, inst->s.time, V(q), V(qd));
 }
