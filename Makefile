@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.twist-fmi-installed
 
-.PHONY: all venv fmus cosim report test bench fuzz clean
+.PHONY: all venv fmus dist cosim report test bench fuzz clean
 
 all: fmus
 
@@ -20,6 +20,11 @@ venv: $(STAMP)
 # Incremental: twist-fmi build hashes its inputs and does nothing when they are unchanged.
 fmus: $(STAMP)
 	$(BIN)/twist-fmi build
+
+# Every model, FMI 2 and 3, with binaries for Windows, Linux and macOS (x86_64 and ARM): build/dist/fmi{2,3}/
+# and build/dist/SHA256SUMS. Cross-compiled with zig (the dist extra); the platform list is twist_fmi/platforms.py.
+dist: $(STAMP)
+	$(BIN)/twist-fmi build --platforms all
 
 cosim: fmus
 	$(BIN)/twist-fmi cosim examples/paper.toml --out build/cosim

@@ -14,6 +14,14 @@ def fmus():
 
 
 @pytest.fixture(scope="session")
+def dist_fmus():
+    """Build (incrementally) the distributed FMUs, every platform's binary (twist_fmi/dist.py), into
+    build/dist: the :class:`twist_fmi.dist.DistResult`."""
+    from twist_fmi import dist
+    return dist.build_dist()
+
+
+@pytest.fixture(scope="session")
 def fmu_dir(fmus):
     """The directory holding fmi2/ and fmi3/."""
     return next(iter(fmus.values())).parent.parent

@@ -120,12 +120,20 @@ def _tune_verdict(res) -> int:
 
 # --- build --------------------------------------------------------------------
 def _build_args(p):
-    p.add_argument("--out", default="build/fmus", help="output directory (default %(default)s)")
+    p.add_argument("--out", default=None,
+                   help="output directory (default build/fmus, with --platforms all build/dist)")
     p.add_argument("--force", action="store_true", help="rebuild even when nothing changed")
+    p.add_argument("--platforms", choices=("host", "all"), default="host",
+                   help="host: this machine's binary (default); all: every platform of twist_fmi/platforms.py, "
+                        "cross-compiled with zig (the dist extra), and SHA256SUMS")
 
 
 def _build_run(a):
     from twist_fmi import build
+    if a.platforms == "all":
+        from twist_fmi import dist
+        return dist.run_cli(a.out, a.force)
+    a.out = "build/fmus" if a.out is None else a.out
     result = build.build_all(out=a.out, force=a.force)
     for path in result.fmus:
         print(path)
