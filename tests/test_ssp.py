@@ -309,3 +309,26 @@ def test_not_an_ssp(tmp_path):
         experiment.load(f)
     with pytest.raises(TwistFmiError, match=r"cannot read SSP archive"):
         experiment.load(tmp_path / "absent.ssp")
+
+
+def test_export_carries_omsimulators_step_size(paper, exported):
+    """OMSimulator reads the step of a fixed-step solver (org.openmodelica annotation) on the system that
+    each component names: OMSimulator 3's SSP reader the attributes of oms:SimulationInformation,
+    OMSimulatorLib's import the oms:FixedStepMaster in it (matching the "oms:" prefix as written)."""
+    import xml.etree.ElementTree as ET
+    with zipfile.ZipFile(exported[0]) as z:
+        raw = z.read("SystemStructure.ssd")
+    root = ET.fromstring(raw)
+    system = root.find("ssd:System", ssp.NS)
+    path = "ssd:Annotations/ssc:Annotation[@type='org.openmodelica']/oms:Annotations/oms:SimulationInformation"
+    solvers = system.findall(path, ssp.NS)
+    assert [s.attrib for s in solvers] == [{"name": ssp.OMS_SOLVER, "method": "oms_ma",
+                                            "fixedStepSize": repr(paper.h)}]
+    master = solvers[0].find("oms:FixedStepMaster", ssp.NS)
+    assert master.attrib == {"description": "oms-ma", "stepSize": repr(paper.h)}
+    assert float(solvers[0].get("fixedStepSize")) == paper.h == 1e-3
+    components = system.findall("ssd:Elements/ssd:Component", ssp.NS)
+    assert [c.find(path, ssp.NS).attrib for c in components] == [{"name": ssp.OMS_SOLVER}] * len(components)
+    # the SSP 1.0 schema puts ssd:Annotations last in a system and in a component
+    assert list(system)[-1].tag == list(components[0])[-1].tag == f"{{{ssp.SSD}}}Annotations"
+    assert b"<oms:SimulationInformation " in raw and b"<oms:FixedStepMaster " in raw

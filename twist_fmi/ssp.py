@@ -4,7 +4,11 @@
 
 * ``SystemStructure.ssd``: one ``ssd:System`` with a ``ssd:Component`` per
   component (``source="resources/<file>.fmu"``, its connected and logged
-  connectors with their kind and type), a ``ssd:Connection`` per connection,
+  connectors with their kind and type, the solver OMSimulator gives it), a
+  ``ssd:Connection`` per connection, OMSimulator's fixed-step solver with the
+  communication step (``org.openmodelica``: ``oms:SimulationInformation
+  method="oms_ma" fixedStepSize``, and ``oms:FixedStepMaster stepSize`` for its
+  older import),
   a ``ssd:ParameterBinding`` per component with start values pointing at
   ``resources/<component>.ssv`` (an ``ssv:ParameterSet`` whose names are
   relative to the component), and a ``ssd:DefaultExperiment``
@@ -47,8 +51,12 @@ SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: OMSimulator's annotations (type org.openmodelica); its SSP import matches the "oms:" prefix as written
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
 TF = "https://github.com/twist-fmi/ssp"
-NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP, "tf": TF}
+NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP, "oms": OMS, "tf": TF}
+#: The name of the fixed-step solver the export declares for OMSimulator and assigns to every component
+OMS_SOLVER = "twist_fmi_fixed_step"
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
 
@@ -75,6 +83,18 @@ def _parameter_set(name: str, values: dict, types: dict) -> ET.Element:
         p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": k})
         ET.SubElement(p, _q("ssv", types[k]), {"value": _value_text(v)})
     return ps
+
+
+def _oms_annotation(parent: ET.Element, info: dict, step: float | None = None) -> None:
+    """OMSimulator's annotation as the last child of ``parent`` (ssd:System or ssd:Component): an
+    oms:SimulationInformation with the attributes ``info``, which OMSimulator 3's Python SSP reader takes
+    (a solver, or the solver a component uses); with ``step``, also the oms:FixedStepMaster of
+    OMSimulatorLib's own SSP import (OMSimulator 2)."""
+    ann = ET.SubElement(ET.SubElement(parent, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                        {"type": "org.openmodelica"})
+    si = ET.SubElement(ET.SubElement(ann, _q("oms", "Annotations")), _q("oms", "SimulationInformation"), info)
+    if step is not None:
+        ET.SubElement(si, _q("oms", "FixedStepMaster"), {"description": "oms-ma", "stepSize": repr(step)})
 
 
 def export(exp, out: str | os.PathLike, run: int = 0) -> Path:
@@ -126,11 +146,13 @@ def export(exp, out: str | os.PathLike, run: int = 0) -> Path:
             binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
             ET.SubElement(binds, _q("ssd", "ParameterBinding"),
                           {"type": "application/x-ssp-parameter-set", "source": name})
+        _oms_annotation(comp, {"name": OMS_SOLVER})
     if sys_.connections:
         conns = ET.SubElement(system, _q("ssd", "Connections"))
         for c in sys_.connections:
             ET.SubElement(conns, _q("ssd", "Connection"), {"startElement": c.start[0], "startConnector": c.start[1],
                                                            "endElement": c.end[0], "endConnector": c.end[1]})
+    _oms_annotation(system, {"name": OMS_SOLVER, "method": "oms_ma", "fixedStepSize": repr(exp.h)}, step=exp.h)
     de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0", "stopTime": repr(exp.T)})
     anns = ET.SubElement(de, _q("ssd", "Annotations"))
     osp = ET.SubElement(anns, _q("ssc", "Annotation"), {"type": "com.opensimulationplatform"})
