@@ -18,8 +18,8 @@ build's flags (:data:`twist_fmi.build.CFLAGS`: warning-free, no FMA contraction)
 
 Reproducible: the zip members have fixed time stamps and order, the binaries carry no
 path of this machine (``-ffile-prefix-map``, no debug information, stripped) and no
-time stamp (lld writes a content hash in its place), so the same sources and compiler
-give the same ``SHA256SUMS``. The build is incremental like the host build's: it does
+build time (a DLL's time stamp field is the same in every build), so the same sources
+and compiler give the same ``SHA256SUMS``. The build is incremental like the host build's: it does
 nothing when its inputs' hash and its outputs are unchanged.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The platforms the distributed FMUs carry binaries for: the one list (``make dist``).
 
-Each row is one binary per FMU: its FMI 3 platform tuple (FMI 3.0, section 2.5.1.4,
-"Platform Tuple"), its FMI 2 directory where FMI 2 names one, the ``zig cc`` target
+Each row is one binary per FMU: its FMI 3 platform tuple (FMI 3.0, section 2.5.1.4.1,
+"Platform Tuple Definition"), its FMI 2 directory where FMI 2 names one, the ``zig cc`` target
 that builds it, and how ``tests/test_dist.py`` checks it on this (x86_64 Linux) machine.
 
 FMI 2 standardises only ``win32/64``, ``linux32/64`` and ``darwin32/64``, with "64"
