@@ -27,8 +27,10 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import importlib.util
+import os
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +42,9 @@ DIST = build.ROOT / "build" / "dist"
 #: The flags of every distributed binary on top of :data:`twist_fmi.build.CFLAGS`: no debug information
 #: (it holds paths), stripped (zig would write a PDB, with paths and a GUID, beside a Windows DLL).
 DIST_FLAGS = ("-g0", "-s")
+#: Compilers run side by side: the machine's cores, at most 4 (zig builds each target's C library the
+#: first time, several targets at once when they run side by side)
+COMPILE_JOBS = max(1, min(4, os.cpu_count() or 1))
 INSTALL_HINT = "install the dist extra: pip install 'twist-fmi[dist]' (the ziglang package: zig's C cross compiler)"
 
 
@@ -125,14 +130,19 @@ def build_dist(out: str | Path = DIST, force: bool = False) -> DistResult:
         return DistResult(fmus, sums, built=False)
     cc = zig()   # before any work: a missing cross compiler is one error
     stamp.unlink(missing_ok=True)
-    with tempfile.TemporaryDirectory(prefix="twist-fmi-dist-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="twist-fmi-dist-") as tmp, \
+            ThreadPoolExecutor(max_workers=COMPILE_JOBS) as pool:
         tmp = Path(tmp)
-        for model_subdir, name in build.MODELS.items():
-            model_dir, gen_dir, m = build.prepare_model(model_subdir, name, tmp)
+        models = [(name, *build.prepare_model(model_subdir, name, tmp)) for model_subdir, name in build.MODELS.items()]
+        # the compilers run side by side (each binary is its own process and directory); the FMUs are
+        # zipped in a fixed order once all are done, so the bytes do not depend on which finished first
+        jobs = {(name, fmi, p.directory(fmi)): pool.submit(compile_for, p, model_dir, gen_dir, fmi, m.identifier,
+                                                           tmp / "bin" / name / str(fmi) / p.tuple, cc)
+                for name, model_dir, gen_dir, m in models for fmi in (2, 3)
+                for p in selected if p.directory(fmi) is not None}
+        for name, model_dir, gen_dir, m in models:
             for fmi in (2, 3):
-                binaries = {p.directory(fmi): compile_for(p, model_dir, gen_dir, fmi, m.identifier,
-                                                          tmp / "bin" / name / str(fmi) / p.tuple, cc)
-                            for p in selected if p.directory(fmi) is not None}
+                binaries = {d: job.result() for (n, f, d), job in jobs.items() if (n, f) == (name, fmi)}
                 build.package(m, model_dir, gen_dir, fmi, None, build.fmu_path(name, fmi, out), binaries=binaries)
     sums.write_text(sha256sums(out, fmus))
     stamp.write_text(digest)
