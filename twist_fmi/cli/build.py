@@ -8,12 +8,20 @@ HELP = 'compile the FMUs from fmu_src into build/fmus'
 
 
 def add_arguments(p):
-    p.add_argument("--out", default="build/fmus", help="output directory (default %(default)s)")
+    p.add_argument("--out", default=None,
+                   help="output directory (default build/fmus, with --platforms all build/dist)")
     p.add_argument("--force", action="store_true", help="rebuild even when nothing changed")
+    p.add_argument("--platforms", choices=("host", "all"), default="host",
+                   help="host: this machine's binary (default); all: every platform of twist_fmi/build/platforms.py, "
+                        "cross-compiled with zig (the dist extra), and SHA256SUMS")
 
 
 def run(a):
     from twist_fmi import build
+    if a.platforms == "all":
+        from twist_fmi.build import dist
+        return dist.run_cli(a.out, a.force)
+    a.out = "build/fmus" if a.out is None else a.out
     result = build.build_all(out=a.out, force=a.force)
     for path in result.fmus:
         print(path)
