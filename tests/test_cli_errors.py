@@ -66,18 +66,37 @@ def test_help_texts_show_no_rst_markup():
         assert "``" not in r.stdout and ":data:" not in r.stdout, args
 
 
+def _command_rows() -> dict:
+    """``{command: rest of its row}`` of every ``| `twist-fmi NAME ...` |`` table row in README.md and docs/*.md."""
+    import re
+    rows = {}
+    for page in (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))):
+        for line in page.read_text().splitlines():
+            m = re.match(r"\| `twist-fmi ([a-z-]+)(.*?)` \|", line)
+            if m:
+                rows[m.group(1)] = m.group(2)
+    return rows
+
+
 def test_readme_command_table_lists_every_option():
-    """Each sub-command's README row names all its options, so the table cannot drift from the parser."""
+    """Each sub-command's row in the command table (README or docs/, today docs/cli.md) names all its
+    options, and those of its own sub-commands (``ssp export``), so the table cannot drift from the parser."""
+    import argparse
     import re
     from twist_fmi.cli import make_parser
-    rows = {}
-    for line in (ROOT / "README.md").read_text().splitlines():
-        m = re.match(r"\| `twist-fmi ([a-z-]+)(.*?)` \|", line)
-        if m:
-            rows[m.group(1)] = m.group(2)
+    rows = _command_rows()
+
+    def options(p):
+        return [o for a in p._actions for o in a.option_strings if o.startswith("--") and o != "--help"]
+
     sub = next(a for a in make_parser()._actions if a.dest == "command")
     for name, p in sub.choices.items():
-        assert name in rows, f"README command table has no row for {name}"
-        opts = [o for a in p._actions for o in a.option_strings if o.startswith("--") and o != "--help"]
+        assert name in rows, f"the command table (README.md or docs/*.md) has no row for {name}"
+        opts = options(p)
+        for a in p._actions:   # nested sub-commands: their options belong in the same row
+            if isinstance(a, argparse._SubParsersAction):
+                for sub_name, sp in a.choices.items():
+                    assert re.search(rf"^ {sub_name}\b", rows[name]), (name, sub_name)
+                    opts += options(sp)
         missing = [o for o in opts if not re.search(re.escape(o) + r"\b", rows[name])]
         assert not missing, (name, missing)

@@ -265,6 +265,8 @@ def test_an_unreadable_fmu_names_its_key(tmp_path, fmu_dir):
 
 
 def test_the_readme_example_is_examples_double_integrator_toml():
-    text = (ROOT / "README.md").read_text()
-    block = text.split("## Systems: any plant, any wiring", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    """The example of docs/experiment-file.md (once in the README) says what the file says."""
+    text = (ROOT / "docs" / "experiment-file.md").read_text()
+    block = text.split("## An example: the controller on the double integrator", 1)[1].split("```toml\n", 1)[1]
+    block = block.split("```", 1)[0]
     assert tomllib.loads(block) == tomllib.loads((ROOT / "examples" / "double_integrator.toml").read_text())

@@ -1,4 +1,4 @@
-"""Issue 11: the error policy (stated in the modelDescription and README), the log
+"""Issue 11: the error policy (stated in the modelDescription and docs/fmus.md), the log
 categories honoured by fmi*SetDebugLogging, and the one table of call modes."""
 import re
 import subprocess
@@ -67,9 +67,10 @@ class Inst:
 
 @pytest.mark.parametrize("name, fmi", EVERY)
 def test_policy_is_stated_in_the_model_description_and_the_readme(fmus, name, fmi):
+    """The policy's words in each modelDescription, and in docs/fmus.md, the page on the FMUs."""
     md = read_model_description(str(fmus[name, fmi]))
     policy = md.description[md.description.index(POLICY_START):]
-    assert policy.rstrip(".") in " ".join((ROOT / "README.md").read_text().split())
+    assert policy.rstrip(".") in " ".join((ROOT / "docs" / "fmus.md").read_text().split())
 
 
 @pytest.mark.parametrize("name, fmi", ALL)
