@@ -198,7 +198,9 @@ def test_the_own_plant_files_load_and_run(fmu_dir):
     assert Path(plant.fmu.path).resolve() == (ROOT / "build" / "fmus" / "fmi2" / "DoubleIntegrator.fmu").resolve()
     spec = report_file.load(OWN_REPORT)
     pts = sweep.check(spec, str(fmu_dir))
-    assert len(pts) == 6 * 2 * len(exp.initial_states)   # h x orderings x the file's starts
-    pt = next(p for p in pts if p.ordering == "gauss-seidel" and p.h == 1e-3 and p.start == ("file", 0))
-    row = sweep.run_point(pt)
-    assert row["status"] == "completed" and row["passed"], row
+    starts = len(exp.initial_states) + spec.grids[0].starts["boundary"]   # the file's, and on V = R
+    assert len(pts) == 6 * 2 * starts                                       # h x orderings x starts
+    for start in (("file", 0), next(p.start for p in pts if p.start[0] != "file")):
+        pt = next(p for p in pts if p.ordering == "gauss-seidel" and p.h == 1e-3 and p.start == start)
+        row = sweep.run_point(pt)   # a start on V = R is set through the experiment's [starts]
+        assert row["status"] == "completed" and row["passed"], row
