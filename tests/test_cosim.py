@@ -174,11 +174,23 @@ def test_mcap_round_trip_of_a_run_is_exact(exp, fmu_dir, fmus, tmp_path):
     log = mcap_log.read_log(f)
     assert len(log.t) == exp.n_steps + 1
     assert log.log_time_ns.tolist() == [round(k * exp.h * 1e9) for k in range(exp.n_steps + 1)]
-    assert list(log.topics) == ["/plant", "/controller"]
+    assert list(log.topics) == ["/plant", "/controller", "/w_eq"]
     for name in ("q", "qd", "tau", "omega"):
         np.testing.assert_array_equal(log["plant"][name], res[f"plant.{name}"])
     for name in ("x1", "x2", "u", "tau", "V"):
         np.testing.assert_array_equal(log["controller"][name.lower()], res[f"controller.{name}"])
+    # the equivalent disturbance of each step [t_{k-1}, t_k], at t_k, from the plant's samples and the u held
+    w, h = log["w_eq"], exp.h
+    q, qd, u = log["plant"]["q"], log["plant"]["qd"], log["controller"]["u"]
+    b = qd[1:] - qd[:-1] - h * u[:-1]
+    a = q[1:] - q[:-1] - h * qd[:-1] - h * h * u[:-1] / 2
+    assert np.isnan(w["a"][0]) and np.isnan(w["w_bound"][0])
+    np.testing.assert_array_equal(w["a"][1:], a)
+    np.testing.assert_array_equal(w["b"][1:], b)
+    np.testing.assert_array_equal(w["w_mean"][1:], b / h)
+    assert np.array_equal(w["inside"][1:] == 1, w["w_bound"][1:] <= 0.2)
+    assert res.w_eq["steps"] == exp.n_steps and res.w_eq["max_bound"] == np.nanmax(w["w_bound"])
+    assert log.metadata["units"]["/w_eq.w_bound"] == "rad/s2" and "[t_{k-1}, t_k]" in log.metadata["timestamps"]["/w_eq"]
     meta = log.experiment
     assert meta["h"] == exp.h and meta["T"] == exp.T and meta["ordering"] == "gauss-seidel"
     assert meta["initial_state"] == {"plant": {"q0": paper.initial_states(paper.TUNING.R, paper.MU2)[1][0],
@@ -270,7 +282,8 @@ def test_cli_cosim_writes_logs_figures_summary_and_table(fmu_dir, tmp_path, caps
     assert {"q0", "qd0", "h", "settling_time", "band_x1", "band_x2", "max_V", "stayed_in_G_R",
             "settled_before_Ts"} <= set(rows[0])
     assert rows[0]["h"] == 2e-3 and rows[0]["ordering"] == "jacobi" and rows[0]["fmi"] == 3
-    assert "settle [s]" in text and "band x1 [rad]" in text and len(text.strip().splitlines()) == 6
+    assert "settle [s]" in text and "band x1 [rad]" in text and len(text.strip().splitlines()) == 7
+    assert text.splitlines()[-1].startswith("settle: V <= 0.05 R for good (the settling time of record")
     assert text.splitlines()[1] == "Theorem 1 holds: settling by T2 = 0.9735 s <= Ts = 1 s from G_R (R = 2)"
     assert cli.main(["inspect", str(out / "paper_0.mcap")]) == 0
     text = capsys.readouterr().out

@@ -166,7 +166,7 @@ def test_the_log_reads_back_chunk_by_chunk_as_it_reads_whole(exp, tmp_path):
     assert np.array_equal(np.concatenate([c.log_time_ns for c in chunks]), whole.log_time_ns)
     for topic, fields in whole.topics.items():
         for name, v in fields.items():
-            assert np.array_equal(np.concatenate([c.topics[topic][name] for c in chunks]), v)
+            assert np.array_equal(np.concatenate([c.topics[topic][name] for c in chunks]), v, equal_nan=True)
     # an unfinished log (cut inside its last chunk): inspect counts its complete chunks without keeping them
     cut = tmp_path / "cut.mcap"
     data = f.read_bytes()

@@ -104,7 +104,7 @@ def test_after_sigkill_every_flushed_chunk_reads_and_inspect_says_unfinished(tmp
                 count += isinstance(rec, Message)
         except Exception:   # the cut at the end of the file
             pass
-    assert count == 2 * n
+    assert count == len(log.topics) * n   # /plant, /controller and /w_eq, one message each per point
     r = subprocess.run([sys.executable, "-m", "twist_fmi.cli", "inspect", str(part)], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr

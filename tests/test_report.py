@@ -25,13 +25,13 @@ def test_a_decaying_run_settles_where_its_envelope_says():
     x1, x2 = env * np.sin(300 * t), 20 * env * np.cos(300 * t)
     row = run_summary.summarize(_result(t, x1, x2))
     assert row["band_x1"] <= 1e-4 and row["V_band_over_R"] < 0.01
-    assert 0.0 < row["settling_time"] < np.log(500) / 8 + 0.01
+    assert 0.0 < row["settling_time_band_relative"] < np.log(500) / 8 + 0.01
     assert row["settled_before_Ts"] and row["stayed_in_G_R"]
-    # V <= 0.05 R = 0.1 once mu2 env + (20 env)^2 / 2 <= 0.1
+    # the settling time of record: V <= 0.05 R = 0.1 once mu2 env + (20 env)^2 / 2 <= 0.1
     V = row["mu2"] * np.abs(x1) + x2**2 / 2
     assert row["mu2"] == 33.24
     last_bad = np.nonzero(V > 0.1)[0][-1]
-    assert row["settling_time_V"] == t[last_bad + 1]
+    assert row["settling_time"] == t[last_bad + 1] and row["settled_before_Ts"] == (t[last_bad + 1] <= 1.0)
 
 
 def test_a_diverging_run_does_not_settle_against_its_own_band():
@@ -39,5 +39,5 @@ def test_a_diverging_run_does_not_settle_against_its_own_band():
     x1, x2 = 0.01 * np.exp(3 * t) * np.sin(50 * t), np.exp(3 * t)
     row = run_summary.summarize(_result(t, x1, x2))
     assert row["V_band_over_R"] > 1
-    assert row["settling_time"] is None and not row["settled_before_Ts"]
-    assert row["settling_time_V"] is None and not row["stayed_in_G_R"]
+    assert row["settling_time_band_relative"] is None and not row["settled_before_Ts"]
+    assert row["settling_time"] is None and not row["stayed_in_G_R"]

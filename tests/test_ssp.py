@@ -268,7 +268,13 @@ def test_cli_ssp_export_then_cosim(tmp_path, fmu_dir):
     assert r.returncode == 0, r.stderr
     import json
     rows = json.loads(r.stdout)
-    assert [round(x["settling_time"], 4) for x in rows] == [0.517, 0.661]
+    r = subprocess.run(run + ["cosim", str(PAPER), "--out", str(tmp_path / "toml"), "--json", "--fmu-dir",
+                              str(fmu_dir)], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    ref = json.loads(r.stdout)   # the same runs from the TOML file: the same numbers
+    keys = ("settling_time", "band_x1", "band_x2", "max_V", "w_eq")
+    assert [{k: x[k] for k in keys} for x in rows] == [{k: x[k] for k in keys} for x in ref]
+    assert all(x["settled_before_Ts"] for x in rows)
     assert (tmp_path / "out" / "paper_0.mcap").is_file()
 
 

@@ -72,7 +72,7 @@ def main(argv=None) -> int:
         return 2
     except KeyboardInterrupt as exc:   # SIGINT (Ctrl-C) or SIGTERM (signals.Interrupted)
         # the first signal received is the user's decision, whatever was raised since
-        signum = signals.received() or signals.signum_of(exc)
+        signum = signals.last() or signals.signum_of(exc)
         what = getattr(exc, "message", None) or "stopped before it finished"
         print(f"twist-fmi: interrupted by {signals.describe(signum)}: {what}", file=sys.stderr)
         return EXIT_SIGNAL_BASE + signum

@@ -49,16 +49,24 @@ class Interrupted(KeyboardInterrupt):
 _state = threading.local()
 #: The first signal of :data:`SIGNALS` received since :func:`handled` was entered (None: none).
 _received: int | None = None
+#: Whether :func:`handled`'s handlers are installed: a signal received counts only while they are
+#: (a run outside any command, e.g. in a test after a command that was stopped, is not stopped by it).
+_active = False
 
 
 def received() -> int | None:
-    """The signal number the command received (the first one), or None."""
+    """The signal number the command received (the first one), or None; None outside :func:`handled`."""
+    return _received if _active else None
+
+
+def last() -> int | None:
+    """The first signal received by the last command to run under :func:`handled`, also after it."""
     return _received
 
 
 def check() -> None:
     """Raise :class:`Interrupted` if a signal was received (an FMU may have swallowed the exception)."""
-    if _received is not None:
+    if _active and _received is not None:
         raise Interrupted(_received)
 
 
@@ -110,11 +118,14 @@ def handled():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    global _active
     _received = None
     old = {s: signal.signal(s, _handler) for s in SIGNALS}
+    _active = True
     try:
         yield
     finally:
+        _active = False
         for s, h in old.items():
             signal.signal(s, h)
 

@@ -175,13 +175,17 @@ class RunMetadata:
     timestamps: dict
 
     @classmethod
-    def of(cls, exp, index: int, calculated: dict) -> "RunMetadata":
-        """The metadata of run ``index`` of ``exp`` (an :class:`~twist_fmi.files.experiment.Experiment`)."""
+    def of(cls, exp, index: int, calculated: dict, derived=()) -> "RunMetadata":
+        """The metadata of run ``index`` of ``exp`` (an :class:`~twist_fmi.files.experiment.Experiment`);
+        ``derived``: the topics computed from the rows (their ``units()`` and ``timestamps()``)."""
         system, log = exp.system, exp.log
+        more_units = {k: v for d in derived for k, v in d.units().items()}
+        more_times = {k: v for d in derived for k, v in d.timestamps().items()}
         return cls(experiment=experiment_record(exp, index, calculated),
-                   units={"log_time": "ns", **units(system, log)},
+                   units={"log_time": "ns", **units(system, log), **more_units},
                    timestamps={"epoch": EPOCH, "ordering": exp.ordering, "h": repr(exp.h),
-                               **timestamps(system, log, exp.ordering), **own_clocks(exp, index, log)})
+                               **timestamps(system, log, exp.ordering), **own_clocks(exp, index, log),
+                               **more_times})
 
     def records(self) -> list[tuple[str, dict]]:
         """(name, record) of the metadata written before the first step, in order."""

@@ -95,14 +95,24 @@ class McapObserver(Observer):
         The system run; with it the schemas carry each field's unit and
         description as comments, and the log gets the ``units`` and
         ``timestamps`` metadata records.
+    derived : sequence, optional
+        Topics computed from the rows rather than read from an FMU, each an
+        object with ``topic``, ``schema``, ``fields``, ``comments`` and
+        ``values(k0, block)`` (shape (m, n_fields)): the equivalent disturbance
+        (:class:`twist_fmi.observer.disturbance.Disturbance`).
     """
 
-    def __init__(self, path: str | os.PathLike, log: Mapping[str, list], system=None):
+    def __init__(self, path: str | os.PathLike, log: Mapping[str, list], system=None, derived=()):
         self.path = Path(path)
         self.log = {c: list(v) for c, v in log.items()}
         self.system = system
-        comments = metadata_mod.schema_comments(system, self.log) if system is not None else None
-        self.writer = mcap_log.LogWriter(self.path, mcap_log.topics_for(self.log), comments=comments)
+        self.derived = list(derived)
+        comments = metadata_mod.schema_comments(system, self.log) if system is not None else {}
+        topics = mcap_log.topics_for(self.log)
+        for d in self.derived:
+            topics[d.topic] = (d.schema, tuple(d.fields))
+            comments[d.topic] = d.comments
+        self.writer = mcap_log.LogWriter(self.path, topics, comments=comments or None)
         self._cols: dict | None = None
         self._begun = False
 
@@ -130,7 +140,10 @@ class McapObserver(Observer):
             return
         if k0 != self.writer.rows and not self.writer.failed:
             raise ValueError(f"{self.path}: rows from {k0} after {self.writer.rows} written")
-        self.writer.write_messages(run.experiment.h, {t: block[:, c] for t, c in self._cols.items()})
+        data = {t: block[:, c] for t, c in self._cols.items()}
+        for d in self.derived:
+            data[d.topic] = d.values(k0, block)
+        self.writer.write_messages(run.experiment.h, data)
 
     def finish(self, run, result, metadata) -> None:
         try:

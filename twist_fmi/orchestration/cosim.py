@@ -44,6 +44,7 @@ from twist_fmi.core.errors import TwistFmiError
 from twist_fmi.files.experiment import Experiment
 from twist_fmi.fmi.loader import load_fmu  # noqa: F401  (the loader, re-exported for callers)
 from twist_fmi.orchestration.buffer import BLOCK_ROWS, KEEP_ROWS, MAX_BLOCK_ROWS, Kept, RowBuffer
+from twist_fmi.observer import disturbance
 from twist_fmi.observer.metadata import RunMetadata
 from twist_fmi.observer.observers import McapObserver, Recording
 
@@ -90,6 +91,10 @@ class RunResult:
     cpu_time : float
         CPU seconds of this process in the step loop (what other processes on a
         shared machine do not change; for benchmarks).
+    w_eq : dict or None
+        The equivalent disturbance measured over the run, against the
+        controller's N (:mod:`twist_fmi.observer.disturbance`); None without a
+        TwistingController whose q and qd are connected.
     streamed : twist_fmi.observer.metrics.Streamed or None
         What a :class:`~twist_fmi.observer.metrics.MetricsObserver` computed
         from every row of a completed run (the summary's metrics, the figures'
@@ -117,6 +122,7 @@ class RunResult:
     engine: str = "python"
     cpu_time: float = 0.0
     streamed: object = None
+    w_eq: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -336,8 +342,11 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
     params = exp.parameters(index)
     ctx = _Run(exp, index, system.components)
     obs = list(observers or [])
+    w_eq = disturbance.of(exp, index)   # the check of |w| <= N, into the log and the result
+    derived = [w_eq] if w_eq is not None else []
+    obs += derived
     if mcap is not None:
-        obs.insert(0, McapObserver(mcap, exp.log, system))
+        obs.insert(0, McapObserver(mcap, exp.log, system, derived=derived))
     streaming = [o for o in obs if hasattr(o, "rows")]
     t0, c0 = time.perf_counter(), time.process_time()
     interrupted = None
@@ -372,7 +381,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             prepare = getattr(ex, "singles", None)   # bind init and final before the clock starts
             if prepare is not None:
                 prepare("init"), prepare("final")
-            meta = RunMetadata.of(exp, index, calculated)
+            meta = RunMetadata.of(exp, index, calculated, derived)
             with signals.deferred():
                 for o in obs:
                     if hasattr(o, "begin"):
@@ -416,7 +425,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             for inst in ctx.instances:
                 inst.close(terminate=True)
             if meta is None:
-                meta = RunMetadata.of(exp, index, calculated)
+                meta = RunMetadata.of(exp, index, calculated, derived)
             errors = []
             for o in obs:
                 try:

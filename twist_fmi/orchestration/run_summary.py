@@ -24,25 +24,33 @@ Summary entry of one run (``summary.json`` holds a list of these)
 ``band_x1`` [rad], ``band_x2`` [rad/s]
     Steady chattering band: max |x1| and max |x2| over the last quarter of the
     run, ``t >= 0.75 T`` (:func:`analysis.chattering.steady_band`).
-``settling_time`` [s]
-    The first communication point after which |x1| <= 2 band_x1 and
-    |x2| <= 2 band_x2 at every later point (:func:`analysis.chattering.settling_time`
-    with k = 2); ``null`` (JSON) if the last point is outside.
+``settling_time`` [s], ``V_target``
+    The settling time of record, the same as the report's: the time after which
+    V(x) <= V_target R for good (:func:`analysis.chattering.level_settling_time`),
+    V_target = 0.05 unless given; ``null`` (JSON) if the last point is above.
 ``settled_before_Ts``
-    ``settling_time <= Ts``, for a completed run whose chattering is small
-    against G_R (``V_band_over_R < 1``); a band as large as G_R settles nowhere.
+    ``settling_time <= Ts`` for a completed run.
+``settling_time_band_relative`` [s]
+    Another criterion, under its own name: the first communication point after
+    which |x1| <= 2 band_x1 and |x2| <= 2 band_x2 at every later point
+    (:func:`analysis.chattering.settling_time` with k = 2), which a larger band
+    reaches sooner; ``null`` if the last point is outside, or if the band is as
+    large as G_R (``V_band_over_R >= 1``).
 ``V_band_over_R``
     (mu2 band_x1 + band_x2^2/2) / R, the Lyapunov level of the band relative to R.
-``settling_time_V`` [s], ``V_target``
-    The time after which V(x) <= V_target R for good
-    (:func:`analysis.chattering.level_settling_time`), V_target = 0.05 unless
-    given; a target that does not grow with the band. ``null`` if never.
 ``max_V``, ``stayed_in_G_R``
     max over the run of the controller's V = mu2 |x1| + x2^2/2 and whether V <= R throughout.
 ``V0``, ``T2``, ``Ts``, ``R``, ``mu1``, ``mu2``
     V(x(0)), the theorem's estimate T2 (eq. T2simplified), and the inputs.
 ``period_x1_median`` [s], ``amplitude_x1_median`` [rad], ``switching_rate_u`` [1/s]
     Chattering cycles of x1 and the switching rate of u over the same window.
+``w_eq``
+    The equivalent disturbance measured over the run (:mod:`twist_fmi.observer.disturbance`):
+    ``N``, ``held`` (every step inside |w| <= N), ``steps``, ``inside``, ``share_inside``,
+    ``max_mean_w`` [rad/s^2] (max |b_k| / h), ``max_bound`` [rad/s^2] (the least sup |w| that
+    explains every step) at ``t_max`` [s], ``first_outside_t`` [s] and ``first_outside_bound``,
+    and the same for the ``transient`` and the ``steady`` state, split at ``t_split`` (the
+    settling time of record); ``null`` without a controller whose q and qd are connected.
 
 x1, x2 and u are the TwistingController component's outputs at the
 communication points (:mod:`twist_fmi.system.twisting`): the state it sampled and
@@ -129,14 +137,16 @@ def summarize(res, V_target: float = V_TARGET) -> dict:
     row.update({
         "band_x1": c.band.x1, "band_x2": c.band.x2, "band_window": [c.band.t_start, c.band.t_end],
         "V_band_over_R": float(V_band),
-        "settling_time": None if math.isinf(ts) else ts,
-        "settled_before_Ts": bool(res.ok and ts <= Ts),
-        "V_target": V_target, "settling_time_V": None if math.isinf(tv) else tv,
+        # one settling time of record (V <= V_target R for good), as the report's; the band-relative one by name
+        "settling_time": None if math.isinf(tv) else tv, "V_target": V_target,
+        "settled_before_Ts": bool(res.ok and tv <= Ts),
+        "settling_time_band_relative": None if math.isinf(ts) else ts,
         # the level set from the controller's own V (eq. LyapTwisting, as the FMU computes it)
         "max_V": max_V, "V0": V0, "stayed_in_G_R": stayed,
         "period_x1_median": None if math.isnan(c.cycles_x1.period_median) else c.cycles_x1.period_median,
         "amplitude_x1_median": None if math.isnan(c.cycles_x1.amplitude_median) else c.cycles_x1.amplitude_median,
         "switching_rate_u": c.switching_rate,
+        "w_eq": getattr(res, "w_eq", None),
     })
     return row
 
@@ -159,7 +169,7 @@ def format_table(rows: Sequence[dict], exp=None) -> str:
     """The summary rows as a fixed-width text table (``exp``: units of the overridden start values)."""
     states = _state_headers(rows, exp)
     head = ["run", *(h for _, h in states), "h [s]", "settle [s]", "band x1 [rad]", "band x2 [rad/s]",
-            "max V", "in G_R", "< Ts", "status"]
+            "max V", "in G_R", "< Ts", "|w_eq| [rad/s2]", "status"]
     lines = []
 
     def f(v, fmt):
@@ -172,13 +182,25 @@ def format_table(rows: Sequence[dict], exp=None) -> str:
                      f(r.get("max_V"), ".4f"),
                      "-" if r.get("stayed_in_G_R") is None else ("yes" if r["stayed_in_G_R"] else "NO"),
                      "-" if "settled_before_Ts" not in r else ("yes" if r["settled_before_Ts"] else "NO"),
-                     r["status"]])
+                     _w_eq_cell(r.get("w_eq")), r["status"]])
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines.append("  ".join(h.rjust(w) for h, w in zip(head, widths)))
     lines.append("  ".join("-" * w for w in widths))
     for b in body:
         lines.append("  ".join(c.rjust(w) for c, w in zip(b, widths)))
+    if rows and "settling_time" in rows[0]:
+        vt = rows[0].get("V_target", V_TARGET)
+        lines.append(f"settle: V <= {vt:g} R for good (the settling time of record, as the report's); "
+                     f"|w_eq|: the least sup |w| that explains every step, * where it exceeds the controller's N "
+                     f"that Theorem 1 assumes")
     return "\n".join(lines)
+
+
+def _w_eq_cell(w) -> str:
+    """The table's |w_eq| cell: the largest least bound over the run, starred above N."""
+    if not w or w.get("max_bound") is None:
+        return "-"
+    return f"{w['max_bound']:.4g}" + ("" if w["held"] else "*")
 
 
 def _plt():
