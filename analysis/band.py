@@ -108,9 +108,14 @@ Assumed: mu2 > mu1 + N and mu1 > N (eqs. C1-C2 imply them). The plant is the dou
 The pendulum with the friction-gravity compensator of eq. tau is one up to a residual: tau is held
 over the step while fv q' and m g l sin q move, which adds b (fv dq' + m g l d(sin q)) to w. With
 the paper's numbers that is below 0.01 while |q'| <= 0.35 rad/s (inside the band) but reaches about
-0.03 at |q'| = 2 rad/s, so N must cover b |d(t)| plus it.
+0.03 at |q'| = 2 rad/s, so N must cover b |d(t)| plus it (:func:`analysis.mismatch.sampled_residual`
+bounds it).
+Also proved: V = mu2 |x1| + x2^2/2 <= V_hat h^2 after entry (``Band.V_hat``, the max of V over every
+branch of every jump of the invariant set, at and between samples, by :func:`_v_peak`); it is what
+:mod:`analysis.sampled_theorem` turns into a step limit.
 Not claimed: that the bound is the smallest such box. :func:`worst_found` searches disturbances and
-gives a lower bound on it (``worst_c1``): the best box lies between the two.
+gives a lower bound on it (``worst_c1``): the best box lies between the two. The search includes the
+adversarial periodic orbits and the reachable cloud of :mod:`analysis.adversary`.
 """
 from __future__ import annotations
 
@@ -243,11 +248,33 @@ def _peaks(lo1, hi1, lo2, hi2, u, N, h):
     return top, bot, np.maximum(hi2, hi2 + a * h), np.minimum(lo2, lo2 + b * h)
 
 
+def _v_peak(lo1, hi1, lo2, hi2, u, N, h, mu2):
+    """Bound on max V(x(t)) = mu2 |x1(t)| + x2(t)^2/2 (eq. LyapTwisting), t in [0, h], from the sample
+    ranges and input u, for any |w| <= N.
+
+    For t >= 0, lo1 + lo2 t + (u - N) t^2/2 <= x1(t) <= hi1 + hi2 t + (u + N) t^2/2 and
+    lo2 + (u - N) t <= x2(t) <= hi2 + (u + N) t, so |x1(t)| <= max(top1, -bot1) and
+    x2(t)^2 <= max(top2^2, bot2^2); each of the four sums mu2 P(t) + Z(t)^2/2 is a quadratic in t,
+    maximised exactly on [0, h].
+    """
+    best = np.full(np.shape(lo1), -np.inf)
+    for p0, p1, p2 in ((hi1, hi2, (u + N) / 2), (-lo1, -lo2, -(u - N) / 2)):
+        for z0, z1 in ((hi2, u + N), (lo2, u - N)):
+            A = mu2 * p2 + z1 * z1 / 2
+            B = mu2 * p1 + z0 * z1
+            C = mu2 * p0 + z0 * z0 / 2
+            q = np.maximum(C, A * h * h + B * h + C)
+            ts = np.where(A < 0, -B / np.where(A < 0, 2 * A, -1.0), -1.0)
+            q = np.where((ts > 0) & (ts < h), np.maximum(q, C - B * B / np.where(A < 0, 4 * A, -1.0)), q)
+            best = np.maximum(best, q)
+    return best
+
+
 def _jump(ci, cj, cv, g: _Grid, stats: dict):
     """J exact steps from the cells (ci, cj, cv); returns the canonical cells (v, i, j) met after them."""
     d1, d2, N, J, h, U = g.d1, g.d2, g.N, g.J, g.h, g.U
     p1, p2, v = ci * d1, cj * d2, cv.copy()
-    c1 = c1s = c2 = 0.0
+    c1 = c1s = c2 = vmax = 0.0
     for k in range(J):
         t = k * h
         w1, w2 = N * t * t / 2, N * t
@@ -265,22 +292,32 @@ def _jump(ci, cj, cv, g: _Grid, stats: dict):
         c1 = max(c1, float(top.max()), float(-bot.min()))
         c1s = max(c1s, float(hi1.max()), float(-lo1.min()))
         c2 = max(c2, float(top2.max()), float(-bot2.min()))
+        if p1.size:   # V's bound where the box over the step could beat the largest so far
+            vb = g.mu2 * np.maximum(top, -bot) + np.maximum(top2, -bot2) ** 2 / 2
+            i0 = int(vb.argmax())
+            vmax = max(vmax, float(_v_peak(lo1[i0], hi1[i0], lo2[i0], hi2[i0], u[i0], N, h, g.mu2)))
+            c = vb > vmax
+            if c.any():
+                vmax = max(vmax, float(_v_peak(lo1[c], hi1[c], lo2[c], hi2[c], u[c], N, h, g.mu2).max()))
         p1, p2 = p1 + h * p2 + 0.5 * h * h * u, p2 + h * u
-    for key, val in (("c1", c1), ("c1_samples", c1s), ("c2", c2)):
+    vmax *= 1 + 1e-9      # float64 margin, as the ranges' (module docstring)
+    for key, val in (("c1", c1), ("c1_samples", c1s), ("c2", c2), ("V", vmax)):
         stats[key] = max(stats.get(key, 0.0), np.nextafter(val, np.inf))
     I0, J0 = np.floor(p1 / d1), np.floor(p2 / d2)
     b1 = np.clip(np.floor((p1 - I0 * d1) / d1 * g.q), 0, g.q - 1).astype(int)
     b2 = np.clip(np.floor((p2 - J0 * d2) / d2 * g.q), 0, g.q - 1).astype(int)
     I0, J0 = I0.astype(np.int64), J0.astype(np.int64)
     outI, outJ, outV = [], [], []
-    for a in range(g.q):
-        for b in range(g.q):
-            sel = (b1 == a) & (b2 == b)
-            if sel.any():
-                di, dj = g.stencils[a][b]
-                outI.append((I0[sel][:, None] + di[None, :]).ravel())
-                outJ.append((J0[sel][:, None] + dj[None, :]).ravel())
-                outV.append(np.repeat(v[sel], di.size))
+    sub = b1 * g.q + b2                       # the sub-cell position: which stencil
+    order = np.argsort(sub, kind="stable")
+    ends = np.cumsum(np.bincount(sub, minlength=g.q * g.q))
+    for ab in range(g.q * g.q):
+        sel = order[(ends[ab - 1] if ab else 0):ends[ab]]
+        if sel.size:
+            di, dj = g.stencils[ab // g.q][ab % g.q]
+            outI.append((I0[sel][:, None] + di[None, :]).ravel())
+            outJ.append((J0[sel][:, None] + dj[None, :]).ravel())
+            outV.append(np.repeat(v[sel], di.size))
     if not outI:
         return (np.zeros(0, np.int64),) * 3
     I, Jc, V = np.concatenate(outI), np.concatenate(outJ), np.concatenate(outV)
@@ -313,7 +350,21 @@ class _Cells:
 
 
 def _jump_lin(lin, cells: _Cells, g: _Grid, stats: dict, chunk: int = 100_000):
-    """Unique linear indices of the cells met after one jump from the cells ``lin``."""
+    """Unique linear indices of the cells met after one jump from the cells ``lin``.
+
+    Many cells: marked in a scratch array the size of the grid and read back in order (a scan of
+    the grid costs less than sorting what the jumps met); few: sorted.
+    """
+    if lin.size * 2000 >= cells.flat.size:
+        if getattr(cells, "_mark", None) is None:
+            cells._mark = np.zeros(cells.flat.size, bool)
+        mark = cells._mark
+        for s in range(0, lin.size, chunk):
+            V, I, Jc = cells.unlin(lin[s:s + chunk])
+            mark[cells.lin(*_jump(I, Jc, V, g, stats))] = True
+        out = np.flatnonzero(mark)
+        mark[out] = False
+        return out
     out = []
     for s in range(0, lin.size, chunk):
         V, I, Jc = cells.unlin(lin[s:s + chunk])
@@ -558,8 +609,10 @@ def worst_found(mu1: float, mu2: float, N: float, d: int, steps: int = 6000, qui
 
     Families: sines N sin(omega t + phi) and square waves N sign sin(omega t + phi) over a grid of
     omega (1e-3..pi rad per sample) and phase; bang-bang state feedback w = N sign(a x1 + b x2 + c u)
-    over a grid of (a, b, c); and an optimisation of block-wise bang-bang sequences (hill climbing,
-    started from the best square wave). Every run integrates its disturbance exactly.
+    over a grid of (a, b, c); an optimisation of block-wise bang-bang sequences (hill climbing,
+    started from the best square wave); large starts (the w = 0 orbits); and the adversarial
+    periodic orbits and the reachable cloud of extreme-point deviations from them
+    (:mod:`analysis.adversary`). Every run integrates its disturbance exactly.
     """
     mu1, mu2, N, d = check_inputs(mu1, mu2, N, d)
     rng = np.random.default_rng(seed)
@@ -636,11 +689,43 @@ def worst_found(mu1: float, mu2: float, N: float, d: int, steps: int = 6000, qui
     if cur_v > best["c1"][0]:
         best["c1"] = (cur_v, f"optimised bang-bang sequence (blocks of {block} samples)",
                       lambda: (_blocks(cur[None, :], block, N), 1), 0)
-    fn, n = best["c1"][2]()
-    _, _, traj = _run(fn, mu1, mu2, N, d, n, steps, tail, keep=best["c1"][3],
-                      x0=X0 if n == X0.shape[0] and fams["large starts"] == best["c1"][0] else (1.0, 0.0),
-                      v0=V0 if n == X0.shape[0] and fams["large starts"] == best["c1"][0] else None)
-    return WorstFound(best["c1"][0], best["c2"][0], best["c1"][1], best["c2"][1], fams, traj[-tail:])
+    # adversarial periodic orbits (one linear programme per sign pattern) and the reachable cloud of
+    # extreme-point deviations from them (analysis.adversary): reached at arbitrarily late times
+    from analysis import adversary
+    orbits = adversary.periodic_orbits(mu1, mu2, N, d)
+    adv_traj = None
+    if orbits:
+        sx = np.vstack([o.x for o in orbits])
+        sv = np.concatenate([adversary.held_inputs(o, mu1, mu2) for o in orbits])
+        where = [(o, j) for o in orbits for j in range(2 * o.n)]
+        for key, k in (("c1", "x1"), ("c2", "x2")):
+            o = max(orbits, key=lambda o: getattr(o, k))
+            if key == "c1":
+                fams["adversarial periodic orbits"] = o.x1
+            if getattr(o, k) > best[key][0]:
+                best[key] = (getattr(o, k), f"periodic bang-bang w (half-period {o.n} samples, lead {o.m})", None, 0)
+                if key == "c1":
+                    adv_traj = o.x
+            c = adversary.reachable_cloud(mu1, mu2, N, d, sx, sv, 150 if quick else 300, reenter=True, objective=k)
+            o, j = where[c.seed]
+            run = adversary.simulate(o.x[j], c.pieces(N), mu1, mu2, d, 1.0, v0=o.u[j])
+            val = float(getattr(run, f"{k}_step").max())
+            if key == "c1":
+                fams["reachable cloud"] = val
+            if val > best[key][0]:
+                best[key] = (val, f"reachable cloud: {len(c.choices)} extreme-point steps off the periodic orbit "
+                                  f"of half-period {o.n}", None, 0)
+                if key == "c1":
+                    adv_traj = np.r_[np.roll(o.x, -j, axis=0), run.x]
+    if best["c1"][2] is None:
+        traj = np.asarray(adv_traj, float)
+    else:
+        fn, n = best["c1"][2]()
+        _, _, traj = _run(fn, mu1, mu2, N, d, n, steps, tail, keep=best["c1"][3],
+                          x0=X0 if n == X0.shape[0] and fams["large starts"] == best["c1"][0] else (1.0, 0.0),
+                          v0=V0 if n == X0.shape[0] and fams["large starts"] == best["c1"][0] else None)
+        traj = traj[-tail:]
+    return WorstFound(best["c1"][0], best["c2"][0], best["c1"][1], best["c2"][1], fams, traj)
 
 
 # --------------------------------------------------------------------------- the certified band
@@ -683,6 +768,9 @@ class Band:
         Seconds the computation took (when it ran; a cached result keeps its own).
     quick : bool
         Whether the coarse settings were used.
+    V_hat : float
+        Certified: V = mu2 |x1| + x2^2/2 <= V_hat h^2 for all t after entry (at and between samples),
+        any |w| <= N: the max of V over the invariant set's jumps, not over the box.
     """
 
     mu1: float
@@ -707,6 +795,7 @@ class Band:
     method: str
     runtime: float
     quick: bool
+    V_hat: float = math.nan
     cached: bool = False
     _cells: object = field(default=None, repr=False)
     _worst_trajectory: object = field(default=None, repr=False)
@@ -788,7 +877,7 @@ def invariant_set(mu1, mu2, N, d, d1, d2, J, h=1.0, extent=(4000, 4000), with_B=
 
     Cells are d1 [x1 units] by d2 [x2 units] at step h [s]; the grid holds cells -nI..nI-1 in x1 and
     0..nJ-1 in x2 (``extent`` = (nI, nJ)); _DomainTooSmall when the closure reaches its edge.
-    Returns (cells, grid, stats) with stats["c1"], ["c1_samples"], ["c2"] the bounds.
+    Returns (cells, grid, stats) with stats["c1"], ["c1_samples"], ["c2"], ["V"] the bounds.
     """
     nI, nJ = extent
     g = _Grid(mu1, mu2, N, d, d1, d2, J, h=h, extent=(nI * d1, nJ * d2))
@@ -817,6 +906,10 @@ def _region_B(cells: _Cells, g: _Grid, top: float, a: float):
     nv = cells.nv
     V = np.repeat(np.arange(nv), I.size)
     return np.unique(cells.lin(V, np.tile(I, nv), np.tile(Jc, nv)))
+
+
+#: worst_found results of this process, by (mu1, mu2, N, d, quick): every resolution shares them.
+_WORST: dict = {}
 
 
 def compute(mu1: float = paper.MU1, mu2: float = paper.MU2, N: float = paper.TUNING.N, d: int = 0,
@@ -855,7 +948,8 @@ def compute(mu1: float = paper.MU1, mu2: float = paper.MU2, N: float = paper.TUN
             except (OSError, ValueError, KeyError):
                 pass
     t0 = time.perf_counter()
-    worst = worst_found(mu1, mu2, N, d, quick=quick)
+    wkey = (mu1, mu2, N, d, bool(quick))
+    worst = _WORST.get(wkey) or _WORST.setdefault(wkey, worst_found(mu1, mu2, N, d, quick=quick))
     d1, d2 = worst.c1 / res, worst.c2 / res
     cap = y_cap(mu1, mu2, N, d)
     grow = 3
@@ -875,7 +969,7 @@ def compute(mu1: float = paper.MU1, mu2: float = paper.MU2, N: float = paper.TUN
     lin = np.nonzero(cells.flat)[0]
     band = Band(mu1, mu2, N, d, float(stats["c1"]), float(stats["c2"]), float(stats["c1_samples"]),
                 worst.c1, worst.c2, worst.c1_by, worst.c2_by, worst.families, cap, entry, 2 * int(lin.size),
-                res, J, d1, d2, METHOD, time.perf_counter() - t0, bool(quick),
+                res, J, d1, d2, METHOD, time.perf_counter() - t0, bool(quick), float(stats["V"]),
                 _cells=cells.unlin(lin), _worst_trajectory=worst.trajectory)
     if path is not None:
         _save(path, band)
@@ -930,7 +1024,7 @@ def _cache_key(*inputs) -> str:
 
 _SCALARS = ("mu1", "mu2", "N", "d", "c1", "c2", "c1_samples", "worst_c1", "worst_c2", "worst_c1_by",
             "worst_c2_by", "worst_families", "y_cap", "entry_jumps", "cells", "resolution", "jump",
-            "delta1", "delta2", "method", "runtime", "quick")
+            "delta1", "delta2", "method", "runtime", "quick", "V_hat")
 
 
 def _save(path: Path, band: Band) -> None:

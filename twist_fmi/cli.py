@@ -10,6 +10,7 @@ import json
 import math
 import sys
 
+from twist_fmi import cli_theorem
 from twist_fmi.errors import TwistFmiError
 from twist_fmi.jsonout import dumps
 
@@ -463,6 +464,8 @@ COMMANDS = [
      _worst_case_args, _worst_case_run),
     ("band", "certified chattering band of the sampled loop for every |w| <= N (bound and worst found)",
      _band_args, _band_run),
+    ("theorem", "Theorem 1 for given gains; --sampled: the certified step limit h* of the sampled loop, and a failing h",
+     cli_theorem.add_arguments, cli_theorem.run),
 ]
 
 
