@@ -95,7 +95,7 @@ CELL_FACTOR = 2.0
 #: gains and d = 0, 290 cells and more all stop at the same h (a half-turn more of the analytic part
 #: past it); 230-270 stop 2-5 % lower.
 RESOLUTION = {0: 300, 1: 400}
-QUICK_RESOLUTION = {0: 150, 1: 250}
+QUICK_RESOLUTION = {0: 150, 1: 200}
 #: Boundary pieces of G_R over which the analytic bound is maximised.
 N_BOUNDARY = 2001
 METHOD = ("band: V over the invariant set's jumps; entry: half-turn bounds to a crossing, then cell "
@@ -205,6 +205,8 @@ class CellStage:
         Seconds.
     jump : int
         Samples per jump.
+    x1, x2 : float
+        The largest |x1| [h^2], |x2| [h] over every jump (the state's range in this part).
     """
 
     Y: float
@@ -214,6 +216,8 @@ class CellStage:
     closed: bool
     runtime: float
     jump: int
+    x1: float = 0.0
+    x2: float = 0.0
 
     def tail(self) -> np.ndarray:
         """M_n, n = 0..len(V_jump): the largest V bound from the n-th jump on (M_len = V_end)."""
@@ -250,11 +254,12 @@ def cell_stage(b: band.Band, Y: float, max_jumps: int = 400, jump: int | None = 
             S = band._region_B(cells, g, top, a)
             S = S[~cells.flat[S]]
             nB = int(S.size)
-            hist, closed = [], False
+            hist, closed, rng = [], False, {"c1": 0.0, "c2": 0.0}
             while S.size:
                 if len(hist) >= max_jumps:
                     stats: dict = {}
                     band._close(cells, S, g, stats)
+                    rng = {k: max(rng[k], stats.get(k, 0.0)) for k in rng}
                     closed = True
                     hist_end = max(b.V_hat, float(stats.get("V", 0.0)))
                     break
@@ -262,9 +267,11 @@ def cell_stage(b: band.Band, Y: float, max_jumps: int = 400, jump: int | None = 
                 S = band._jump_lin(S, cells, g, step)
                 S = S[~cells.flat[S]]
                 hist.append(float(step["V"]))
+                rng = {k: max(rng[k], step[k]) for k in rng}
             else:
                 hist_end = b.V_hat
-            return CellStage(float(Y), hist, float(hist_end), nB, closed, time.perf_counter() - t0, g.J)
+            return CellStage(float(Y), hist, float(hist_end), nB, closed, time.perf_counter() - t0, g.J,
+                             float(max(rng["c1"], b.c1)), float(max(rng["c2"], b.c2)))
         except band._DomainTooSmall:
             grow *= 2
             if grow > 40:
@@ -360,6 +367,10 @@ class SampledTheorem:
         The failing run: how it was found, its start, its disturbance, when it exceeds V_target R.
     V_fail : float
         The largest V (h-units) found at arbitrarily late times.
+    c1, c2 : float
+        The certified band of the invariant set used: |x1| <= c1 h^2, |x2| <= c2 h after entry.
+    cells_x1, cells_x2 : float
+        The largest |x1| [h^2], |x2| [h] over the cells' part of the entry (the state's range there).
     """
 
     mu1: float
@@ -390,6 +401,10 @@ class SampledTheorem:
     method: str
     runtime: float
     quick: bool
+    c1: float = math.nan
+    c2: float = math.nan
+    cells_x1: float = math.nan
+    cells_x2: float = math.nan
     cached: bool = False
     band_runtime: float = 0.0
     _trajectory: object = field(default=None, repr=False)
@@ -578,7 +593,7 @@ def certify(mu1: float = paper.MU1, mu2: float = paper.MU2, N: float = paper.TUN
                          bound(h_star, h_star) if h_star else None, sup if h_star else None,
                          [[h, (t if math.isfinite(t) else None)] for h, t in curve], h_fail, fail, V_fail,
                          res, J, Y, len(cs.V_jump), cs.closed, chain, h_min, T_small, METHOD,
-                         time.perf_counter() - t0, bool(quick), band_runtime=band_time)
+                         time.perf_counter() - t0, bool(quick), b.c1, b.c2, cs.x1, cs.x2, band_runtime=band_time)
     if path is not None:
         try:
             text = json.dumps(out.as_dict() | {}, allow_nan=False)

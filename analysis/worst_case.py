@@ -79,6 +79,64 @@ def remaining_time_bound(x1: float, x2: float, mu1: float, mu2: float, N: float)
     return t0 + k * y / (1 - q)
 
 
+def boundary_bound(mu1: float, mu2: float, N: float, R: float) -> tuple[float, float]:
+    """The supremum over V = R of :func:`remaining_time_bound`, from above: (bound [s], p).
+
+    The start is :func:`boundary_state` (p): x2 = p sqrt(2R), x1 = R (1 - p^2)/mu2. With u = p^2,
+    on p <= 0 (the state returns to x1 = 0) the bound is
+
+        A sqrt(1 - u) + K sqrt(beta + (2R - beta) u),   A = sqrt(2R/(mu2 c_b)), beta = 2 c_c R/mu2,
+
+    and on p > 0 (it moves away first), with X(u) = R (1 - u)/mu2 + R u/c_a (affine),
+
+        sqrt(2 R u)/c_a + (sqrt(2/c_b) + K sqrt(2 c_c)) sqrt(X(u)),
+
+    K = k/(1 - q). Each is a sum of square roots of affine functions of u: concave on [0, 1]. So
+    the bounded maximiser of each (bisection on the sign of the derivative, to the last bit) is the
+    global one, and the larger of the two is the supremum; the bound returned is it widened by
+    1e-15 relative (the float64 error of the formula), to be printed rounded up.
+    """
+    c_a, c_b, c_c = _constants(mu1, mu2, N)
+    if not (math.isfinite(R) and R > 0):
+        raise ValueError(f"R must be finite and > 0, got {R!r}")
+    k, q = 1 / c_a + 1 / math.sqrt(c_a * c_b), math.sqrt(c_c / c_a)
+    K = k / (1 - q)
+    A, beta = math.sqrt(2 * R / (mu2 * c_b)), 2 * c_c * R / mu2
+    C, X0, dX = math.sqrt(2 / c_b) + K * math.sqrt(2 * c_c), R / mu2, R / c_a - R / mu2
+
+    def ret(u):
+        return A * math.sqrt(max(0.0, 1 - u)) + K * math.sqrt(beta + (2 * R - beta) * u)
+
+    def d_ret(u):
+        return -A / (2 * math.sqrt(1 - u)) + K * (2 * R - beta) / (2 * math.sqrt(beta + (2 * R - beta) * u))
+
+    def out(u):
+        return math.sqrt(2 * R * u) / c_a + C * math.sqrt(X0 + dX * u)
+
+    def d_out(u):
+        return math.sqrt(2 * R) / (2 * c_a * math.sqrt(u)) + C * dX / (2 * math.sqrt(X0 + dX * u))
+
+    best = (-math.inf, 0.0)
+    for g, dg, sign in ((ret, d_ret, -1.0), (out, d_out, 1.0)):
+        lo, hi = 0.0, 1.0          # dg falls (g is concave): bisect on its sign, inside (0, 1)
+        for _ in range(200):
+            mid = (lo + hi) / 2
+            if mid in (lo, hi):
+                break
+            if dg(mid) > 0:
+                lo = mid
+            else:
+                hi = mid
+        for u in (lo, hi, 0.0, 1.0):
+            v = g(u)
+            if v > best[0]:
+                best = (v, sign * math.sqrt(u))
+    value = best[0]
+    # the formula as remaining_time_bound evaluates it, at the maximiser: the same to rounding
+    value = max(value, remaining_time_bound(*boundary_state(best[1], R, mu2), mu1, mu2, N))
+    return value * (1 + 1e-15), best[1]
+
+
 def _smallest_root(a, b, c, t_max):
     """Smallest root of a t^2 + b t + c in (0, t_max), or inf."""
     if a == 0:
@@ -250,7 +308,10 @@ class WorstCase:
     best_simple_name : str
         Which candidate gave it.
     upper_bound : float
-        max over V = R of :func:`remaining_time_bound`, valid for any |w| <= N [s].
+        The supremum over V = R of :func:`remaining_time_bound`, valid for any |w| <= N [s], from
+        above (:func:`boundary_bound`; print it rounded up).
+    upper_bound_p : float
+        The boundary point p (:func:`boundary_state`) where it is attained.
     T2 : float
         The bound of eq. T2simplified [s].
     evaluations : int
@@ -273,6 +334,7 @@ class WorstCase:
     upper_bound: float
     T2: float
     evaluations: int
+    upper_bound_p: float = math.nan
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -383,7 +445,7 @@ def search(mu1: float = paper.MU1, mu2: float = paper.MU2, R: float = paper.TUNI
     else:
         p, policy, desc, _ = best[1]
     r = run(p, policy)
-    upper = max(remaining_time_bound(*boundary_state(q, R, mu2), mu1, mu2, N) for q in np.linspace(-1, 1, 401))
+    upper, upper_p = boundary_bound(mu1, mu2, N, R)
     return WorstCase(mu1, mu2, R, N, delta, Ts, r.settling_time, r.accuracy, boundary_state(p, R, mu2),
                      desc, policy, best_simple, simple_name, upper,
-                     settling_time_bound(mu1, mu2, N, delta), count[0])
+                     settling_time_bound(mu1, mu2, N, delta), count[0], upper_p)

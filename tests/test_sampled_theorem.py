@@ -6,8 +6,8 @@
 * The failing run at h_fail does exceed V_target R after Ts, integrated again here, independently.
 * The entry bound is <= Ts over (0, h*]; h* is rounded down, h_fail up.
 
-The certificates are computed with coarse cells (the --quick settings, and 200 cells for Jacobi):
-they are sound at any resolution, only smaller.
+The certificates are computed with the --quick settings (coarse cells): they are sound at any
+resolution, only smaller.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from analysis import sampled_theorem as st
 from twist_fmi.cli import main
 
 MU1, MU2, N, R, TS = paper.MU1, paper.MU2, paper.TUNING.N, paper.TUNING.R, paper.TUNING.Ts
-RES = {0: st.QUICK_RESOLUTION[0], 1: 200}
+RES = st.QUICK_RESOLUTION
 
 
 @pytest.fixture(scope="module")

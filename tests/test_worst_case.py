@@ -145,3 +145,27 @@ def test_the_whole_search_has_a_budget():
     # mu1 barely above N: every run needs ~1e5..1e6 arcs, so a small budget is reached quickly
     with pytest.raises(ValueError, match=r"budget of max_total_arcs = 200000 arcs"):
         wc.search(mu1=0.2 + 1e-3, mu2=33.24, N=0.2, max_total_arcs=200_000)
+
+
+def test_boundary_bound_is_the_supremum_from_above():
+    """The printed analytic bound is the formula's supremum over V = R, not a grid maximum: at
+    1e5 points of the boundary the formula stays below it, and it is attained (within rounding)."""
+    up, p = wc.boundary_bound(MU1, MU2, N, R)
+    ps = np.linspace(-1, 1, 100_001)
+    vals = np.array([wc.remaining_time_bound(*wc.boundary_state(q, R, MU2), MU1, MU2, N) for q in ps])
+    assert (vals <= up).all()
+    at = wc.remaining_time_bound(*wc.boundary_state(p, R, MU2), MU1, MU2, N)
+    assert up - at <= 1e-14 and at >= vals.max()
+    for mu1, mu2, n, r in ((10.0, 40.0, 0.5, 1.0), (3.0, 50.0, 0.1, 5.0), (6.63, 6.9, 0.2, 2.0)):
+        up, p = wc.boundary_bound(mu1, mu2, n, r)
+        grid = max(wc.remaining_time_bound(*wc.boundary_state(q, r, mu2), mu1, mu2, n) for q in np.linspace(-1, 1, 4001))
+        assert grid <= up <= grid * (1 + 1e-6)
+
+
+def test_cli_worst_case_prints_the_bound_rounded_up(capsys):
+    from twist_fmi.cli import main
+    from analysis.sampled_theorem import round_sig
+    assert main(["worst-case"]) == 0
+    up, _ = wc.boundary_bound(MU1, MU2, N, R)
+    shown = round_sig(up, 10, up=True)
+    assert shown >= up and f"analytic bound for any |w| <= N: {shown:#.10g} s" in capsys.readouterr().out

@@ -392,7 +392,9 @@ def _worst_case_run(a):
           f"({r.x0[0]:.6g}, {r.x0[1]:.6g})")
     print(f"  disturbance: {r.disturbance}")
     print(f"  best simple candidate: {r.best_simple:.6g} s ({r.best_simple_name})")
-    print(f"  analytic bound for any |w| <= N: {r.upper_bound:.6g} s")
+    from analysis.sampled_theorem import round_sig
+    print(f"  analytic bound for any |w| <= N: {round_sig(r.upper_bound, 10, up=True):#.10g} s (its supremum over "
+          f"V = R, at p = {r.upper_bound_p:.7f}, rounded up)")
     print(f"  T2 = {r.T2:.6g} s (the settling-time estimate, eq. T2simplified), Ts = {r.Ts:g} s: worst found is "
           f"{r.settling_time / r.T2:.1%} of T2, {r.settling_time / r.Ts:.1%} of Ts")
     return 0

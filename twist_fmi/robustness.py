@@ -579,21 +579,31 @@ class PartTask:
         return {"status": "completed", "result": self.part.compute()}
 
 
+#: What a report keeps of :class:`analysis.sampled_theorem.SampledTheorem`.
+THEOREM_KEYS = ("h_star", "binds", "V_hat", "h_band", "entry_time", "entry_time_sup", "h_fail", "V_fail", "d",
+                "resolution", "quick", "c1", "c2", "cells_x1", "cells_x2", "R", "Ts", "V_target", "N")
+
+
 @dataclass(frozen=True)
 class Certified:
-    """The certified band of a Gauss-Seidel (d = 0) or Jacobi (d = 1) loop for any |w| <= N
-    (:func:`analysis.band.certified_band` at h = 1, cached on disk): (c1, c2) of x1 <= c1 h^2, x2 <= c2 h."""
+    """Theorem 1, sampled, of a Gauss-Seidel (d = 0) or Jacobi (d = 1) loop for any |w| <= N
+    (:func:`analysis.sampled_theorem.certify`, cached on disk): (c1, c2, theorem), with (c1, c2) its
+    certified band x1 <= c1 h^2, x2 <= c2 h and ``theorem`` the summary of :data:`THEOREM_KEYS`."""
 
     mu1: float
     mu2: float
     N: float
     ordering: str
     quick: bool = True
+    R: float = 2.0
+    Ts: float = 1.0
+    V_target: float = 0.05
 
     def compute(self) -> tuple:
-        from analysis import band
-        return band.certified_band(self.mu1, self.mu2, self.N, 1 if self.ordering == "jacobi" else 0, 1.0,
-                                   quick=self.quick)
+        from analysis import sampled_theorem
+        t = sampled_theorem.certify(self.mu1, self.mu2, self.N, self.R, self.Ts, self.V_target,
+                                    1 if self.ordering == "jacobi" else 0, quick=self.quick)
+        return t.c1, t.c2, {k: getattr(t, k) for k in THEOREM_KEYS}
 
     def key(self) -> str:
         return hashlib.sha256(f"{code_version()} certified {self!r}".encode()).hexdigest()[:32]
@@ -634,8 +644,9 @@ def certified_tasks(spec: ReportSpec, fmu_dir: str, quick: bool) -> list:
     g = spec.grids[0]
     exp = base_experiment(g.experiment, fmu_dir)
     mu1, mu2 = twisting.gains(exp)
-    N = twisting.parameters(exp)["N"]
-    return [Certified(float(mu1), float(mu2), float(N), o, bool(quick)) for o in g.orderings]
+    p = twisting.parameters(exp)
+    return [Certified(float(mu1), float(mu2), float(p["N"]), o, bool(quick), float(p["R"]), float(p["Ts"]),
+                      float(spec.V_target)) for o in g.orderings]
 
 
 def point_gains(pts: list) -> list:

@@ -42,6 +42,12 @@ COLUMNS = ("grid", "ordering", "h", "sample_period", "delay_samples", "actuator_
            "period_x1_median", "df_period", "V_band_over_R", "T", "reason", "df_none", "exact_none", "wall_time")
 
 NULL_MEANS = {
+    "certified_h": "no h is certified (Theorem 1, sampled), or the certificate's task failed",
+    "h_star": "no h is certified: the entry bound exceeds Ts even as h -> 0",
+    "h_fail": "no failing h was found",
+    "entry_time": "no h is certified", "entry_time_sup": "no h is certified",
+    "limit_h": "not a pendulum, or |w_eq| <= N fails even as h -> 0",
+    "sampled_fits_up_to_h": "|w_eq| <= N fails even as h -> 0",
     "settling_time": "the run never stayed in V <= V_target R up to its end, or did not run",
     "settling_time_band_relative": "the run ends outside twice its own band, or did not complete",
     "boundary_excursion": "not a boundary start (V(x(0)) < R)",
@@ -126,16 +132,21 @@ def _fin(v):
     return v if v is not None and math.isfinite(v) else None
 
 
-def certified(mu1: float, mu2: float, N: float, ordering: str, quick: bool = True):
-    """(c1, c2) of the certified band x1 <= c1 h^2, x2 <= c2 h for any |w| <= N
-    (:class:`twist_fmi.robustness.Certified`), with one step of delay for Jacobi."""
-    return robustness.Certified(float(mu1), float(mu2), float(N), ordering, bool(quick)).compute()
+def certified(mu1: float, mu2: float, N: float, ordering: str, quick: bool = True, R: float = 2.0,
+              Ts: float = 1.0, V_target: float = 0.05):
+    """(c1, c2, theorem): Theorem 1, sampled (:class:`twist_fmi.robustness.Certified`), with one step
+    of delay for Jacobi; (c1, c2) its certified band x1 <= c1 h^2, x2 <= c2 h for any |w| <= N."""
+    return robustness.Certified(float(mu1), float(mu2), float(N), ordering, bool(quick), float(R), float(Ts),
+                                float(V_target)).compute()
 
 
-def certified_h(c: tuple, mu2: float, R: float, V_target: float, hs) -> float | None:
-    """The largest h in ``hs`` whose certified band has V = mu2 c1 h^2 + (c2 h)^2/2 <= V_target R."""
-    ok = [h for h in hs if mu2 * c[0] * h * h + (c[1] * h) ** 2 / 2 <= V_target * R]
-    return max(ok) if ok else None
+def certified_h(theorem: dict) -> float | None:
+    """h* of Theorem 1, sampled (:func:`analysis.sampled_theorem.certify`): every h <= h* is certified.
+
+    The band part is the closed form sqrt(V_target R / V_hat) over the invariant set's own V, the
+    entry part a bound chained over every h; h* is rounded down. Never a value of the report's h
+    grid, never the box corner."""
+    return theorem.get("h_star")
 
 
 def sentence(lp: dict, V_target: float) -> str:
@@ -152,9 +163,16 @@ def sentence(lp: dict, V_target: float) -> str:
           if hp is not None else f"no h tried keeps every start in G_R and settled into V <= {V_target:g} R before Ts")
     cert = ""
     if lp.get("certified"):
-        hc = lp.get("certified_h")
-        cert = (f" The certified band (any |w| <= N) stays within V <= {V_target:g} R up to h = {hc:g} s."
-                if hc is not None else f" No h tried has a certified band within V <= {V_target:g} R.")
+        hc, t = lp.get("certified_h"), lp.get("theorem") or {}
+        if hc is not None:
+            cert = (f" Certified (Theorem 1, sampled: for any |w| <= N every start in G_R enters V <= {V_target:g} R "
+                    f"by Ts and stays) for every h <= h* = {hc:.4g} s (the {t.get('binds')} part binds)")
+            cert += (f"; it fails at h = {t['h_fail']:.4g} s." if t.get("h_fail") else ".")
+        else:
+            cert = f" No h is certified (Theorem 1, sampled) within V <= {V_target:g} R by Ts."
+        if lp.get("w_eq") and hc is not None:
+            from twist_fmi import equivalent_disturbance
+            cert += equivalent_disturbance.clause(lp["w_eq"])
     elif lp.get("certified_none"):
         cert = f" No certified band: {lp['certified_none']}."
     if hf is None:
@@ -184,8 +202,8 @@ _COLORS = {"gauss-seidel": "C0", "jacobi": "C3"}
 #: Per-figure limit when drawn in a worker [s].
 DRAW_TIMEOUT = 300.0
 #: The figures in the page, and in the order they are drawn (longest first, as measured).
-_SHOW_ORDER = ("band", "settling", "maxV", "period", "predicted", "portraits", "gs_jacobi")
-_DRAW_ORDER = ("band", "portraits", "gs_jacobi", "predicted", "period", "maxV", "settling")
+_SHOW_ORDER = ("band", "settling", "maxV", "period", "predicted", "df_ratio", "portraits", "gs_jacobi")
+_DRAW_ORDER = ("band", "portraits", "gs_jacobi", "predicted", "period", "df_ratio", "maxV", "settling")
 
 
 def _base_rows(rows, spec, grid):
@@ -390,6 +408,46 @@ def fig_gs_jacobi(rows, grid) -> str:
     return _png(fig), ({h: float(np.median(v)) for h, v in ratio.items()})
 
 
+def df_ratios(rows) -> dict:
+    """The measured band over the describing function's amplitude, per point that has both:
+    {"x1": [(h, ordering, ratio)], "x2": [...]}."""
+    return {k: [(r["h"], r["ordering"], r[f"ratio_{k}"]) for r in rows if r.get(f"ratio_{k}")] for k in ("x1", "x2")}
+
+
+def df_sentence(rows) -> str:
+    """How far the describing function sits from the measured bands, in one sentence."""
+    rx = df_ratios(rows)
+    if not rx["x1"]:
+        return "No point has both a measured band and a describing-function prediction."
+    r1 = np.array([v for *_, v in rx["x1"]])
+    r2 = np.array([v for *_, v in rx["x2"]]) if rx["x2"] else r1[:0]
+    where = "below" if r1.min() >= 1 else ("above" if r1.max() <= 1 else "away from")
+    out = (f"The describing function sits {where} the measured bands: the measured max |x1| is {r1.min():.3g} to "
+           f"{r1.max():.3g} times its amplitude a1 (median {np.median(r1):.3g}) over the {r1.size} points that have both")
+    if r2.size:
+        out += f", and max |x2| {r2.min():.3g} to {r2.max():.3g} times a2"
+    return out + " (figure: the ratio against h)."
+
+
+def fig_df_ratio(rows) -> str:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    rx = df_ratios(rows)
+    for ax, k in zip(axes, ("x1", "x2")):
+        for o in sorted({o for _, o, _ in rx[k]}):
+            pts = [(h, v) for h, oo, v in rx[k] if oo == o]
+            ax.semilogx([h for h, _ in pts], [v for _, v in pts], "o", ms=3, alpha=0.6, color=_COLORS.get(o, "C2"),
+                        label=o)
+        ax.axhline(1.0, color="k", lw=0.8, label="band = describing function")
+        ax.set_xlabel("communication step h [s]")
+        ax.set_ylabel(f"measured max |{k}| / DF a{k[1]}")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("How far the describing function sits from the measured bands (every point with both)", fontsize=9)
+    fig.tight_layout()
+    return _png(fig)
+
+
 # --- output --------------------------------------------------------------------------
 def _fmt(v) -> str:
     if v is None:
@@ -466,24 +524,32 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     cert = {}
     for lp in top:
         if certified_bands is None:   # built on its own: compute it here
-            c = certified(mu1_0, mu2, N0, lp["ordering"], bool(meta.get("quick", False)))
+            p0 = twisting.parameters(exp0)
+            c = certified(mu1_0, mu2, N0, lp["ordering"], bool(meta.get("quick", False)), p0["R"], p0["Ts"],
+                          spec.V_target)
         else:   # the sweep's (robustness.run): a band it could not compute is not computed here
             c = next((v for t, v in certified_bands.items() if t.ordering == lp["ordering"]), None)
-        if c is None or not all(_fin(v) is not None for v in c):
+        if c is None or len(c) < 3 or not all(_fin(v) is not None for v in c[:2]):
             lp["certified"] = None
             lp["certified_none"] = "the certified band was not computed (its task failed) or is not finite"
             continue
         cert[lp["ordering"]] = c
         lp["certified"] = {"c1": c[0], "c2": c[1]}
-        lp["certified_h"] = certified_h(c, mu2, R, spec.V_target, lp["h_values"])
+        lp["theorem"] = c[2]
+        lp["certified_h"] = certified_h(c[2])
+        if lp["certified_h"] is not None:   # the loop's own |w_eq| against the N the certificate assumes
+            from twist_fmi import equivalent_disturbance
+            g0 = spec.grids[0]
+            lp["w_eq"] = equivalent_disturbance.loop_bound(exp0, c[2], lp["certified_h"], dict(g0.disturbances[0][1]),
+                                                           dict(g0.mismatch[0][1]))
     sentences = [sentence(lp, spec.V_target) for lp in top]
     # equivalent disturbance of each mismatch (Pendulum grids)
     mism = []
     for g in spec.grids:
-        for label, pct in g.mismatch:
-            if not pct:
-                continue
-            exp = robustness.base_experiment(g.experiment, meta.get("fmu_dir", "build/fmus"))
+        exp = robustness.base_experiment(g.experiment, meta.get("fmu_dir", "build/fmus"))
+        if not any(pct for _, pct in g.mismatch) or exp.system.component(robustness._plant_and_link(exp)[1]).model != "Pendulum":
+            continue
+        for label, pct in g.mismatch:     # the nominal plant too: its w_eq is b d(t) plus the residual
             ctrl, plant, _o, _i = robustness._plant_and_link(exp)
             comp = exp.system.component(plant)
             nominal = {k: comp.parameters.get(k, comp.start_value(k)) for k in mismatch_mod.PARAMETERS}
@@ -493,6 +559,18 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
             eq = mismatch_mod.equivalent_disturbance(nominal, actual, mu1_, mu2_, p["R"], p["N"],
                                                      A=comp.parameters.get("A", comp.start_value("A")),
                                                      g=comp.parameters.get("g", comp.start_value("g")))
+            # and with the compensator's sample-and-hold residual, over the transient, at the grid's
+            # largest h and first ordering (analysis.mismatch.sampled_residual)
+            d_, h_ = (1 if g.orderings[0] == "jacobi" else 0), max(g.h)
+            x1t, x2t = mismatch_mod.transient_range(mu1_, mu2_, p["N"], p["R"], d_, h_)
+            sh = mismatch_mod.sampled_residual(nominal, actual, mu1_, mu2_, p["N"], h_, d_, x1t, x2t,
+                                               A=comp.parameters.get("A", comp.start_value("A")),
+                                               g=comp.parameters.get("g", comp.start_value("g")))
+            lim = mismatch_mod.sampled_limit(nominal, actual, mu1_, mu2_, p["N"], p["R"], d_, h_,
+                                             A=comp.parameters.get("A", comp.start_value("A")),
+                                             g=comp.parameters.get("g", comp.start_value("g")))
+            eq.update({"sampled_h": h_, "sampled_ordering": g.orderings[0], "sampled_residual": sh["residual"],
+                       "sampled_bound": sh["bound"], "sampled_fits_in_N": sh["fits_in_N"], "sampled_fits_up_to_h": lim})
             runs = [r for r in rows if r["grid"] == g.name and r["mismatch"] == label]
             mism.append({"grid": g.name, "mismatch": label, **eq,
                          "runs_passed": sum(1 for r in runs if r.get("passed")), "runs": len(runs)})
@@ -504,7 +582,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
              Figure("settling", "Settling time of record against h", fig_settling, (b0, Ts, grid0)),
              Figure("maxV", "max V against h", fig_maxV, (b0, grid0)),
              Figure("period", "Chattering period, measured against predicted", fig_period, (rows,)),
-             Figure("predicted", "Band against the prediction for each point's loop", fig_predicted, (rows,))]
+             Figure("predicted", "Band against the prediction for each point's loop", fig_predicted, (rows,)),
+             Figure("df_ratio", "Measured band over the describing function, against h", fig_df_ratio, (rows,))]
     if picks:
         calls.append(Figure("portraits", "Phase portraits", fig_portraits, (raw_b0, R, mu2, grid0, picks)))
     calls.append(Figure("gs_jacobi", "Gauss-Seidel against Jacobi", fig_gs_jacobi, (b0, grid0)))
@@ -520,6 +599,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
         **meta, "verdict": sentences, "loops": lps, "fits": fitd,
         "jacobi_over_gauss_seidel_band_x1_median": {f"{h:g}": v for h, v in sorted(gj.items())},
         "certified_band": {o: {"c1": c[0], "c2": c[1]} for o, c in cert.items()},
+        "theorem": {o: c[2] for o, c in cert.items()},
+        "describing_function": df_sentence(rows),
         "mismatch": mism, "n_points": len(rows), "n_failed_runs": len(failed),
         "n_passed": sum(1 for r in rows if r.get("passed")),
         "null_means": NULL_MEANS, "rows": rows,
@@ -551,6 +632,7 @@ def _html(spec, s: dict, figs: dict, lps: list) -> str:
     parts.append("<h2 id='verdict'>Verdict</h2>")
     for v in s["verdict"]:
         parts.append(f"<p class='v'>{e(v)}</p>")
+    parts.append(f"<p>{e(s['describing_function'])}</p>")
     parts.append(f"<p>{s['n_points']} co-simulations, {s['n_passed']} passed, {s['n_failed_runs']} did not complete. "
                  f"Pass: stayed in G_R (a start on V = R may exceed R by its O(h) boundary excursion before the "
                  f"first switch, reported apart) and settled into V &lt;= {s['V_target']:g} R for good before Ts "
@@ -584,13 +666,17 @@ def _html(spec, s: dict, figs: dict, lps: list) -> str:
     if s["mismatch"]:
         parts.append("<h2>Plant mismatch as an equivalent disturbance</h2><table><tr><th>grid</th><th>mismatch</th>"
                      "<th>b/b_nominal</th><th>gain term</th><th>friction</th><th>gravity</th><th>d(t)</th>"
-                     "<th>bound |w_eq|</th><th>N</th><th>fits in N</th><th>runs passed</th></tr>")
+                     "<th>bound |w_eq|</th><th>N</th><th>fits in N</th><th>h [s]</th><th>sample-and-hold residual</th>"
+                     "<th>bound |w_eq|, sampled</th><th>fits in N</th><th>fits up to h [s]</th><th>runs passed</th></tr>")
         for m in s["mismatch"]:
-            parts.append("<tr>" + "".join(f"<td>{e(_fmt(m[k]))}</td>" for k in (
+            parts.append("<tr>" + "".join(f"<td>{e(_fmt(m.get(k)))}</td>" for k in (
                 "grid", "mismatch", "gain_ratio", "gain_term", "friction_term", "gravity_term", "disturbance_term",
-                "bound", "N", "fits_in_N")) + f"<td>{m['runs_passed']}/{m['runs']}</td></tr>")
+                "bound", "N", "fits_in_N", "sampled_h", "sampled_residual", "sampled_bound", "sampled_fits_in_N",
+                "sampled_fits_up_to_h")) + f"<td>{m['runs_passed']}/{m['runs']}</td></tr>")
         parts.append("</table><p>w_eq = (b/b_n - 1) u + b (fv_n - fv) x2 + b g (m_n l_n - m l) sin q + b d(t), bounded "
-                     "over G_R (<code>analysis/mismatch.py</code>).</p>")
+                     "over G_R; sampled: plus the residual of the compensator computed at the sample and held over the "
+                     "step (its friction and gravity terms move, the held ones do not), over every state the transient "
+                     "can reach at that h and ordering (<code>analysis/mismatch.py</code>).</p>")
     parts.append("<h2>Figures</h2>")
     for k, (title, png) in figs.items():
         parts.append(f"<h3 id='fig-{k}'>{e(title)}</h3><img alt='{e(title)}' src='data:image/png;base64,{png}'>")
