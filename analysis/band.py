@@ -713,8 +713,9 @@ def worst_found(mu1: float, mu2: float, N: float, d: int, steps: int = 6000, qui
             if key == "c1":
                 fams["reachable cloud"] = val
             if val > best[key][0]:
-                best[key] = (val, f"reachable cloud: {len(c.choices)} extreme-point steps off the periodic orbit "
-                                  f"of half-period {o.n}", None, 0)
+                best[key] = (val, f"reachable cloud: {len(c.choices)} extreme-point step"
+                                  f"{'s' if len(c.choices) > 1 else ''} off the periodic orbit of half-period {o.n}",
+                             None, 0)
                 if key == "c1":
                     adv_traj = np.r_[np.roll(o.x, -j, axis=0), run.x]
     if best["c1"][2] is None:

@@ -482,7 +482,8 @@ def _search_failure(mu1, mu2, N, R, Ts, V_target, d, h_star, quick):
         ph = int(oph[c.seed])
         run = adversary.simulate(o.x[ph], dev, mu1, mu2, d, 1.0, v0=o.u[ph])
         cands.append((float(run.V_step.max()), o, ph, dev,
-                      f"reachable cloud: {len(dev)} extreme-point steps off the periodic orbit of half-period {o.n}"))
+                      f"reachable cloud: {len(dev)} extreme-point step{'s' if len(dev) > 1 else ''} off the periodic orbit "
+                      f"of half-period {o.n}"))
     cands.sort(key=lambda c: -c[0])
     best = None
     for V, o, ph, dev, how in cands[:4]:

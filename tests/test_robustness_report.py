@@ -55,9 +55,9 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
     for o, v in zip(("gauss-seidel", "jacobi"), s["verdict"]):
         t = s["theorem"][o]
         assert t["h_star"] not in {r["h"] for r in s["rows"]} and t["h_star"] < t["h_fail"]
-        assert f"for every h <= h* = {t['h_star']:.4g} s" in v and f"it fails at h = {t['h_fail']:.4g} s" in v
+        assert f"for every h <= h* = {t['h_star']:#.4g} s" in v and f"it fails at h = {t['h_fail']:#.4g} s" in v
         assert "For this loop it is not certified: |w_eq| may reach" in v and "> N = 0.2 in the transient" in v
-    assert "The describing function sits" in s["describing_function"] and "id='fig-df_ratio'" in page
+    assert "the describing function sits" in s["describing_function"] and "id='fig-df_ratio'" in page
     for lp in s["loops"]:
         assert lp["largest_h_passing"] is None or lp["first_h_failing"] is None \
             or lp["largest_h_passing"] < lp["first_h_failing"]

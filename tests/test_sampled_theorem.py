@@ -197,7 +197,7 @@ def test_cli_theorem_sampled_json_and_text(thm, capsys):
     assert out["h_star"] == thm[0].h_star and out["h_fail"] == thm[0].h_fail
     assert main(["theorem", "--sampled", "--quick"]) == 0
     text = capsys.readouterr().out
-    assert f"h* = {thm[0].h_star * 1e3:.4g} ms" in text and "fails at h_fail" in text and "(cached)" in text
+    assert f"h* = {thm[0].h_star * 1e3:#.4g} ms" in text and "fails at h_fail" in text and "(cached)" in text
 
 
 def test_cli_theorem_without_sampled_is_the_continuous_check(capsys):

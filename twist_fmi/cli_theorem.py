@@ -35,19 +35,31 @@ def add_arguments(p):
     p.add_argument("--rho", type=float, default=None, help=f"without --sampled: rho of eq. Rbeta (default {d.rho})")
     p.add_argument("--delta", type=float, default=None, help=f"without --sampled: delta of eq. Rbeta (default {d.delta})")
     p.add_argument("--quick", action="store_true", help="with --sampled: coarser cells, a smaller sound h*, in seconds")
+    p.add_argument("--resolution", type=int, default=None,
+                   help=f"with --sampled: cells across the band (default {sampled_theorem.RESOLUTION[0]}, jacobi "
+                        f"{sampled_theorem.RESOLUTION[1]}; --quick: {sampled_theorem.QUICK_RESOLUTION[0]}, "
+                        f"{sampled_theorem.QUICK_RESOLUTION[1]})")
     p.add_argument("--no-cache", action="store_true", help="with --sampled: recompute even if a cached result exists")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
 def run(a):
     if not a.sampled:
+        for name in ("quick", "no_cache"):
+            if getattr(a, name):
+                raise TwistFmiError(f"--{name.replace('_', '-')} applies to --sampled")
+        if a.resolution is not None:
+            raise TwistFmiError("--resolution applies to --sampled")
         return _continuous(a)
     for name in ("beta", "rho", "delta"):
         if getattr(a, name) is not None:
             raise TwistFmiError(f"--{name} applies to the continuous check (without --sampled), not to --sampled")
+    if a.resolution is not None and not 10 <= a.resolution <= 4000:
+        raise TwistFmiError(f"--resolution: expected an integer in 10..4000 (cells across the band), got {a.resolution}")
     from analysis import sampled_theorem
     d = 1 if a.ordering == "jacobi" else 0
-    r = sampled_theorem.certify(a.mu1, a.mu2, a.N, a.R, a.Ts, a.V_target, d, quick=a.quick, cache=not a.no_cache)
+    r = sampled_theorem.certify(a.mu1, a.mu2, a.N, a.R, a.Ts, a.V_target, d, quick=a.quick, resolution=a.resolution,
+                                cache=not a.no_cache)
     if a.json:
         print(dumps(r.as_dict(), indent=2))
     else:
@@ -60,7 +72,7 @@ def run(a):
 
 
 def _ms(h):
-    return f"{h * 1e3:.4g} ms"
+    return f"{h * 1e3:#.4g} ms"
 
 
 def _sampled_text(r, a) -> None:
@@ -74,7 +86,7 @@ def _sampled_text(r, a) -> None:
     print(f"  band part:  V <= V_hat h^2 after entry, V_hat = {r.V_hat:.6g} (h-units, max over the invariant set, "
           f"at and between samples), so h <= sqrt(V_target R / V_hat) = {_ms(r.h_band)}")
     if r.h_star is not None:
-        print(f"  entry part: certified entry time {r.entry_time:.4g} s at h*, at most {r.entry_time_sup:.4g} s "
+        print(f"  entry part: certified entry time {r.entry_time:#.4g} s at h*, at most {r.entry_time_sup:#.4g} s "
               f"over every h <= h* (as h -> 0: {r.T_small:.4g} s); <= Ts = {r.Ts:g} s")
     if r.h_fail is not None:
         f = r.fail

@@ -102,8 +102,8 @@ def clause(check: dict) -> str:
     W = check["transient"] if check["where"] == "in the transient" else check["band"]
     out = f" For this loop it is not certified: |w_eq| may reach {W:.4g} > N = {check['N']:g} {check['where']}"
     if check.get("plant") == "Pendulum":
-        out += f" at h = {check['h']:.4g} s (b |A| = {check['disturbance_term']:.5g} plus the compensator's " \
+        out += f" at h = {check['h']:#.4g} s (b |A| = {check['disturbance_term']:.5g} plus the compensator's " \
                f"sample-and-hold residual {check['residual']:.3g})"
         if check["limit_h"]:
-            out += f"; |w_eq| <= N holds up to h = {check['limit_h']:.4g} s"
+            out += f"; |w_eq| <= N holds up to h = {check['limit_h']:#.4g} s"
     return out + "."

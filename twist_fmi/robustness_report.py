@@ -166,8 +166,8 @@ def sentence(lp: dict, V_target: float) -> str:
         hc, t = lp.get("certified_h"), lp.get("theorem") or {}
         if hc is not None:
             cert = (f" Certified (Theorem 1, sampled: for any |w| <= N every start in G_R enters V <= {V_target:g} R "
-                    f"by Ts and stays) for every h <= h* = {hc:.4g} s (the {t.get('binds')} part binds)")
-            cert += (f"; it fails at h = {t['h_fail']:.4g} s." if t.get("h_fail") else ".")
+                    f"by Ts and stays) for every h <= h* = {hc:#.4g} s (the {t.get('binds')} part binds)")
+            cert += (f"; it fails at h = {t['h_fail']:#.4g} s." if t.get("h_fail") else ".")
         else:
             cert = f" No h is certified (Theorem 1, sampled) within V <= {V_target:g} R by Ts."
         if lp.get("w_eq") and hc is not None:
@@ -421,12 +421,13 @@ def df_sentence(rows) -> str:
         return "No point has both a measured band and a describing-function prediction."
     r1 = np.array([v for *_, v in rx["x1"]])
     r2 = np.array([v for *_, v in rx["x2"]]) if rx["x2"] else r1[:0]
-    where = "below" if r1.min() >= 1 else ("above" if r1.max() <= 1 else "away from")
-    out = (f"The describing function sits {where} the measured bands: the measured max |x1| is {r1.min():.3g} to "
-           f"{r1.max():.3g} times its amplitude a1 (median {np.median(r1):.3g}) over the {r1.size} points that have both")
+    where = ("below them" if r1.min() >= 1 else "above them" if r1.max() <= 1 else
+             "mostly below them" if np.median(r1) > 1 else "mostly above them")
+    out = (f"The measured bands are {r1.min():.3g} to {r1.max():.3g} times the describing function's amplitude a1 in "
+           f"max |x1| (median {np.median(r1):.3g}, over the {r1.size} points that have both)")
     if r2.size:
-        out += f", and max |x2| {r2.min():.3g} to {r2.max():.3g} times a2"
-    return out + " (figure: the ratio against h)."
+        out += f" and {r2.min():.3g} to {r2.max():.3g} times a2 in max |x2|"
+    return out + f": the describing function sits {where} (figure: the ratio against h)."
 
 
 def fig_df_ratio(rows) -> str:
