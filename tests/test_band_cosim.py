@@ -4,7 +4,8 @@ Its own disturbance A sin(w t) is switched off and replaced by d_ext(t_k) = A si
 over each step, for several frequencies and phases, both orderings; |b d_ext| = 0.19 <= N = 0.2
 (the rest of N covers the compensator's residual inside a step, eq. tau, while |qd| is in the band;
 see the docstring of analysis/band.py). After the certified entry time, every sampled |x1| and |x2|
-is within the box c1 h^2, c2 h of the --quick bound.
+is within the box c1 h^2, c2 h of the --quick bound. At h = 1 ms the residual can exceed N - 0.19 in
+the transient (analysis.mismatch.sampled_residual); tests/test_mismatch_sampled.py measures it there.
 """
 from __future__ import annotations
 
