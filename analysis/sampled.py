@@ -437,3 +437,38 @@ def analyze(mu1: float = paper.MU1, mu2: float = paper.MU2, h: float = 1e-3,
     return SampledAnalysis(mu1, mu2, h, orbits, (min(p1), max(p1)), (min(p2), max(p2)),
                            (min(per), max(per)), df.a1, df.a2, df.period, df_orbit,
                            (float(steady.min()), float(steady.max())), attracting, summary)
+
+
+def periodic_orbits(mu1: float, mu2: float, d: int, n_max: int = 200) -> list[tuple]:
+    """Odd-symmetric periodic orbits of the loop with w = 0 at h = 1, delay d (the certified band's, and
+    the adversary's starting points: :mod:`analysis.band`, :mod:`analysis.adversary`).
+
+    Square-wave sign patterns of half-period n, x2's leading x1's by m samples; the held input is the
+    law at the sample d steps before. Returns (2n, m, peak |x1| at the samples, x0, v0) sorted by
+    decreasing peak, where v0 is the input held over the first step. n grows until 20 consecutive n
+    give no orbit (or ``n_max``).
+    """
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    B = np.array([0.5, 1.0])
+    out, n, last = [], 1, 2
+    while n < min(n_max, last + 20):
+        n += 1
+        for m in range(n + 1):
+            s1 = np.r_[np.ones(n), -np.ones(n)]
+            s2 = np.roll(s1, -m)
+            u = -mu2 * np.roll(s1, d) - mu1 * np.roll(s2, d)
+            f = np.zeros(2)
+            for k in range(n):
+                f = A @ f + B * u[k]
+            x0 = np.linalg.solve(np.linalg.matrix_power(A, n) + np.eye(2), -f)
+            x, ok, peak = x0.copy(), True, abs(x0[0])
+            for k in range(2 * n):
+                if np.sign(x[0]) != s1[k] or np.sign(x[1]) != s2[k]:
+                    ok = False
+                    break
+                x = A @ x + B * u[k]
+                peak = max(peak, abs(x[0]))
+            if ok:
+                out.append((2 * n, m, float(peak), (float(x0[0]), float(x0[1])), float(u[0])))
+                last = n
+    return sorted(out, key=lambda o: -o[2])

@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from twist_fmi.cli import analyze, band, build, cosim, inspect_log, report, ssp, tune, worst_case
+from twist_fmi.cli import analyze, band, build, cosim, inspect_log, report, ssp, theorem, tune, worst_case
 from twist_fmi.cli._base import EXIT_FAILED, EXIT_SIGNAL_BASE, Parser  # noqa: F401  (the exit statuses)
 from twist_fmi.core.errors import TwistFmiError
 
 #: The sub-commands, in the order ``--help`` lists them. Add new ones here.
-MODULES = (tune, build, report, cosim, ssp, inspect_log, analyze, worst_case, band)
+MODULES = (tune, build, report, cosim, ssp, inspect_log, analyze, worst_case, band, theorem)
 #: (name, help, add_arguments, run) of every sub-command.
 COMMANDS = [(m.NAME, m.HELP, m.add_arguments, m.run) for m in MODULES]
 
