@@ -224,7 +224,7 @@ def sentence(s: dict) -> str:
     if not s.get("steps"):
         return "not measured (no step recorded)"
     share = 100.0 * s["inside"] / s["steps"]
-    out = (f"|w| <= N = {s['N']:g} held in {_pct(share)} of {s['steps']} steps; the smallest bound that explains "
+    out = (f"|w| <= N = {s['N']:g} held in {pct(share)} of {s['steps']} steps; the smallest bound that explains "
            f"every step is {s['max_bound']:.4g} at t = {s['t_max']:.4g} s")
     if s["first_outside_t"] is not None:
         where = "transient" if s["t_split"] is None or s["first_outside_t"] < s["t_split"] else "steady state"
@@ -233,7 +233,7 @@ def sentence(s: dict) -> str:
     return out
 
 
-def _pct(p: float) -> str:
+def pct(p: float) -> str:
     """A share in per cent that never rounds up to 100 when a step failed, nor down to 0 when one held."""
     if 0.0 < p < 0.1:
         return "< 0.1 %"

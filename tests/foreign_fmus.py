@@ -68,6 +68,51 @@ class Cart(Fmi2Slave):
 '''
 
 
+#: A DC servo, the README's plant of your own (examples/own_plant.toml): J speed' = torque_cmd - c speed,
+#: angle' = speed, solved exactly over each step with torque_cmd held. Input ``torque_cmd`` [N.m], outputs
+#: ``angle`` [rad] and ``speed`` [rad/s], parameters ``J`` [kg.m2], ``c`` [N.m.s/rad] and the start values
+#: ``angle0``, ``speed0``. No units declared and, as pythonfmu writes them, no output dependencies.
+SERVO = '''
+import math
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class ServoMotor(Fmi2Slave):
+    author = "twist-fmi tests"
+    description = "DC servo J speed' = torque_cmd - c speed, in Python (pythonfmu)"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.angle = 0.0
+        self.speed = 0.0
+        self.torque_cmd = 0.0
+        self.J = 0.01
+        self.c = 5e-4
+        self.angle0 = 0.0
+        self.speed0 = 0.0
+        for name in ("angle", "speed"):
+            self.register_variable(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous))
+        self.register_variable(Real("torque_cmd", causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous))
+        for name in ("J", "c", "angle0", "speed0"):
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+
+    def exit_initialization_mode(self):
+        self.angle, self.speed = self.angle0, self.speed0
+
+    def do_step(self, current_time, step_size):
+        a, beta, h = self.c / self.J, 1.0 / self.J, step_size
+        if a * h < 1e-9:   # no friction: the double integrator
+            self.angle += h * self.speed + 0.5 * h * h * beta * self.torque_cmd
+            self.speed += h * beta * self.torque_cmd
+            return True
+        e = -math.expm1(-a * h)   # 1 - exp(-a h)
+        w_inf = beta * self.torque_cmd / a
+        self.angle += w_inf * h + (self.speed - w_inf) * e / a
+        self.speed = w_inf + (self.speed - w_inf) * (1.0 - e)
+        return True
+'''
+
 def build(source: str, dest: str | os.PathLike, *options: str, feedthrough: bool = False) -> Path:
     """Build an FMU from the source text of one ``pythonfmu.Fmi2Slave`` subclass.
 

@@ -190,17 +190,9 @@ def test_the_readme_blocks_are_the_own_plant_files():
         assert f.read_text() in blocks, f"the README shows {f.name} as it is"
 
 
-def test_the_own_plant_files_load_and_run(fmu_dir):
-    from twist_fmi import files
-    from twist_fmi.studies import report_file, sweep
-    exp = files.load(OWN, fmu_dir=fmu_dir)
-    plant = exp.system.component("plant")
-    assert Path(plant.fmu.path).resolve() == (ROOT / "build" / "fmus" / "fmi2" / "DoubleIntegrator.fmu").resolve()
-    spec = report_file.load(OWN_REPORT)
-    pts = sweep.check(spec, str(fmu_dir))
-    starts = len(exp.initial_states) + spec.grids[0].starts["boundary"]   # the file's, and on V = R
-    assert len(pts) == 6 * 2 * starts                                       # h x orderings x starts
-    for start in (("file", 0), next(p.start for p in pts if p.start[0] != "file")):
-        pt = next(p for p in pts if p.ordering == "gauss-seidel" and p.h == 1e-3 and p.start == start)
-        row = sweep.run_point(pt)   # a start on V = R is set through the experiment's [starts]
-        assert row["status"] == "completed" and row["passed"], row
+def test_the_own_plant_files_load_and_run():
+    """The example's plant is the user's FMU beside the files: tests/test_own_plant.py builds one
+    (a DC servo with pythonfmu), runs both files on it, and checks what they print."""
+    import test_own_plant
+    assert test_own_plant.OWN == OWN and test_own_plant.OWN_REPORT == OWN_REPORT
+    assert 'fmu = "ServoMotor.fmu"' in OWN.read_text() and 'experiment = "own_plant.toml"' in OWN_REPORT.read_text()

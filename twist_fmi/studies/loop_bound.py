@@ -91,13 +91,13 @@ def loop_bound(exp, theorem: dict, h: float, plant_values: dict | None = None, m
         fits = w <= N
         return {"known": True, "plant": "DoubleIntegrator", "transient": w, "band": w, "N": N, "fits": fits,
                 "where": None if fits else "at all times", "limit_h": None, "h": h}
-    return {"known": False, "why": f"twist-fmi cannot bound the equivalent disturbance of a {comp.model} plant"}
+    return {"known": False, "why": f"twist-fmi has an analytic bound for the Pendulum and the DoubleIntegrator, not for a {comp.model} plant"}
 
 
 def clause(check: dict) -> str:
     """The words for a certified statement: empty when |w_eq| <= N holds, else why it is not certified."""
     if not check.get("known"):
-        return f" It assumes |w_eq| <= N, which is not checked for this loop: {check['why']}."
+        return f" It assumes |w_eq| <= N, which no analytic bound checks here: {check['why']}."
     if check["fits"]:
         return ""
     W = check["transient"] if check["where"] == "in the transient" else check["band"]

@@ -39,9 +39,11 @@ COLUMNS = ("grid", "ordering", "fmi", "h", "sample_period", "delay_samples", "ac
            "start", "status", "passed", "why", "settling_time", "settling", "settling_time_band_relative",
            "max_V_over_R", "boundary_start", "boundary_excursion", "escaped", "band_x1", "df_a1", "ratio_x1",
            "exact_x1_lo", "exact_x1_hi", "band_x2", "df_a2", "ratio_x2", "exact_x2_lo", "exact_x2_hi",
-           "period_x1_median", "df_period", "V_band_over_R", "T", "reason", "df_none", "exact_none", "wall_time")
+           "period_x1_median", "df_period", "V_band_over_R", "w_eq_max", "w_eq_held", "w_eq_share", "w_eq_t_max",
+           "T", "reason", "df_none", "exact_none", "wall_time")
 
 NULL_MEANS = {
+    "w_eq_max": "the run has no TwistingController whose q and qd are connected, or did not run a step",
     "certified_h": "no h is certified (Theorem 1, sampled), or the certificate's task failed",
     "h_star": "no h is certified: the entry bound exceeds Ts even as h -> 0",
     "h_fail": "no failing h was found",
@@ -164,6 +166,32 @@ def certified_h(theorem: dict) -> float | None:
     return theorem.get("h_star")
 
 
+def measured_w_eq(rows: list, h_max: float | None) -> dict | None:
+    """The equivalent disturbance measured over a loop's runs at h <= h_max (all if None): the share of
+    steps within |w| <= N and the largest |w_eq| with where it came (None: not measured)."""
+    rs = [r for r in rows if r.get("w_eq_max") is not None and (h_max is None or r["h"] <= h_max * (1 + 1e-12))]
+    below = True
+    if not rs and h_max is not None:   # no run at or below h*: the smallest h tried says what is there
+        h_min = min((r["h"] for r in rows if r.get("w_eq_max") is not None), default=None)
+        rs = [r for r in rows if r.get("w_eq_max") is not None and r["h"] == h_min]
+        h_max, below = h_min, False
+    if not rs:
+        return None
+    steps = sum(r["w_eq_steps"] for r in rs)
+    inside = sum(r["w_eq_share"] * r["w_eq_steps"] for r in rs)
+    top = max(rs, key=lambda r: r["w_eq_max"])
+    return {"h_max": h_max, "below_h_star": below, "runs": len(rs), "steps": steps,
+            "share": inside / steps if steps else None,
+            "held": all(r["w_eq_held"] for r in rs), "max": top["w_eq_max"], "t": top["w_eq_t_max"],
+            "start": top["start"], "h": top["h"], "N": top["w_eq_N"]}
+
+
+def ed_pct(share) -> str:
+    """A share of steps in per cent, never rounded to 100 % when a step was outside (0..1 in)."""
+    from analysis.equivalent_disturbance import pct
+    return "-" if share is None else pct(100.0 * share)
+
+
 def sentence(lp: dict, V_target: float) -> str:
     """The verdict of one loop in one sentence."""
     what = f"With a {lp['ordering']} master"
@@ -190,6 +218,13 @@ def sentence(lp: dict, V_target: float) -> str:
             cert += loop_bound.clause(lp["w_eq"])
     elif lp.get("certified_none"):
         cert = f" No certified band: {lp['certified_none']}."
+    m = lp.get("w_eq_measured")
+    if m:
+        within = ("every h tried" if m["h_max"] is None else f"h <= {m['h_max']:g} s" if m["below_h_star"]
+                  else f"h = {m['h_max']:g} s, the smallest h tried (none at or below h*)")
+        cert += (f" The certificate holds if |w| <= N = {m['N']:g}; measured on this loop's runs at {within}: held in "
+                 f"{ed_pct(m['share'])} of {m['steps']} steps, max |w_eq| = {m['max']:.4g} at t = {m['t']:.4g} s "
+                 f"(start {m['start']}, h = {m['h']:g} s).")
     left = ""
     if lp.get("n_not_run"):
         hs = ", ".join(f"{h:g}" for h in lp.get("h_not_run", []))
@@ -571,7 +606,11 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
             g0 = spec.grids[0]
             lp["w_eq"] = loop_bound.loop_bound(exp0, c[2], lp["certified_h"], dict(g0.disturbances[0][1]),
                                                _percent(g0.mismatch[0]))
-    sentences = [sentence(lp, spec.V_target) for lp in top]
+    for lp in top:   # the assumption behind the certificate, measured on this loop's own runs
+        lp["w_eq_measured"] = measured_w_eq([r for r in rows if _loop_key(r) == _loop_key(lp)], lp.get("certified_h"))
+    theorem_line = twisting.theorem1_statement(exp0)
+    sentences = [sentence(lp, spec.V_target) + ("" if theorem_line.startswith("Theorem 1 holds")
+                                                 else f" {theorem_line}.") for lp in top]
     # equivalent disturbance of each mismatch (Pendulum grids)
     mism = []
     for g in spec.grids:

@@ -42,7 +42,7 @@ from twist_fmi.core.errors import TwistFmiError
 from twist_fmi.studies.report_file import MAX_POINTS, Grid, ReportSpec
 
 #: Part of every cache key (:func:`code_version`, with the sources' digest).
-POINT_VERSION = "3"
+POINT_VERSION = "4"
 WINDOW = 0.25
 #: A run whose max V exceeds DIVERGED R (or turns non-finite) is recorded as diverged.
 DIVERGED = 1e3
@@ -399,6 +399,7 @@ def run_point(pt: Point) -> dict:
     row.update({"status": res.status, "reason": res.reason, "T": res.T, "fmi": res.fmi, "mu1": mu1, "mu2": mu2, "R": R, "Ts": Ts,
                 "T2": calc.get("T2"), "n_components": len(exp.system.components)})
     t = res.t
+    row.update(w_eq_fields(res.w_eq))
     st = res.streamed if res.streamed is not None and res.streamed.mu2 == mu2 else None
     if st is not None:      # a completed run: every point
         row.update(_streamed_row(st, R))
@@ -435,6 +436,21 @@ def run_point(pt: Point) -> dict:
     # the predictions are attached by the parent (:func:`attach_predictions`): each part is computed once
     row["wall_time"] = _time.perf_counter() - t0
     return row
+
+
+def w_eq_fields(w: dict | None) -> dict:
+    """A row's fields of the equivalent disturbance measured on its run (:mod:`twist_fmi.observer.disturbance`):
+    ``w_eq_held`` (every step within |w| <= N), ``w_eq_share`` of the steps within it, ``w_eq_max`` [rad/s^2]
+    (the least sup |w| that explains every step) at ``w_eq_t_max`` [s], ``w_eq_first_outside`` [s] and the
+    same maximum over the ``transient`` and the ``steady`` state; all None when it was not measured."""
+    if not w or not w.get("steps"):
+        return {k: None for k in ("w_eq_held", "w_eq_steps", "w_eq_share", "w_eq_max", "w_eq_t_max",
+                                  "w_eq_first_outside", "w_eq_transient_max", "w_eq_steady_max", "w_eq_N")}
+    return {"w_eq_held": bool(w["held"]), "w_eq_steps": w["steps"], "w_eq_share": w["share_inside"],
+            "w_eq_max": w["max_bound"],
+            "w_eq_t_max": w["t_max"], "w_eq_first_outside": w["first_outside_t"],
+            "w_eq_transient_max": w["transient"]["max_bound"], "w_eq_steady_max": w["steady"]["max_bound"],
+            "w_eq_N": w["N"]}
 
 
 def _streamed_row(st, R: float) -> dict:

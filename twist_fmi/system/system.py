@@ -390,8 +390,8 @@ class System:
             why = ""
             for name in dict.fromkeys(node.split(".", 1)[0] for node in loop):
                 c = self.component(name)
-                outs = [o for o in c.undeclared_dependencies() if f"{name}.{o}" in loop]
-                if outs and not c.no_feedthrough:
+                outs = c.undeclared_dependencies()
+                if any(f"{name}.{o}" in loop for o in outs) and not c.no_feedthrough:
                     why += (f"; {name} ({c.fmu.path.name}) declares no dependencies for {', '.join(outs)} in its "
                             f"ModelStructure, which FMI reads as depending on every input: if its outputs do not "
                             f"depend on its inputs within a step, say direct_feedthrough = false in its "
