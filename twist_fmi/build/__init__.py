@@ -11,4 +11,4 @@ from twist_fmi.build.fmu_build import (CFLAGS, COMMON, FMU_SRC, MODELS, ROOT, ST
                                        BuildResult, Model, Variable, build_all, clean, compile_stepper,
                                        compiler, describe, fmi_headers, fmu_path, model_description_fmi2,
                                        model_description_fmi3, paper_defaults_header, stepper_command,
-                                       stepper_path, ZIP_TIME)
+                                       stepper_path, ZIP_TIME, default_fmu_dir)

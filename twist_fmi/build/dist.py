@@ -39,7 +39,7 @@ from twist_fmi.build import platforms
 from twist_fmi.core.errors import TwistFmiError
 
 #: Where ``make dist`` writes.
-DIST = build.ROOT / "build" / "dist"
+DIST = build.default_fmu_dir().parent / "dist"   # the checkout's build/dist, or beside an installed package's FMUs
 #: The flags of every distributed binary on top of :data:`twist_fmi.build.CFLAGS`: no debug information
 #: (it holds paths), stripped (zig would write a PDB, with paths and a GUID, beside a Windows DLL).
 DIST_FLAGS = ("-g0", "-s")

@@ -46,8 +46,7 @@ from analysis import paper, tuning
 from twist_fmi import __version__
 from twist_fmi.core.errors import TwistFmiError
 
-ROOT = Path(__file__).resolve().parents[2]
-FMU_SRC = ROOT / "fmu_src"
+from twist_fmi.core.paths import FMU_SRC, ROOT, default_fmu_dir  # noqa: E402  (where the sources and FMUs are)
 COMMON = FMU_SRC / "common"
 #: model directory -> FMU name
 MODELS = {"controller": "TwistingController", "pendulum": "Pendulum", "double_integrator": "DoubleIntegrator",
@@ -447,8 +446,9 @@ def package(m: Model, model_dir: Path, gen_dir: Path, fmi: int, binary: Path | N
         _add(z, "documentation/index.html", documentation(m, fmi))
 
 
-def stepper_path(out: str | Path = ROOT / "build" / "fmus") -> Path:
-    """Where :func:`build_all` puts the compiled stepper library."""
+def stepper_path(out: str | Path | None = None) -> Path:
+    """Where :func:`build_all` puts the compiled stepper library (``out``: default :func:`default_fmu_dir`)."""
+    out = default_fmu_dir() if out is None else out
     return Path(out) / "stepper" / f"libtwist_stepper{fmpy.sharedLibraryExtension}"
 
 
@@ -499,8 +499,9 @@ def _inputs_hash() -> str:
     return h.hexdigest()
 
 
-def fmu_path(name: str, fmi: int, out: str | Path = ROOT / "build" / "fmus") -> Path:
-    """Where :func:`build_all` puts FMU ``name`` for FMI version ``fmi``."""
+def fmu_path(name: str, fmi: int, out: str | Path | None = None) -> Path:
+    """Where :func:`build_all` puts FMU ``name`` for FMI version ``fmi`` (``out``: default :func:`default_fmu_dir`)."""
+    out = default_fmu_dir() if out is None else out
     return Path(out) / f"fmi{fmi}" / f"{name}.fmu"
 
 
@@ -521,9 +522,9 @@ def prepare_model(model_subdir: str, name: str, tmp: Path) -> tuple[Path, Path, 
     return model_dir, gen_dir, m
 
 
-def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) -> BuildResult:
+def build_all(out: str | Path | None = None, force: bool = False) -> BuildResult:
     """Build every model of :data:`MODELS` for FMI 2 and 3 into ``out`` (incremental unless ``force``)."""
-    out = Path(out)
+    out = Path(default_fmu_dir() if out is None else out)
     if not out.is_absolute():
         out = Path.cwd() / out
     fmus = [fmu_path(name, fmi, out) for fmi in (2, 3) for name in MODELS.values()]
@@ -546,5 +547,6 @@ def build_all(out: str | Path = ROOT / "build" / "fmus", force: bool = False) ->
     return BuildResult(fmus, built=True, stepper=stepper)
 
 
-def clean(out: str | Path = ROOT / "build" / "fmus") -> None:
+def clean(out: str | Path | None = None) -> None:
+    out = default_fmu_dir() if out is None else out
     shutil.rmtree(out, ignore_errors=True)

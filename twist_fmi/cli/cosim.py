@@ -21,7 +21,8 @@ def add_arguments(p):
     p.add_argument("--h", type=float, default=None, help="communication step [s] (default: the file's run.h)")
     p.add_argument("--T", type=float, default=None, help="stop time [s] (default: the file's run.T)")
     p.add_argument("--out", default="build/cosim", help="output directory (default %(default)s)")
-    p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    p.add_argument("--fmu-dir", default=None, help="directory with fmi2/ and fmi3/ FMUs (default: where "
+                   "`twist-fmi build` puts them, whatever the working directory)")
     p.add_argument("--json", action="store_true", help="print the summary rows as JSON instead of a table")
     p.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs (e.g. to time a run)")
     p.add_argument("--engine", choices=("c", "python"), default=None,

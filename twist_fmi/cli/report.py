@@ -19,7 +19,8 @@ HELP = 'sampling-rate robustness report: index.html, points.csv, summary.json'
 def add_arguments(p):
     p.add_argument("report", help="report file, e.g. examples/report.toml")
     p.add_argument("--out", default="build/report", help="output directory (default %(default)s)")
-    p.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    p.add_argument("--fmu-dir", default=None, help="directory with fmi2/ and fmi3/ FMUs (default: where "
+                   "`twist-fmi build` puts them, whatever the working directory)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run the points on a Dask cluster at ADDRESS, or 'local' for a LocalCluster")

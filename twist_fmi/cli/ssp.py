@@ -15,7 +15,8 @@ def add_arguments(p):
     e.add_argument("--out", required=True, help="the .ssp file to write")
     e.add_argument("--run", type=int, default=0, help="whose start values the parameter bindings hold (default 0)")
     e.add_argument("--fmi", type=int, choices=(2, 3), default=None, help="FMI version of the FMUs named by model")
-    e.add_argument("--fmu-dir", default="build/fmus", help="directory with fmi2/ and fmi3/ FMUs (default %(default)s)")
+    e.add_argument("--fmu-dir", default=None, help="directory with fmi2/ and fmi3/ FMUs (default: where "
+                   "`twist-fmi build` puts them, whatever the working directory)")
 
 
 def run(a):

@@ -31,5 +31,4 @@ def load(path, fmu_dir=None, overrides=None, *, allow_external: bool = False):
     if Path(path).suffix.lower() == ".ssp":
         from twist_fmi.files import ssp
         return ssp.load(path, fmu_dir=fmu_dir, overrides=overrides, allow_external=allow_external)
-    return experiment.load(path, fmu_dir=experiment.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir,
-                           overrides=overrides)
+    return experiment.load(path, fmu_dir=fmu_dir, overrides=overrides)

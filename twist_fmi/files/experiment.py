@@ -56,6 +56,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
+from twist_fmi.core import paths
 from twist_fmi.core.errors import TwistFmiError
 from twist_fmi.fmi.loader import REAL_TYPES
 
@@ -63,7 +64,6 @@ FMI_VERSIONS = (2, 3)
 #: Most communication steps in one run (a cap on run time: memory is bounded whatever the length,
 #: see twist_fmi.orchestration.buffer).
 MAX_STEPS = 10**8
-DEFAULT_FMU_DIR = "build/fmus"
 
 _TOP_KEYS = ("name", "run", "components", "connections", "initial_states", "log", "starts")
 _RUN_KEYS = ("h", "T", "ordering", "fmi")
@@ -126,7 +126,7 @@ class Experiment:
     text_name: str = ""
     data: dict = field(default_factory=dict, repr=False)
     base_dir: str = "."
-    fmu_dir: str = DEFAULT_FMU_DIR
+    fmu_dir: str = ""
     starts: dict = field(default_factory=dict)
 
     @property
@@ -268,7 +268,7 @@ def resolve_fmu(key: str, value: Any, fmi: int, base_dir: Path, fmu_dir: Path) -
 
 
 def parse(data: dict, *, name: str = "experiment", source: str | None = None, text: str = "",
-          base_dir: str | os.PathLike = ".", fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR,
+          base_dir: str | os.PathLike = ".", fmu_dir: str | os.PathLike | None = None,
           overrides: dict | None = None) -> Experiment:
     """Check a parsed experiment document and resolve it into an :class:`Experiment`.
 
@@ -312,7 +312,8 @@ def parse(data: dict, *, name: str = "experiment", source: str | None = None, te
         raise TwistFmiError(f"{run_key['fmi']}: expected an integer, got {type(fmi).__name__} {fmi!r}")
     _choice(run_key["fmi"], fmi, FMI_VERSIONS)
 
-    base, fdir = Path(base_dir), Path(fmu_dir)
+    base = Path(base_dir)
+    fdir = Path(fmu_dir) if fmu_dir is not None else paths.default_fmu_dir()   # whatever the working directory
     comps_raw = data.get("components")
     if comps_raw is None:
         raise TwistFmiError("components: required (expected one or more [[components]] tables with name and fmu)")
@@ -436,7 +437,7 @@ def _check_fields(cname: str, names) -> None:
         seen[f] = n
 
 
-def load(path: str | os.PathLike, fmu_dir: str | os.PathLike = DEFAULT_FMU_DIR,
+def load(path: str | os.PathLike, fmu_dir: str | os.PathLike | None = None,
          overrides: dict | None = None) -> Experiment:
     """Load and check an experiment file (TOML); :func:`twist_fmi.files.load` also takes an SSP archive.
 

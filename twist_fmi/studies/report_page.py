@@ -578,7 +578,7 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     top = [lp for lp in lps if lp["grid"] == grid0 and (lp["sample_period"], lp["delay_samples"], lp["actuator_T"],
                                                        lp["disturbance"], lp["mismatch"]) == base]
     from twist_fmi.system import twisting
-    exp0 = sweep.base_experiment(spec.grids[0].experiment, meta.get("fmu_dir", "build/fmus"))
+    exp0 = sweep.base_experiment(spec.grids[0].experiment, meta.get("fmu_dir"))
     N0, mu1_0 = twisting.parameters(exp0)["N"], ref.get("mu1", 1.0)
     cert = {}
     for lp in top:
@@ -614,7 +614,7 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     # equivalent disturbance of each mismatch (Pendulum grids)
     mism = []
     for g in spec.grids:
-        exp = sweep.base_experiment(g.experiment, meta.get("fmu_dir", "build/fmus"))
+        exp = sweep.base_experiment(g.experiment, meta.get("fmu_dir"))
         # the analytic bound is the Pendulum's, for its m, l, J, fv in per cent; any plant's w_eq is measured
         if not any(items for _, items in g.mismatch) or exp.system.component(sweep._plant_and_link(exp)[1]).model \
                 != "Pendulum" or any(k != "%" for _, items in g.mismatch for k, _t, _v in items):

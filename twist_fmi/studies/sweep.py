@@ -170,7 +170,7 @@ def _h_for(g: Grid, sp: float) -> list:
     return [h for h in g.h if not sp or not (h > sp * (1 + 1e-9) or abs(sp / h - round(sp / h)) > 1e-6)]
 
 
-def count_points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[int]:
+def count_points(spec: ReportSpec, fmu_dir: str | None = None) -> list[int]:
     """How many points each grid asks for, counted without making them (:func:`points` makes them).
 
     Raises
@@ -192,7 +192,7 @@ def count_points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[int]:
     return counts
 
 
-def points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
+def points(spec: ReportSpec, fmu_dir: str | None = None) -> list[Point]:
     """Every point of every grid, in a stable order (counted first: :func:`count_points`)."""
     count_points(spec, fmu_dir)
     out = []
@@ -214,7 +214,7 @@ def points(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
     return out
 
 
-def check(spec: ReportSpec, fmu_dir: str = "build/fmus") -> list[Point]:
+def check(spec: ReportSpec, fmu_dir: str | None = None) -> list[Point]:
     """Every point of every grid (:func:`points`), after checking what can be checked before a run.
 
     Each step h of a grid must divide its stop time T (the grid's, else the experiment's) and
@@ -643,7 +643,7 @@ def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False, gains: lis
     return [*cert, *dfs, *exacts]
 
 
-def run(spec: ReportSpec, fmu_dir: str = "build/fmus", *, quick_band: bool = False, **kw) -> tuple[list, dict]:
+def run(spec: ReportSpec, fmu_dir: str | None = None, *, quick_band: bool = False, **kw) -> tuple[list, dict]:
     """Run a report's sweep: (one row per point, with its predictions; ``{Certified: (c1, c2)}``).
 
     The shared tasks (:func:`shared_tasks`) and the points run together
@@ -669,7 +669,7 @@ def run(spec: ReportSpec, fmu_dir: str = "build/fmus", *, quick_band: bool = Fal
     return out, cert
 
 
-def shared_counts(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
+def shared_counts(spec: ReportSpec, fmu_dir: str | None = None) -> dict:
     """How many of each shared task (:func:`shared_tasks`) a report's points need, each computed once."""
     names = {"DFPart": "describing_functions", "ExactPart": "exact_loops", "Certified": "certified_bands"}
     out = dict.fromkeys(names.values(), 0)
@@ -678,7 +678,7 @@ def shared_counts(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
     return out
 
 
-def metadata(spec: ReportSpec, fmu_dir: str = "build/fmus") -> dict:
+def metadata(spec: ReportSpec, fmu_dir: str | None = None) -> dict:
     """Tool and FMU versions for the report."""
     from twist_fmi import fmi
     from twist_fmi.observer import metadata as run_metadata
