@@ -12,24 +12,25 @@ the verdict sentence at the top of the page.
 
 ``summary.json`` is strict JSON (``allow_nan=False``): a number that does not
 exist is ``null``, and ``null_means`` says why for every key that can be null.
-Figures are PNG, embedded in the HTML as base64: the page needs no network
-(they are also written beside it, ``band.png``, ``settling.png``, ...).
+The page is one self-contained file, built from a Jinja2 template by
+:mod:`~twist_fmi.studies.report_html`: the figures inlined (SVG with a hover
+target per point where they are interactive, else PNG as base64), a few lines of
+script, no network (the figures are also written beside it, ``band.png``,
+``settling.png``, ...).
 """
 from __future__ import annotations
 
 import base64
 import csv
-import html
-import io
-import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
 from analysis import chattering, mismatch as mismatch_mod, verdict
-from twist_fmi.studies import sweep
+from twist_fmi.studies import report_html, sweep
+from twist_fmi.studies.report_figures import (fig_band, fig_df_ratio, fig_gs_jacobi, fig_maxV, fig_period,
+                                              fig_portraits, fig_predicted, fig_settling)
 from twist_fmi.core import jsonout
 from twist_fmi.core.errors import TwistFmiError
 from twist_fmi.core.output import quiet_figures, replacing, write_text_atomic
@@ -224,7 +225,7 @@ def sentence(lp: dict, V_target: float) -> str:
                   else f"h = {m['h_max']:g} s, the smallest h tried (none at or below h*)")
         cert += (f" The certificate holds if |w| <= N = {m['N']:g}; measured on this loop's runs at {within}: held in "
                  f"{ed_pct(m['share'])} of {m['steps']} steps, max |w_eq| = {m['max']:.4g} at t = {m['t']:.4g} s "
-                 f"(start {m['start']}, h = {m['h']:g} s).")
+                 f"(from {m.get('start_words') or 'the start ' + m['start']}, h = {m['h']:g} s).")
     left = ""
     if lp.get("n_not_run"):
         hs = ", ".join(f"{h:g}" for h in lp.get("h_not_run", []))
@@ -233,27 +234,12 @@ def sentence(lp: dict, V_target: float) -> str:
     if hf is None:
         tail = " (the largest h tried)" if hp is not None else ""
         return f"{what}, {ok}{tail}.{cert}{left}"
-    return (f"{what}, {ok}; at h = {hf:g} s it fails from the start {lp['failing_start']}: "
+    return (f"{what}, {ok}; at h = {hf:g} s it fails from "
+            f"{lp.get('failing_start_words') or 'the start ' + lp['failing_start']}: "
             f"{lp['failing_why']}.{cert}{left}")
 
 
-# --- figures ----------------------------------------------------------------------
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def _png(fig) -> str:
-    plt = _plt()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return base64.b64encode(buf.getvalue()).decode()
-
-
-_COLORS = {"gauss-seidel": "C0", "jacobi": "C3"}
+# --- figures: drawn by report_figures (one colour per ordering, the outcome as the marker shape) ---------
 #: Per-figure limit when drawn in a worker [s].
 DRAW_TIMEOUT = 300.0
 #: The figures in the page, and in the order they are drawn (longest first, as measured).
@@ -261,206 +247,67 @@ _SHOW_ORDER = ("band", "settling", "maxV", "period", "predicted", "df_ratio", "p
 _DRAW_ORDER = ("band", "portraits", "gs_jacobi", "predicted", "period", "df_ratio", "maxV", "settling")
 
 
+def _certify_others(spec, lps: list, top: list, cert: dict, rows: list, fmu_dir) -> None:
+    """Carry the first grid's certificate (Theorem 1, sampled) to every other loop it covers: the
+    controller sampling every h, no extra delay, no actuator, the same mu1, mu2, N, R, Ts, with the
+    loop's own |w_eq| bound (its plant, disturbance, mismatch) and its measured |w_eq|. Any other
+    loop gets ``certified_none``, saying why the theorem does not speak for it."""
+    from twist_fmi.studies import loop_bound
+    from twist_fmi.system import twisting
+    if not cert:
+        return
+    exp0 = sweep.base_experiment(spec.grids[0].experiment, fmu_dir)
+    key0 = (*twisting.gains(exp0), *(twisting.parameters(exp0)[k] for k in ("N", "R", "Ts")))
+    by_name = {g.name: g for g in spec.grids}
+    same: dict = {}
+    for lp in lps:
+        if any(lp is t for t in top) or "certified_h" in lp:
+            continue
+        extra = [w for w, on in (("the controller samples slower than h", lp["sample_period"]),
+                                 ("extra samples of delay", lp["delay_samples"]),
+                                 ("an actuator lag", lp["actuator_T"])) if on]
+        if extra:
+            lp["certified_none"] = (f"Theorem 1, sampled covers the controller sampling every h behind the master, "
+                                    f"not {' and '.join(extra)}")
+            continue
+        g = by_name[lp["grid"]]
+        if g.name not in same:
+            exp = sweep.base_experiment(g.experiment, fmu_dir)
+            same[g.name] = (exp, (*twisting.gains(exp), *(twisting.parameters(exp)[k] for k in ("N", "R", "Ts")))
+                            == key0)
+        exp, ok = same[g.name]
+        c = cert.get(lp["ordering"])
+        if not ok or c is None:
+            lp["certified_none"] = ("its controller's mu1, mu2, N, R or Ts differ from the first grid's, for which "
+                                    "the certificate was computed" if not ok else
+                                    f"no certificate was computed for a {lp['ordering']} master")
+            continue
+        lp["certified"] = {"c1": c[0], "c2": c[1]}
+        lp["theorem"] = c[2]
+        lp["certified_h"] = certified_h(c[2])
+        if lp["certified_h"] is not None:
+            dist = dict(next(items for label, items in g.disturbances if label == lp["disturbance"]))
+            mm = next(m for m in g.mismatch if m[0] == lp["mismatch"])
+            lp["w_eq"] = loop_bound.loop_bound(exp, c[2], lp["certified_h"], dist, _percent(mm))
+        lp["w_eq_measured"] = measured_w_eq([r for r in rows if _loop_key(r) == _loop_key(lp)], lp.get("certified_h"))
+
+
+def _start_words(lps: list, rows: list) -> None:
+    """The failing start of each loop, and where its largest |w_eq| came, in words (report_words.start)."""
+    from twist_fmi.studies import report_words
+    x0 = {(r["grid"], r.get("start")): r.get("x0") for r in rows if r.get("x0")}
+    for lp in lps:
+        if lp.get("failing_start") is not None:
+            lp["failing_start_words"] = report_words.start(lp["failing_start"], x0.get((lp["grid"], lp["failing_start"])))
+        m = lp.get("w_eq_measured")
+        if m and m.get("start") is not None:
+            m["start_words"] = report_words.start(m["start"], x0.get((lp["grid"], m["start"])))
+
+
 def _base_rows(rows, spec, grid):
     sp, d, a, dist, mm = _base(spec, grid)
     return [r for r in rows if r["grid"] == grid and r["sample_period"] == sp and r["delay_samples"] == d
             and r["actuator_T"] == a and r["disturbance"] == dist and r["mismatch"] == mm]
-
-
-def _by_h(rows, key, agg=max):
-    d: dict = {}
-    for r in rows:
-        v = r.get(key)
-        if v is not None:
-            d.setdefault(r["h"], []).append(v)
-    hs = sorted(d)
-    return hs, [agg(d[h]) for h in hs]
-
-
-def _passfail(ax, rs, key, color):
-    for passed, mk, lab in ((True, "o", "pass"), (False, "x", "fail")):
-        sel = [r for r in rs if r.get(key) is not None and bool(r.get("passed")) == passed]
-        if sel:
-            ax.plot([r["h"] for r in sel], [r[key] for r in sel], mk, color=color, ms=5,
-                    mfc="none" if not passed else color, alpha=0.8, label=f"{rs[0]['ordering']}: measured ({lab})")
-
-
-def fig_band(rows, fitd, R, mu2, grid, cert: dict | None = None) -> str:
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
-    for o in sorted({r["ordering"] for r in rows}):
-        rs = [r for r in rows if r["ordering"] == o]
-        c = _COLORS.get(o, "C2")
-        for ax, k in zip(axes, ("x1", "x2")):
-            _passfail(ax, rs, f"band_{k}", c)
-            hs, df = _by_h(rs, f"df_a{k[1]}")
-            if hs:
-                ax.loglog(hs, df, "-", color=c, lw=1, label=f"{o}: describing function")
-            ex = sorted({(r["h"], r[f"exact_{k}_lo"], r[f"exact_{k}_hi"]) for r in rs if r.get(f"exact_{k}_lo")})
-            if ex:
-                hh, lo, hi = zip(*ex)
-                ax.fill_between(hh, lo, hi, color=c, alpha=0.15, label=f"{o}: exact sampled loop")
-            cc = (cert or {}).get(o)
-            if cc:
-                hh = np.array(sorted({r["h"] for r in rs}))
-                ax.loglog(hh, cc[0] * hh ** 2 if k == "x1" else cc[1] * hh, "-.", color=c, lw=1.2,
-                          label=f"{o}: certified band c{k[1]} h^{2 if k == 'x1' else 1} (any |w| <= N)")
-            f = fitd.get(f"{grid}/{o}", {}).get(k)
-            if f:
-                hh = np.array(sorted({r["h"] for r in rs}))
-                ax.loglog(hh, f["c"] * hh ** f["slope"], ":", color=c, lw=1.2,
-                          label=f"{o}: fit h^{f['slope']:.2f} (Levant: {f['expected']:g})")
-    axes[0].axhline(R / mu2, color="k", lw=0.9, ls="--", label="V_band = R (x2 = 0): x1 = R/mu2")
-    axes[1].axhline(math.sqrt(2 * R), color="k", lw=0.9, ls="--", label="V_band = R (x1 = 0): x2 = sqrt(2R)")
-    for ax, name, unit in ((axes[0], "x_1", "rad"), (axes[1], "x_2", "rad/s")):
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("communication step h [s]")
-        ax.set_ylabel(f"steady band max $|{name}|$ [{unit}]")
-        ax.grid(True, which="both", alpha=0.3)
-    h, lab = axes[0].get_legend_handles_labels()
-    h2, lab2 = axes[1].get_legend_handles_labels()
-    h, lab = h + h2[-1:], lab + lab2[-1:]
-    fig.legend(h, lab, loc="lower center", ncol=4, fontsize=7, frameon=False)
-    fig.suptitle(f"Chattering band against h ({grid}): o pass, x fail")
-    fig.tight_layout(rect=(0, 0.16, 1, 1))
-    return _png(fig)
-
-
-def fig_settling(rows, Ts, grid) -> str:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for o in sorted({r["ordering"] for r in rows}):
-        rs = [r for r in rows if r["ordering"] == o]
-        _passfail(ax, rs, "settling_time", _COLORS.get(o, "C2"))
-        hs, ts = _by_h(rs, "settling_time")
-        if hs:
-            ax.plot(hs, ts, "-", color=_COLORS.get(o, "C2"), lw=0.8, alpha=0.6)
-    ax.axhline(Ts, color="k", ls="--", lw=0.9, label="Ts")
-    ax.set_xscale("log")
-    ax.set_xlabel("communication step h [s]")
-    ax.set_ylabel("settling time of record [s]\n(V <= V_target R for good)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
-    ax.set_title(f"Settling time against h ({grid}); missing: never settled", fontsize=9)
-    fig.tight_layout()
-    return _png(fig)
-
-
-def fig_maxV(rows, grid) -> str:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for o in sorted({r["ordering"] for r in rows}):
-        _passfail(ax, [r for r in rows if r["ordering"] == o], "max_V_over_R", _COLORS.get(o, "C2"))
-    ax.axhline(1.0, color="k", ls="--", lw=0.9, label="V = R (boundary of G_R)")
-    ax.set_xscale("log")
-    ax.set_xlabel("communication step h [s]")
-    ax.set_ylabel("max V / R")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
-    ax.set_title(f"max V against h ({grid}); a boundary start's O(h) excursion is above 1", fontsize=9)
-    fig.tight_layout()
-    return _png(fig)
-
-
-def _measured_against_predicted(groups, pred, meas, diagonal, xlabel, ylabel, title, colors=None) -> str:
-    """One log-log scatter of ``meas`` against ``pred`` per group of rows, with the line measured = predicted."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for label, rs in groups.items():
-        ax.loglog([r[pred] for r in rs], [r[meas] for r in rs], "o", ms=4, alpha=0.6, label=label,
-                  **({"color": colors.get(label, "C2")} if colors else {}))
-    sel = [r for rs in groups.values() for r in rs]
-    if sel:
-        lo = min(min(r[pred], r[meas]) for r in sel)
-        hi = max(max(r[pred], r[meas]) for r in sel)
-        ax.loglog([lo, hi], [lo, hi], "k-", lw=0.8, label=diagonal)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    return _png(fig)
-
-
-def fig_period(rows) -> str:
-    sel = [r for r in rows if r.get("period_x1_median") and r.get("df_period")]
-    groups = {o: [r for r in sel if r["ordering"] == o] for o in sorted({r["ordering"] for r in sel})}
-    return _measured_against_predicted(groups, "df_period", "period_x1_median", "measured = predicted",
-                                       "describing-function period of the point's loop [s]",
-                                       "measured chattering period of x1 (median) [s]",
-                                       "Chattering period: measured against predicted, every point", _COLORS)
-
-
-def fig_predicted(rows) -> str:
-    groups = {}
-    for r in rows:
-        if r.get("band_x1") and r.get("df_a1"):
-            k = ("sample period" if r["sample_period"] else "") or ("delay" if r["delay_samples"] else "") or \
-                ("actuator" if r["actuator_T"] else "") or "h only"
-            groups.setdefault(k, []).append(r)
-    return _measured_against_predicted(groups, "df_a1", "band_x1", "band = DF a1",
-                                       "DF amplitude a1 of the point's own loop [rad]",
-                                       "measured band max |x1| [rad]",
-                                       "Each point against the prediction for its loop (sample period, delay, "
-                                       "actuator)")
-
-
-def fig_portraits(raw_rows, R, mu2, grid, hs) -> str:
-    plt = _plt()
-    fig, axes = plt.subplots(2, len(hs), figsize=(3.6 * len(hs), 6.4), squeeze=False)
-    x2b = np.linspace(-math.sqrt(2 * R), math.sqrt(2 * R), 401)
-    x1b = (R - 0.5 * x2b ** 2) / mu2
-    for j, h in enumerate(hs):
-        for i, o in enumerate(("gauss-seidel", "jacobi")):
-            ax = axes[i, j]
-            ax.plot(x1b, x2b, "k-", lw=0.8)
-            ax.plot(-x1b, x2b, "k-", lw=0.8)
-            for r in raw_rows:
-                if r["h"] == h and r["ordering"] == o and r.get("trajectory"):
-                    tr = r["trajectory"]
-                    ax.plot(tr["x1"], tr["x2"], lw=0.7, color="C2" if r.get("passed") else "C3", alpha=0.7)
-            ax.set_title(f"{o}, h = {h:g} s", fontsize=8)
-            ax.tick_params(labelsize=7)
-            if j == 0:
-                ax.set_ylabel("x2 [rad/s]", fontsize=8)
-            if i == 1:
-                ax.set_xlabel("x1 [rad]", fontsize=8)
-    fig.suptitle(f"Phase portraits ({grid}) with the boundary of G_R; green pass, red fail", fontsize=9)
-    fig.tight_layout()
-    return _png(fig)
-
-
-def fig_gs_jacobi(rows, grid) -> str:
-    plt = _plt()
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    by = {(r["ordering"], r["h"], r["start"]): r for r in rows if r["grid"] == grid}
-    ratio: dict = {}
-    dts: dict = {}
-    for (o, h, s), r in by.items():
-        g = by.get(("gauss-seidel", h, s))
-        if o != "jacobi" or g is None:
-            continue
-        if r.get("band_x1") and g.get("band_x1"):
-            ratio.setdefault(h, []).append(r["band_x1"] / g["band_x1"])
-        if r.get("settling_time") is not None and g.get("settling_time") is not None:
-            dts.setdefault(h, []).append(r["settling_time"] - g["settling_time"])
-    if ratio:
-        hs = sorted(ratio)
-        a1.semilogx(hs, [np.median(ratio[h]) for h in hs], "o-")
-        a1.fill_between(hs, [min(ratio[h]) for h in hs], [max(ratio[h]) for h in hs], alpha=0.2)
-    a1.set_ylabel("Jacobi band x1 / Gauss-Seidel band x1")
-    if dts:
-        hs = sorted(dts)
-        a2.semilogx(hs, [np.median(dts[h]) for h in hs], "o-", color="C3")
-    a2.set_ylabel("Jacobi settling - Gauss-Seidel settling [s]\n(starts where both settled)")
-    for a in (a1, a2):
-        a.set_xlabel("communication step h [s]")
-        a.grid(True, which="both", alpha=0.3)
-    fig.suptitle(f"What the extra step of delay of a Jacobi master costs ({grid}, same h and start)", fontsize=9)
-    fig.tight_layout()
-    return _png(fig), ({h: float(np.median(v)) for h, v in ratio.items()})
 
 
 def df_ratios(rows) -> dict:
@@ -485,25 +332,6 @@ def df_sentence(rows) -> str:
     return out + f": the describing function sits {where} (figure: the ratio against h)."
 
 
-def fig_df_ratio(rows) -> str:
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    rx = df_ratios(rows)
-    for ax, k in zip(axes, ("x1", "x2")):
-        for o in sorted({o for _, o, _ in rx[k]}):
-            pts = [(h, v) for h, oo, v in rx[k] if oo == o]
-            ax.semilogx([h for h, _ in pts], [v for _, v in pts], "o", ms=3, alpha=0.6, color=_COLORS.get(o, "C2"),
-                        label=o)
-        ax.axhline(1.0, color="k", lw=0.8, label="band = describing function")
-        ax.set_xlabel("communication step h [s]")
-        ax.set_ylabel(f"measured max |{k}| / DF a{k[1]}")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("How far the describing function sits from the measured bands (every point with both)", fontsize=9)
-    fig.tight_layout()
-    return _png(fig)
-
-
 # --- output --------------------------------------------------------------------------
 def _fmt(v) -> str:
     if v is None:
@@ -516,7 +344,8 @@ def _fmt(v) -> str:
 
 
 class Figure:
-    """One figure of the report: ``fn(*args)`` gives its PNG (base64), drawn wherever ``render`` runs it."""
+    """One figure of the report: ``fn(*args)`` gives its drawing (``{"png": base64, "svg": text or None}``,
+    :mod:`~twist_fmi.studies.report_figures`), drawn wherever ``render`` runs it."""
 
     def __init__(self, name: str, title: str, fn, args: tuple):
         self.name, self.title, self.fn, self.args = name, title, fn, args
@@ -608,6 +437,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
                                                _percent(g0.mismatch[0]))
     for lp in top:   # the assumption behind the certificate, measured on this loop's own runs
         lp["w_eq_measured"] = measured_w_eq([r for r in rows if _loop_key(r) == _loop_key(lp)], lp.get("certified_h"))
+    _certify_others(spec, lps, top, cert, rows, meta.get("fmu_dir"))
+    _start_words(lps, rows)
     theorem_line = twisting.theorem1_statement(exp0)
     sentences = [sentence(lp, spec.V_target) + ("" if theorem_line.startswith("Theorem 1 holds")
                                                  else f" {theorem_line}.") for lp in top]
@@ -651,9 +482,12 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     raw_b0 = [r for r in raw_rows if r.get("grid") == grid0 and _loop_key(r)[2:] == base]
     hs_all = sorted({r["h"] for r in b0 if r.get("status") == "completed"})
     picks = sorted({hs_all[0], hs_all[len(hs_all) // 2], hs_all[-1]}) if hs_all else []
-    calls = [Figure("band", "Band of x1 and x2 against h", fig_band, (b0, fitd, R, mu2, grid0, cert)),
-             Figure("settling", "Settling time of record against h", fig_settling, (b0, Ts, grid0)),
-             Figure("maxV", "max V against h", fig_maxV, (b0, grid0)),
+    limits = {lp["ordering"]: report_html.limits(lp) for lp in top}
+    V_t = spec.V_target
+    calls = [Figure("band", "Band of x1 and x2 against h, with the limits", fig_band,
+                    (b0, fitd, R, mu2, grid0, cert, limits, V_t)),
+             Figure("settling", "Settling time of record against h", fig_settling, (b0, Ts, grid0, V_t)),
+             Figure("maxV", "max V against h", fig_maxV, (b0, grid0, V_t)),
              Figure("period", "Chattering period, measured against predicted", fig_period, (rows,)),
              Figure("predicted", "Band against the prediction for each point's loop", fig_predicted, (rows,)),
              Figure("df_ratio", "Measured band over the describing function, against h", fig_df_ratio, (rows,))]
@@ -687,89 +521,10 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
         for r in summary["rows"]:
             w.writerow(["" if r.get(c) is None else r.get(c) for c in COLUMNS])
     done.append("points.csv")
-    for k, (_title, png) in figs.items():   # the same figures as files, for documents that cite them
+    for k, (_title, drawn_k) in figs.items():   # the same figures as files, for documents that cite them
         with replacing(out / f"{k}.png") as tmp:
-            tmp.write_bytes(base64.b64decode(png))
+            tmp.write_bytes(base64.b64decode(drawn_k["png"]))
         done.append(f"{k}.png")
-    write_text_atomic(out / "index.html", _html(spec, summary, figs, lps))
+    write_text_atomic(out / "index.html", report_html.render(spec, summary, figs))
     done.append("index.html")
     return summary
-
-
-_CSS = """body{font-family:sans-serif;max-width:1250px;margin:1em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;font-size:11px}td,th{border:1px solid #ccc;padding:2px 4px;text-align:right}
-th{background:#eee;position:sticky;top:0}.v{font-size:15px;background:#f4f8ff;border-left:4px solid #36c;padding:.5em 1em}
-.fail{background:#fee}.short{background:#ffd}img{max-width:100%}code{background:#f3f3f3}.scroll{max-height:600px;overflow:auto}"""
-
-
-def _html(spec, s: dict, figs: dict, lps: list) -> str:
-    e = html.escape
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{e(spec.title)}</title>"
-             f"<style>{_CSS}</style></head><body>", f"<h1>{e(spec.title)}</h1>"]
-    parts.append("<h2 id='verdict'>Verdict</h2>")
-    for v in s["verdict"]:
-        parts.append(f"<p class='v'>{e(v)}</p>")
-    parts.append(f"<p>{e(s['describing_function'])}</p>")
-    parts.append(f"<p>{s['n_points']} co-simulations, {s['n_passed']} passed, {s['n_failed_runs']} did not complete. "
-                 f"Pass: stayed in G_R (a start on V = R may exceed R by its O(h) boundary excursion before the "
-                 f"first switch, reported apart) and settled into V &lt;= {s['V_target']:g} R for good before Ts "
-                 f"(the settling time of record). A run too short to tell is neither.</p>")
-    parts.append("<h2>Experiment</h2><ul>")
-    parts.append(f"<li>report file: <code>{e(str(s.get('source')))}</code>; command: <code>{e(str(s.get('command', '')))}</code></li>")
-    for g in spec.grids:
-        parts.append(f"<li>grid <b>{e(g.name)}</b>: experiment <code>{e(g.experiment)}</code>; h = "
-                     f"{', '.join(f'{h:g}' for h in g.h)} s; orderings {', '.join(g.orderings)}; sample periods "
-                     f"{', '.join(f'{x:g}' for x in g.sample_periods)} s; extra delay samples {list(g.delay_samples)}; "
-                     f"actuator T_a {', '.join(f'{x:g}' for x in g.actuator_T)} s; disturbances "
-                     f"{', '.join(d[0] for d in g.disturbances)}; mismatch {', '.join(m[0] for m in g.mismatch)}; "
-                     f"starts {e(json.dumps(g.starts, allow_nan=False))}</li>")
-    parts.append("</ul>")
-    parts.append("<h3>Versions</h3><ul>")
-    for k, v in (s.get("versions") or {}).items():
-        parts.append(f"<li>{e(k)} {e(str(v))}</li>")
-    for k, v in (s.get("fmus") or {}).items():
-        parts.append(f"<li>FMU {e(k)}: FMI {e(str(v.get('fmiVersion')))}, {e(str(v.get('generationTool')))}, "
-                     f"sha256 {e(str(v.get('sha256'))[:16])}...</li>")
-    parts.append("</ul>")
-    parts.append("<h2>Every loop</h2><table><tr><th>grid</th><th>ordering</th><th>sample period [s]</th>"
-                 "<th>extra delay samples</th><th>T_a [s]</th><th>disturbance</th><th>mismatch</th>"
-                 "<th>largest h passing [s]</th><th>first h failing [s]</th><th>failing start</th><th>why</th>"
-                 "<th>max boundary excursion max V - R</th></tr>")
-    for lp in lps:
-        parts.append("<tr>" + "".join(f"<td>{e(_fmt(lp[k]))}</td>" for k in (
-            "grid", "ordering", "sample_period", "delay_samples", "actuator_T", "disturbance", "mismatch",
-            "largest_h_passing", "first_h_failing", "failing_start", "failing_why", "max_boundary_excursion")) + "</tr>")
-    parts.append("</table>")
-    if s["mismatch"]:
-        parts.append("<h2>Plant mismatch as an equivalent disturbance</h2><table><tr><th>grid</th><th>mismatch</th>"
-                     "<th>b/b_nominal</th><th>gain term</th><th>friction</th><th>gravity</th><th>d(t)</th>"
-                     "<th>bound |w_eq|</th><th>N</th><th>fits in N</th><th>h [s]</th><th>sample-and-hold residual</th>"
-                     "<th>bound |w_eq|, sampled</th><th>fits in N</th><th>fits up to h [s]</th><th>runs passed</th></tr>")
-        for m in s["mismatch"]:
-            parts.append("<tr>" + "".join(f"<td>{e(_fmt(m.get(k)))}</td>" for k in (
-                "grid", "mismatch", "gain_ratio", "gain_term", "friction_term", "gravity_term", "disturbance_term",
-                "bound", "N", "fits_in_N", "sampled_h", "sampled_residual", "sampled_bound", "sampled_fits_in_N",
-                "sampled_fits_up_to_h")) + f"<td>{m['runs_passed']}/{m['runs']}</td></tr>")
-        parts.append("</table><p>w_eq = (b/b_n - 1) u + b (fv_n - fv) x2 + b g (m_n l_n - m l) sin q + b d(t), bounded "
-                     "over G_R; sampled: plus the residual of the compensator computed at the sample and held over the "
-                     "step (its friction and gravity terms move, the held ones do not), over every state the transient "
-                     "can reach at that h and ordering (<code>analysis/mismatch.py</code>).</p>")
-    parts.append("<h2>Figures</h2>")
-    for k, (title, png) in figs.items():
-        parts.append(f"<h3 id='fig-{k}'>{e(title)}</h3><img alt='{e(title)}' src='data:image/png;base64,{png}'>")
-    parts.append("<h3>Fitted Levant slopes</h3><ul>")
-    for k, f in s["fits"].items():
-        parts.append(f"<li>{e(k)}: band x1 ~ h^{f['x1']['slope']:.3f} (Levant 2), band x2 ~ h^{f['x2']['slope']:.3f} "
-                     f"(Levant 1), over {f['x1']['n']} runs</li>")
-    parts.append("</ul>")
-    parts.append("<h2 id='table'>Every point</h2><p>Also in <code>points.csv</code> and <code>summary.json</code>. "
-                 "settling_time is the settling time of record (V &lt;= V_target R for good); "
-                 "settling_time_band_relative (into twice the run's own band) is secondary. "
-                 "A '-' prediction: none applies to that loop (df_none / exact_none say why).</p>"
-                 "<div class='scroll'><table><tr>" + "".join(f"<th>{e(c)}</th>" for c in COLUMNS) + "</tr>")
-    for r in s["rows"]:
-        cls = "" if r.get("passed") else (" class='short'" if r.get("settling") == "too short" and not r.get("escaped")
-                                          and r.get("status") == "completed" else " class='fail'")
-        parts.append(f"<tr{cls}>" + "".join(f"<td>{e(_fmt(r.get(c)))}</td>" for c in COLUMNS) + "</tr>")
-    parts.append("</table></div></body></html>")
-    return "\n".join(parts)
