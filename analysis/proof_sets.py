@@ -100,51 +100,57 @@ class ProofSets:
         from analysis.plotting import control_plot
         return control_plot(self.draw(axes))
 
-    def draw(self, axes=None):
-        """:meth:`plot` beneath its result: draws and returns the axes (whole picture, zoom)."""
+    def draw(self, axes=None, units=("rad", "rad/s")):
+        """:meth:`plot` beneath its result: draws and returns the axes (whole picture, zoom).
+
+        ``units``: of x1 and x2, on the axes (the twisting controller's errors: rad and rad/s).
+        The labels name the sets in words, with no equation labels."""
         own = axes is None
         if own:
             import matplotlib.pyplot as plt
             fig, axes = plt.subplots(1, 2, figsize=(10.0, 5.6))
         ax, az = axes
         g = self.G_R_boundary()
-        curves = [("G_R", g, dict(color="k", lw=1.2), "$G_R$: $V = \\mu_2|x_1| + x_2^2/2 \\leq R$"),
+        # the sets named in words, with their sizes (the paper's Fig. 1 and the equations of r1, r2)
+        curves = [("G_R", g, dict(color="k", lw=1.2),
+                   f"G_R, where V = mu2 |x1| + x2²/2 <= R = {self.R:g} (the region every start is in)"),
                   ("B_r1", self.circle(self.r1), dict(color="C0", lw=1.0),
-                   f"$B_{{r_1}}$, $r_1 = \\sqrt{{2R}}$ = {self.r1:.4g} (eq. r1f)"),
+                   f"B_r1, a disc around G_R: radius r1 = sqrt(2R) = {self.r1:.4g}"),
                   ("B_r2", self.circle(self.r2), dict(color="C2", lw=1.0),
-                   f"$B_{{r_2}}$, $r_2 = \\rho R/\\mu_2$ = {self.r2:.4g} (eq. r2f)"),
+                   f"B_r2, a disc inside G_R: radius r2 = rho R / mu2 = {self.r2:.4g}"),
                   ("B_delta", self.circle(self.delta), dict(color="C3", lw=1.0, ls="--"),
-                   f"$B_\\delta$, $\\delta$ = {self.delta:.4g}")]
+                   f"B_delta, radius delta = {self.delta:.4g}")]
         for a in (ax, az):
             for gid, pts, style, label in curves:
                 a.plot(pts[:, 0], pts[:, 1], gid=gid, label=label if a is ax else None, **style)
             a.fill(g[:, 0], g[:, 1], color="0.85", zorder=0)
             a.plot([self.O4[0]], [self.O4[1]], "o", color="C3", ms=5, gid="O4",
-                   label="$O_4 = (0, \\delta)$: start of $T_2$" if a is ax else None)
+                   label="O4 = (0, delta): its convergence time bounds T2 from the boundary of G_R"
+                   if a is ax else None)
             a.axhline(0, color="0.5", lw=0.5)
             a.axvline(0, color="0.5", lw=0.5)
             a.set_aspect("equal")
-            a.set_xlabel("$x_1$")
-            a.set_ylabel("$x_2$")
-        ax.annotate("$O_4$", self.O4, xytext=(6, 4), textcoords="offset points")
+            a.set_xlabel(f"x1, position error [{units[0]}]")
+            a.set_ylabel(f"x2, velocity error [{units[1]}]")
+        ax.annotate("O4", self.O4, xytext=(6, 4), textcoords="offset points")
         lim = 1.15 * max(self.delta, self.r1, self.R / self.mu2)
         ax.set_xlim(-lim, lim)
         ax.set_ylim(-lim, lim)
-        ax.set_title("$G_R$, $B_{r_1}$, $B_{r_2}$ and $B_\\delta$", fontsize=9)
+        ax.set_title("G_R, B_r1, B_r2 and B_delta", fontsize=9)
         z = 1.6 * max(self.R / self.mu2, self.r2)
         az.set_xlim(-z, z)
         az.set_ylim(-z, z)
-        az.set_title("near the origin: $B_{r_2} \\subset G_R$", fontsize=9)
+        az.set_title("zoomed in near the origin: B_r2 lies inside G_R", fontsize=9)
         from matplotlib.ticker import MaxNLocator
         for a in (ax, az):
             a.xaxis.set_major_locator(MaxNLocator(5))
             a.yaxis.set_major_locator(MaxNLocator(5))
         fig = ax.figure
-        fig.suptitle(f"Sets of the proof of Theorem 1: R = {self.R:g}, $\\rho$ = {self.rho:g}, "
-                     f"$\\delta$ = {self.delta:g}, $\\mu_2$ = {self.mu2:g}", fontsize=9)
+        fig.suptitle(f"Sets of the proof of Theorem 1: R = {self.R:g}, rho = {self.rho:g}, "
+                     f"delta = {self.delta:g}, mu2 = {self.mu2:g}", fontsize=9)
         if own:  # the legend under both panels, clear of the sets
-            fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=8, frameon=False)
-            fig.tight_layout(rect=(0, 0.11, 1, 1))
+            fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8, frameon=False)
+            fig.tight_layout(rect=(0, 0.14, 1, 1))
         else:
             ax.legend(fontsize=7, loc="lower left")
         return ax, az

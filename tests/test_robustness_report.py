@@ -1,8 +1,10 @@
 """`twist-fmi report`: the sweep points, the verdict, the predictions per loop, the pool, the cache, Dask."""
 import csv
+import html
 import json
 import math
 import os
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,9 +41,14 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
     assert main(["report", str(f), "--out", str(out), "--quick", "--jobs", "2", "--no-progress",
                  "--fmu-dir", str(fmu_dir)]) == 0
     page = (out / "index.html").read_text()
-    assert "id='verdict'" in page and "With a gauss-seidel master" in page and "With a jacobi master" in page
-    assert page.count("src='data:image/png;base64,") >= 6   # band, settling, max V, period, portraits, GS/Jacobi
-    assert "http://" not in page and "https://" not in page and "<script" not in page
+    assert 'id="verdict"' in page and "With a gauss-seidel master" in page and "With a jacobi master" in page
+    # band, settling, max V inline as SVG with a hover target per point; period, portraits, GS/Jacobi as PNG
+    assert page.count('<svg class="fig"') == 3 and page.count('src="data:image/png;base64,') >= 5
+    assert page.count('<g id="pt-band-') == 2 * sum(1 for r in _strict_json((out / "summary.json").read_text())["rows"]
+                                                    if r.get("band_x1") is not None)
+    # one file, no network: nothing fetched (tests/test_report_browser.py watches the requests), inline script only
+    assert not re.search(r"""(?:src|href)\s*=\s*["']?\s*(?:https?:)?//""", page) and "@import" not in page
+    assert re.findall(r"<script[^>]*>", page) == ["<script>"]
     s = _strict_json((out / "summary.json").read_text())
     assert s["n_points"] == 3 * 2 * 4 == len(s["rows"])        # --quick: the 3 largest h
     assert {r["h"] for r in s["rows"]} == {2e-3, 5e-3, 1e-2}
@@ -59,13 +66,15 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
         assert t["h_star"] not in {r["h"] for r in s["rows"]} and t["h_star"] < t["h_fail"]
         assert f"for every h <= h* = {t['h_star']:#.4g} s" in v and f"it fails at h = {t['h_fail']:#.4g} s" in v
         assert "For this loop it is not certified: |w_eq| may reach" in v and "> N = 0.2 in the transient" in v
-    assert "the describing function sits" in s["describing_function"] and "id='fig-df_ratio'" in page
+    assert "the describing function sits" in s["describing_function"] and 'id="fig-df_ratio"' in page
     for lp in s["loops"]:
         assert lp["largest_h_passing"] is None or lp["first_h_failing"] is None \
             or lp["largest_h_passing"] < lp["first_h_failing"]
     rows = list(csv.DictReader((out / "points.csv").open()))
     assert len(rows) == s["n_points"]
-    assert f"<td>{rows[0]['start']}</td>" in page
+    # starts in words, with the state they start from: the experiment file's first initial state is (0, 1.6)
+    assert rows[0]["start"] == "file state 0" and "file state" not in page
+    assert "the experiment's initial state 1 (x1 = 0 rad, x2 = 1.6 rad/s)" in html.unescape(page)
     # the table marks the settling time of record and the secondary one apart
     assert "settling_time_band_relative" in rows[0] and "settling_time" in rows[0]
 

@@ -63,6 +63,7 @@ def _svg(fig, name: str, tips: dict) -> str:
         fig.savefig(buf, format="svg", metadata={"Date": None})
     text = buf.getvalue()
     text = text[text.index("<svg"):]
+    text = re.sub(r"<metadata>.*?</metadata>\s*", "", text, count=1, flags=re.S)   # the creator's URL, the RDF
 
     def title(m):
         gid = m.group(1)
