@@ -186,3 +186,39 @@ def test_a_screenshot_of_the_first_screen(report, tmp_path):
     png = screenshot.screenshot(report[0] / "index.html", tmp_path / "first-screen.png")
     head = png.read_bytes()[:24]
     assert head[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", head[16:24]) == (W, H)
+
+
+def test_the_sweeps_replay_log_refined_bracket_and_provenance_are_rendered(report):
+    """What the sweep adds to the summary (a row's replay and log, a loop's refined bracket, the
+    provenance) is on the page where present; the page above was built without them ('-')."""
+    import copy
+    import html
+
+    from twist_fmi.studies import report_file, report_html
+    out, s0 = report
+    page0 = html.unescape((out / "index.html").read_text())
+    assert "Provenance" in page0 and "No date, git commit or host recorded" in page0
+    s = copy.deepcopy(s0)
+    r = s["rows"][0]
+    r["replay"] = f"twist-fmi cosim {PAPER} --h {r['h']} --ordering {r['ordering']} --out build/replay"
+    r["log"] = "logs/point-0.mcap"
+    lp = next(lp for lp in s["loops"] if lp["grid"] == "sampling" and lp["ordering"] == "gauss-seidel")
+    lp["refined"] = {"passes_at": 1.23e-3, "fails_at": 1.28e-3, "rel_width": 0.0407, "steps": 5}
+    sha = "ab" * 32
+    s["provenance"] = {"date": "2026-12-19T01:00:00+00:00", "git_commit": "0123456789abcdef" * 2 + "01234567",
+                       "git_dirty": True, "host": "ci-host", "command": "twist-fmi report r.toml",
+                       "report_file": {"path": "r.toml", "text": 'title = "a <b> & c"\n'},
+                       "experiment_files": [{"path": "paper.toml", "text": "name = 'paper'\n"}],
+                       "fmus": [{"name": "Pendulum", "path": "fmi2/Pendulum.fmu", "sha256": sha}]}
+    spec = report_file.quick(report_file.load(s["source"]))
+    page = report_html.render(spec, s, {})
+    text = html.unescape(page)
+    assert f"<code>{r['replay']}</code>" in text and '<a href="logs/point-0.mcap">log</a>' in page
+    assert text.count("twist-fmi cosim") == 1
+    # the refined bracket in the matrix (s and Hz) and in the verdict, no longer italic
+    assert "1.23 ms <small>813 Hz</small>" in page and "1.28 ms <small>781 Hz</small>" in page
+    assert "passes at h = 1.23 ms (813 Hz), fails at h = 1.28 ms (781 Hz)" in text and "refined to 4.1 %" in text
+    # provenance: the files verbatim (escaped), the full hash, the commit with its dirty flag
+    assert "a &lt;b&gt; &amp; c" in page and 'title = "a <b> & c"' in text and "<b> & c" not in page
+    assert sha in page and "with uncommitted changes" in text
+    assert "2026-12-19T01:00:00+00:00" in text and "ci-host" in text

@@ -147,6 +147,11 @@ def _mark_limits(ax, limits: dict, label: bool):
                 ax.axvline(v, color=c, lw=0.8, alpha=0.7, zorder=1)
         if lim.get("h_star") is not None:
             ax.axvline(lim["h_star"], color=c, lw=1.3, ls="-.", zorder=1)
+            ax.text(lim["h_star"], 0.985, " h*", color=c, fontsize=7, va="top", ha="right",
+                    transform=ax.get_xaxis_transform())
+        if p is not None and f is not None:
+            ax.text(math.sqrt(p * f), 0.015, "limit", color=c, fontsize=7, va="bottom", ha="center",
+                    transform=ax.get_xaxis_transform())
     if not label:
         return []
     return [Patch(color="0.6", alpha=0.5, label="measured limit: passes at | fails at (shaded between)"),
