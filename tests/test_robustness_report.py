@@ -157,7 +157,8 @@ def fake_identity(p):
 
 def test_a_failing_point_does_not_stop_the_sweep(tmp_path, fmu_dir):
     pts = [FakePoint(n) for n in ("a", "raise", "b", "hang", "c", "crash", "d")]
-    rows = workers.run_points(pts, jobs=2, timeout=3.0, fn=fake_run, identity=fake_identity, progress=False)
+    # timeout: tasks of microseconds against 6 s (their clock starts once the worker has unpickled them); the hang, 60 s
+    rows = workers.run_points(pts, jobs=2, timeout=6.0, fn=fake_run, identity=fake_identity, progress=False)
     by = {r.get("name", "raise"): r for r in rows}
     assert [r["status"] for r in rows] == ["completed", "error", "completed", "timeout", "completed", "crashed",
                                            "completed"]

@@ -244,14 +244,14 @@ def test_a_timeout_is_not_cached_and_a_rerun_tries_it_again(tmp_path, monkeypatc
     monkeypatch.setenv("TWIST_HANG_FLAG", str(flag))
     cache = tmp_path / "cache"
     tasks = [Task("ok"), Task("bad"), Task("hang")]
-    rows = workers.run_points(tasks, jobs=2, timeout=2.0, cache_dir=cache, fn=flaky_task, identity=lambda t: {},
+    rows = workers.run_points(tasks, jobs=2, timeout=5.0, cache_dir=cache, fn=flaky_task, identity=lambda t: {},
                               progress=False)
     assert [r["status"] for r in rows] == ["completed", "error", "timeout"]
     # the error is the task's own result; the timeout is what the machine did
     assert {p.name for p in cache.glob("*.json")} == {"task-ok.json", "task-bad.json"}
     kept = {p.name: p.stat().st_mtime_ns for p in cache.glob("*.json")}
     flag.unlink()
-    rows = workers.run_points(tasks, jobs=2, timeout=2.0, cache_dir=cache, fn=flaky_task, identity=lambda t: {},
+    rows = workers.run_points(tasks, jobs=2, timeout=5.0, cache_dir=cache, fn=flaky_task, identity=lambda t: {},
                               progress=False)
     assert [r["status"] for r in rows] == ["completed", "error", "completed"] and "bad input" in rows[1]["reason"]
     assert all((cache / n).stat().st_mtime_ns == m for n, m in kept.items())   # not run again

@@ -9,7 +9,9 @@ dict per point, in the points' order. A "point" is any picklable task with a
   core), started once; each loads the FMUs once (the loader caches per
   process) and runs one point at a time, with one BLAS thread (the pool is
   the parallelism). A point that takes longer than ``timeout`` seconds has
-  its worker killed and restarted and is recorded as ``status = "timeout"``;
+  its worker killed and restarted and is recorded as ``status = "timeout"``
+  (its clock starts when the worker has unpickled it, so the one-time import
+  of the task's module in a new worker is not counted against it);
   a worker that dies (a crash in an FMU) is restarted and its point recorded
   as ``"crashed"`` with the exit code. The other points go on. A
   :class:`Pool` keeps its workers, and what they loaded, across calls
@@ -199,6 +201,10 @@ def _worker(conn, tmp: str | None = None) -> None:  # pragma: no cover - runs in
             conn.close()
             os._exit(0)
         i, fn, pt = msg
+        try:   # unpickling fn imported its module (once per process): the point's clock starts now, not before
+            conn.send(("started", i))
+        except (EOFError, OSError):
+            return
         try:
             row = fn(pt)
         except Exception as exc:  # recorded, so that the other points still run
@@ -385,6 +391,9 @@ def _run_local(pool: Pool, points, todo, timeout, fn, identity, done, group=None
                         msg = None
                 if msg is not None and msg[0] == "ready":
                     s.ready = True
+                elif msg is not None and msg[0] == "started":   # the task's module imported: its clock starts
+                    if s.task == msg[1]:
+                        s.started = time.monotonic()
                 elif msg is None and not s.proc.is_alive():
                     code = s.proc.exitcode
                     s.kill()
