@@ -310,6 +310,9 @@ CHILD = r"""
 import signal, sys
 from twist_fmi import cosim, experiment
 signal.signal(signal.SIGTERM, signal.default_int_handler)   # as the durable-logs issue's handler would
+# and SIGINT too: a suite started in the background of a shell without job control inherits SIGINT ignored,
+# which Python then keeps (the CLI installs its own handlers; this child does not)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 class Bar:
     n = 0
     def update(self, k):
