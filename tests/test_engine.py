@@ -317,6 +317,9 @@ import signal, sys
 from twist_fmi.orchestration import cosim
 from twist_fmi.files import experiment
 signal.signal(signal.SIGTERM, signal.default_int_handler)   # as the durable-logs issue's handler would
+# and SIGINT too: a suite started in the background of a shell without job control inherits SIGINT ignored,
+# which Python then keeps (the CLI installs its own handlers; this child does not)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 class Bar:
     n = 0
     def update(self, k):
