@@ -31,7 +31,7 @@ cosim: fmus
 
 # The sampling-rate robustness report: build/report/index.html, points.csv, summary.json.
 report: fmus
-	$(BIN)/twist-fmi report examples/report.toml --out build/report
+	$(BIN)/twist-fmi report examples/report.toml --out build/report --refine
 
 test: fmus
 	$(BIN)/python -m pytest

@@ -150,10 +150,12 @@ orderings = ["gauss-seidel"]
 
 
 def _points_csv(path: Path) -> list:
-    """points.csv without wall_time (a cached point keeps the time it took when it ran)."""
+    """points.csv without wall_time (a cached point keeps the time it took when it ran), and with the report
+    folder in the replay commands and log paths made the same (each report names its own folder)."""
     rows = list(csv.reader(path.open()))
     k = rows[0].index("wall_time")
-    return [r[:k] + r[k + 1:] for r in rows]
+    folder = str(path.parent.resolve())
+    return [[c.replace(folder, "<out>") for c in r[:k] + r[k + 1:]] for r in rows]
 
 
 def _report_args(f, out, fmu_dir) -> list:

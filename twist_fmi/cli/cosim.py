@@ -38,6 +38,9 @@ def run(a):
     from twist_fmi.core import signals
     from twist_fmi.core.output import OutputLock
     from twist_fmi.orchestration import cosim, run_summary
+    if a.fmu_dir is None:   # where `twist-fmi build` puts them, whatever the working directory
+        from twist_fmi.core.paths import default_fmu_dir
+        a.fmu_dir = str(default_fmu_dir())
     exp, stage, plan, written = None, "load", [], []
     try:
         # the overrides go in before the file's checks: --ordering jacobi is what an algebraic loop is checked against

@@ -32,6 +32,12 @@ def add_arguments(p):
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
     p.add_argument("--json", action="store_true", help="print summary.json instead of the verdict lines")
+    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=False,
+                   help="bisect each loop's limit between its last passing and first failing h to a relative width "
+                        "of 5 %% (make report: on)")
+    p.add_argument("--keep-logs", choices=("failed", "all", "none"), default="failed",
+                   help="which points keep their MCAP log in <out>/logs, linked from the page (default %(default)s: "
+                        "every point that failed or did not run)")
 
 
 def run(a):
@@ -40,7 +46,10 @@ def run(a):
     from twist_fmi.cli import interrupts
     from twist_fmi.core import signals
     from twist_fmi.core.output import OutputLock
-    from twist_fmi.studies import report_file, report_page, sweep, workers
+    from twist_fmi.studies import refine, replay, report_file, report_page, sweep, workers
+    if a.fmu_dir is None:   # where `twist-fmi build` puts them, whatever the working directory
+        from twist_fmi.core.paths import default_fmu_dir
+        a.fmu_dir = str(default_fmu_dir())
     if a.jobs is not None and a.jobs < 1:
         raise TwistFmiError(f"--jobs: expected an integer >= 1, got {a.jobs}")
     if a.timeout is not None and not a.timeout > 0:
@@ -65,16 +74,30 @@ def run(a):
             # local workers, started now and kept for the figures; Dask draws them here
             pool = None if a.dask else stack.enter_context(workers.Pool(a.jobs))
             stage = "sweep"
-            rows, cert = sweep.run(spec, a.fmu_dir, quick_band=a.quick, jobs=a.jobs, dask=a.dask, pool=pool,
-                                   timeout=a.timeout or spec.timeout, cache_dir=cache_dir, progress=a.progress)
+            kw = dict(jobs=a.jobs, dask=a.dask, pool=pool, timeout=a.timeout or spec.timeout, cache_dir=cache_dir,
+                      progress=a.progress)
+            pts = sweep.points(spec, a.fmu_dir)
+            rows, cert = sweep.run_batch(spec, pts, quick_band=a.quick, **kw)
+            refined = {}
+            if a.refine:   # each loop's limit, bisected to 5 %: more points, cached like the grid's
+                lps = report_page.loops(rows)
+                more, more_pts, refined = refine.refine(lps, rows, pts, lambda ps: sweep.run_batch(
+                    spec, ps, quick_band=a.quick, certified=False, **kw)[0])
+                rows, pts = rows + more, pts + more_pts
+            stage = "logs"
+            prov = replay.provenance(spec, a.fmu_dir)
+            _replays(rows, pts, a.out, a.keep_logs, prov, kw)
             stage = "build"
             meta = sweep.metadata(spec, a.fmu_dir)
             meta["quick"] = bool(a.quick)   # --quick: the certified band's coarse cells too
             meta["shared_tasks"] = sweep.shared_counts(spec, a.fmu_dir)
             meta["command"] = "twist-fmi report " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["report"] else \
                 f"twist-fmi report {a.report} --out {a.out}"
+            meta["provenance"] = prov
+            meta["refined"] = bool(a.refine)
             s = report_page.build(spec, rows, a.out, meta=meta, certified_bands=cert,
-                                  render=report_page.pool_renderer(pool) if pool else None, written=written)
+                                  render=report_page.pool_renderer(pool) if pool else None, written=written,
+                                  refined=refined)
     except KeyboardInterrupt as exc:   # one true line: the points cached, the rerun that resumes, the files
         with signals.held():
             try:
@@ -94,6 +117,26 @@ def run(a):
               f"their reasons are in {a.out}/summary.json", file=sys.stderr)
         return EXIT_FAILED
     return 0
+
+
+def _replays(rows: list, pts: list, out: str, keep: str, prov: dict, kw: dict) -> None:
+    """Every row's replay: its experiment as a file and the one command that reruns it; and the MCAP log
+    of the points ``keep`` names (failed: those that did not pass or did not run), run in the workers."""
+    from twist_fmi.studies import replay, workers
+    tasks = []
+    for r, pt in zip(rows, pts):
+        replay.write_point_file(pt, out)
+        r["replay"] = replay.replay_command(pt, out)
+        r["log"] = None
+        if keep == "all" or (keep == "failed" and not r.get("passed")):
+            tasks.append((r, replay.LogTask(pt, str(out), prov)))
+    if tasks:
+        got = workers.run_points([t for _r, t in tasks], timeout=kw.get("timeout"), pool=kw.get("pool"),
+                                 jobs=kw.get("jobs"), dask=kw.get("dask"), progress=kw.get("progress"))
+        for (r, _t), g in zip(tasks, got):
+            r["log"] = g.get("log") if g.get("status") == "completed" else None
+            if g.get("status") != "completed":
+                r["log_none"] = f"its log could not be written ({g.get('status')}: {g.get('reason')})"
 
 
 def _print(s: dict, meta: dict, out: str) -> None:

@@ -22,6 +22,9 @@ def add_arguments(p):
 def run(a):
     from twist_fmi import files
     from twist_fmi.files import ssp
+    if a.fmu_dir is None:   # where `twist-fmi build` puts them, whatever the working directory
+        from twist_fmi.core.paths import default_fmu_dir
+        a.fmu_dir = str(default_fmu_dir())
     exp = files.load(a.experiment, fmu_dir=a.fmu_dir).with_overrides(fmi=a.fmi)
     out = ssp.export(exp, a.out, run=a.run)
     print(f"{out}: {len(exp.system.components)} components, {len(exp.system.connections)} connections, "

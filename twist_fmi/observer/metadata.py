@@ -168,14 +168,17 @@ class RunMetadata:
         The ``units`` record: ``{"log_time": "ns", "/comp.field": unit}`` of the logged fields.
     timestamps : dict
         The ``timestamps`` record: the epoch, the ordering, h and what each logged value at t_k is.
+    extra : dict
+        More records by name, from whoever ran the run (a report's ``provenance``).
     """
 
     experiment: dict
     units: dict
     timestamps: dict
+    extra: dict = None
 
     @classmethod
-    def of(cls, exp, index: int, calculated: dict, derived=()) -> "RunMetadata":
+    def of(cls, exp, index: int, calculated: dict, derived=(), extra: dict | None = None) -> "RunMetadata":
         """The metadata of run ``index`` of ``exp`` (an :class:`~twist_fmi.files.experiment.Experiment`);
         ``derived``: the topics computed from the rows (their ``units()`` and ``timestamps()``)."""
         system, log = exp.system, exp.log
@@ -185,8 +188,10 @@ class RunMetadata:
                    units={"log_time": "ns", **units(system, log), **more_units},
                    timestamps={"epoch": EPOCH, "ordering": exp.ordering, "h": repr(exp.h),
                                **timestamps(system, log, exp.ordering), **own_clocks(exp, index, log),
-                               **more_times})
+                               **more_times},
+                   extra=dict(extra or {}))
 
     def records(self) -> list[tuple[str, dict]]:
         """(name, record) of the metadata written before the first step, in order."""
-        return [("experiment", self.experiment), ("units", self.units), ("timestamps", self.timestamps)]
+        return [("experiment", self.experiment), ("units", self.units), ("timestamps", self.timestamps),
+                *((name, rec) for name, rec in (self.extra or {}).items())]

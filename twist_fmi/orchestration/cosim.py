@@ -254,7 +254,8 @@ def _execute(ex, plan, n, h, insts, warnings, progress, feed=None, prefill=None)
 
 def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = None,
         inputs: dict | None = None, extra_parameters: dict | None = None, observers: list | None = None,
-        progress: bool | None = None, engine: str | None = None, keep_rows: int = KEEP_ROWS) -> RunResult:
+        progress: bool | None = None, engine: str | None = None, keep_rows: int = KEEP_ROWS,
+        metadata: dict | None = None) -> RunResult:
     """Co-simulate one run (initial state) of an experiment.
 
     Parameters
@@ -280,6 +281,8 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
         The plan executor (:data:`twist_fmi.system.algorithms.ENGINES`): the compiled
         stepper (:mod:`twist_fmi.stepper.stepper`; the default wherever ``twist-fmi
         build`` built it) or the Python reference. Both give bit-identical results.
+    metadata : dict, optional
+        More metadata records for the run's log, ``{name: {key: value}}`` (a report's provenance).
     keep_rows : int
         Most rows the result keeps (:data:`twist_fmi.orchestration.buffer.KEEP_ROWS`); a
         longer run keeps every s-th row (``RunResult.stride``), while the
@@ -381,7 +384,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             prepare = getattr(ex, "singles", None)   # bind init and final before the clock starts
             if prepare is not None:
                 prepare("init"), prepare("final")
-            meta = RunMetadata.of(exp, index, calculated, derived)
+            meta = RunMetadata.of(exp, index, calculated, derived, metadata)
             with signals.deferred():
                 for o in obs:
                     if hasattr(o, "begin"):
@@ -425,7 +428,7 @@ def run(exp: Experiment, index: int = 0, *, mcap: str | os.PathLike | None = Non
             for inst in ctx.instances:
                 inst.close(terminate=True)
             if meta is None:
-                meta = RunMetadata.of(exp, index, calculated, derived)
+                meta = RunMetadata.of(exp, index, calculated, derived, metadata)
             errors = []
             for o in obs:
                 try:

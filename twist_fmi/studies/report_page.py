@@ -40,10 +40,12 @@ COLUMNS = ("grid", "ordering", "fmi", "h", "sample_period", "delay_samples", "ac
            "max_V_over_R", "boundary_start", "boundary_excursion", "escaped", "band_x1", "df_a1", "ratio_x1",
            "exact_x1_lo", "exact_x1_hi", "band_x2", "df_a2", "ratio_x2", "exact_x2_lo", "exact_x2_hi",
            "period_x1_median", "df_period", "V_band_over_R", "w_eq_max", "w_eq_held", "w_eq_share", "w_eq_t_max",
-           "T", "reason", "df_none", "exact_none", "wall_time")
+           "T", "reason", "df_none", "exact_none", "refined", "log", "replay", "wall_time")
 
 NULL_MEANS = {
     "w_eq_max": "the run has no TwistingController whose q and qd are connected, or did not run a step",
+    "log": "the point keeps no MCAP log (--keep-logs: by default only the points that failed)",
+    "refined": "a point of the grid, not of the bisection",
     "certified_h": "no h is certified (Theorem 1, sampled), or the certificate's task failed",
     "h_star": "no h is certified: the entry bound exceeds Ts even as h -> 0",
     "h_fail": "no failing h was found",
@@ -204,6 +206,12 @@ def sentence(lp: dict, V_target: float) -> str:
     hp, hf = lp["largest_h_passing"], lp["first_h_failing"]
     ok = (f"every start stays in G_R and settles into V <= {V_target:g} R before Ts up to h = {hp:g} s"
           if hp is not None else f"no h tried keeps every start in G_R and settled into V <= {V_target:g} R before Ts")
+    rf = lp.get("refined")
+    refined = ""
+    if rf:
+        refined = (f" Bisected between them to {100 * rf['rel_width']:.2g} %: it passes at h = {rf['passes_at']:#.4g} s "
+                   f"({rf['passes_at_hz']:#.4g} Hz) and fails at h = {rf['fails_at']:#.4g} s ({rf['fails_at_hz']:#.4g} Hz)"
+                   + (f" (stopped: {rf['stopped']})" if rf.get("stopped") else "") + ".")
     cert = ""
     if lp.get("certified"):
         hc, t = lp.get("certified_h"), lp.get("theorem") or {}
@@ -234,7 +242,7 @@ def sentence(lp: dict, V_target: float) -> str:
         tail = " (the largest h tried)" if hp is not None else ""
         return f"{what}, {ok}{tail}.{cert}{left}"
     return (f"{what}, {ok}; at h = {hf:g} s it fails from the start {lp['failing_start']}: "
-            f"{lp['failing_why']}.{cert}{left}")
+            f"{lp['failing_why']}.{refined}{cert}{left}")
 
 
 # --- figures ----------------------------------------------------------------------
@@ -554,7 +562,7 @@ def pool_renderer(pool, timeout: float = DRAW_TIMEOUT):
     return render
 
 
-def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_bands: dict | None = None,
+def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_bands: dict | None = None, refined=None,
           render=None, written: list | None = None) -> dict:
     """Write index.html, points.csv and summary.json into ``out_dir``; returns the summary dict.
 
@@ -567,8 +575,12 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
     done = written if written is not None else []
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rows = _enrich(raw_rows)
+    every = _enrich(raw_rows)                        # the table and points.csv: every point run
+    rows = [r for r in every if not r.get("refined")]   # the grid's: the verdicts, the fits and the figures
+    raw_rows = [r for r in raw_rows if not r.get("refined")]
     lps = loops(rows)
+    for lp in lps:   # the bracket bisected between the grid's passing and failing h (refine.py)
+        lp["refined"] = (refined or {}).get(_loop_key(lp))
     fitd = fits(rows)
     meta = dict(meta or {})
     grid0 = spec.grids[0].name
@@ -675,8 +687,8 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
         "theorem": {o: c[2] for o, c in cert.items()},
         "describing_function": df_sentence(rows),
         "mismatch": mism, "n_points": len(rows), "n_failed_runs": len(failed),
-        "n_passed": sum(1 for r in rows if r.get("passed")),
-        "null_means": NULL_MEANS, "rows": rows,
+        "n_passed": sum(1 for r in rows if r.get("passed")), "n_refine_points": len(every) - len(rows),
+        "null_means": NULL_MEANS, "rows": every,
     }
     summary = jsonout.clean(summary)
     write_text_atomic(out / "summary.json", jsonout.dumps(summary, indent=1) + "\n")

@@ -170,6 +170,12 @@ def _h_for(g: Grid, sp: float) -> list:
     return [h for h in g.h if not sp or not (h > sp * (1 + 1e-9) or abs(sp / h - round(sp / h)) > 1e-6)]
 
 
+def fmu_folder(fmu_dir) -> str:
+    """The FMU folder as the points hold it: given, else the default (:func:`twist_fmi.core.paths.default_fmu_dir`)."""
+    from twist_fmi.core import paths
+    return str(paths.default_fmu_dir()) if fmu_dir is None else str(fmu_dir)
+
+
 def count_points(spec: ReportSpec, fmu_dir: str | None = None) -> list[int]:
     """How many points each grid asks for, counted without making them (:func:`points` makes them).
 
@@ -178,6 +184,7 @@ def count_points(spec: ReportSpec, fmu_dir: str | None = None) -> list[int]:
     TwistFmiError
         If all grids together ask for more than :data:`MAX_POINTS`: one line with the counts.
     """
+    fmu_dir = fmu_folder(fmu_dir)
     counts = []
     for g in spec.grids:
         exp = base_experiment(g.experiment, fmu_dir)
@@ -194,6 +201,7 @@ def count_points(spec: ReportSpec, fmu_dir: str | None = None) -> list[int]:
 
 def points(spec: ReportSpec, fmu_dir: str | None = None) -> list[Point]:
     """Every point of every grid, in a stable order (counted first: :func:`count_points`)."""
+    fmu_dir = fmu_folder(fmu_dir)
     count_points(spec, fmu_dir)
     out = []
     for g in spec.grids:
@@ -228,6 +236,7 @@ def check(spec: ReportSpec, fmu_dir: str | None = None) -> list[Point]:
     TwistFmiError
         One line naming the grid's key (``grid.<name>.h[i]``) and what was expected.
     """
+    fmu_dir = fmu_folder(fmu_dir)
     from twist_fmi.files import experiment
     for g in spec.grids:
         exp = base_experiment(g.experiment, fmu_dir)
@@ -622,9 +631,11 @@ def point_gains(pts: list) -> list:
     return out
 
 
-def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False, gains: list | None = None) -> list:
+def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False, gains: list | None = None,
+                 certified: bool = True) -> list:
     """The computations many points share, each once: the certified bands (the longest when not
-    cached), then every distinct prediction part. ``gains``: :func:`point_gains` of ``pts``, if known."""
+    cached; ``certified=False``: none), then every distinct prediction part. ``gains``:
+    :func:`point_gains` of ``pts``, if known."""
     seen, dfs, exacts = set(), [], []
     for pt, (mu1, mu2) in zip(pts, gains or point_gains(pts)):
         try:
@@ -637,7 +648,7 @@ def shared_tasks(spec: ReportSpec, pts: list, *, quick: bool = False, gains: lis
                 (dfs if name == "df" else exacts).append(PartTask(part))
     # an exact part simulates hold * 3000 steps: the largest hold first
     exacts.sort(key=lambda t: -t.part.hold * (1 + t.part.extra))
-    cert = certified_tasks(spec, pts[0].fmu_dir, quick) if pts else []
+    cert = certified_tasks(spec, pts[0].fmu_dir, quick) if pts and certified else []
     # the DF parts before the exact ones: one worker warms up for them (python-control) while
     # the others take the exact parts, and the points, short, fill the end evenly
     return [*cert, *dfs, *exacts]
@@ -652,10 +663,16 @@ def run(spec: ReportSpec, fmu_dir: str | None = None, *, quick_band: bool = Fals
     prediction part is computed once. A shared task that fails costs only
     its predictions, and says so in the rows.
     """
+    return run_batch(spec, points(spec, fmu_dir), quick_band=quick_band, **kw)
+
+
+def run_batch(spec: ReportSpec, pts: list, *, quick_band: bool = False, certified: bool = True,
+              **kw) -> tuple[list, dict]:
+    """:func:`run` for any points of the report (the bisection's of :mod:`twist_fmi.studies.refine` too):
+    their prediction parts each once, and the certified bands unless ``certified=False``."""
     from twist_fmi.studies import workers
-    pts = points(spec, fmu_dir)
     gains = point_gains(pts)
-    shared = shared_tasks(spec, pts, quick=quick_band, gains=gains)
+    shared = shared_tasks(spec, pts, quick=quick_band, gains=gains, certified=certified)
     rows = workers.run_points([*shared, *pts], fn=run_task, identity=task_identity, group=task_group, **kw)
     done = dict(zip(shared, rows[:len(shared)]))
     parts = {t.part: r for t, r in done.items() if isinstance(t, PartTask)}
@@ -671,6 +688,7 @@ def run(spec: ReportSpec, fmu_dir: str | None = None, *, quick_band: bool = Fals
 
 def shared_counts(spec: ReportSpec, fmu_dir: str | None = None) -> dict:
     """How many of each shared task (:func:`shared_tasks`) a report's points need, each computed once."""
+    fmu_dir = fmu_folder(fmu_dir)
     names = {"DFPart": "describing_functions", "ExactPart": "exact_loops", "Certified": "certified_bands"}
     out = dict.fromkeys(names.values(), 0)
     for t in shared_tasks(spec, points(spec, fmu_dir)):
@@ -680,6 +698,7 @@ def shared_counts(spec: ReportSpec, fmu_dir: str | None = None) -> dict:
 
 def metadata(spec: ReportSpec, fmu_dir: str | None = None) -> dict:
     """Tool and FMU versions for the report."""
+    fmu_dir = fmu_folder(fmu_dir)
     from twist_fmi import fmi
     from twist_fmi.observer import metadata as run_metadata
     fmus = {}
