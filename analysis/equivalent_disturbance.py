@@ -28,6 +28,7 @@ is a step no |w| <= N explains, so the certified statement does not cover that r
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass
 
@@ -166,7 +167,7 @@ class EquivalentDisturbance:
             if len(above):
                 self._last_above = k0 + int(above[-1])
         if self._prev is not None and self._prev[0] == k0 - 1:
-            x1, x2, u = (np.r_[p, v] for p, v in zip(self._prev[1:], (x1, x2, u)))
+            x1, x2, u = (np.concatenate(((p,), v)) for p, v in zip(self._prev[1:], (x1, x2, u)))
             k_first = k0 - 1
         else:
             k_first = k0
@@ -199,11 +200,11 @@ class EquivalentDisturbance:
     def finish(self) -> dict:
         """The summary (:func:`summary_dict`); a run that never settled is transient throughout."""
         t_split = self.settling_time
-        transient, steady = Part(**asdict(self._transient)), Part(**asdict(self._steady))
+        transient, steady = copy.copy(self._transient), copy.copy(self._steady)
         if t_split is None:
             transient.merge(steady)
             steady = Part()
-        whole = Part(**asdict(transient))
+        whole = copy.copy(transient)
         whole.merge(steady)
         return summary_dict(self.N, whole, transient, steady, t_split)
 

@@ -16,6 +16,7 @@ and, at the end, :func:`result_record` (how the run ended). The schemas' field c
 """
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
 from typing import Mapping
@@ -113,7 +114,17 @@ def own_clocks(exp, index: int, log) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple:
+    return tuple(_read_versions().items())
+
+
 def versions() -> dict:
+    """The versions of twist-fmi, fmpy, mcap, mcap-ros2-support, numpy and Python (read once per process)."""
+    return dict(_versions())
+
+
+def _read_versions() -> dict:
     from importlib.metadata import version
     from twist_fmi import __version__
     out = {"twist-fmi": __version__}
