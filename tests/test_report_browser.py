@@ -188,37 +188,42 @@ def test_a_screenshot_of_the_first_screen(report, tmp_path):
     assert head[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", head[16:24]) == (W, H)
 
 
-def test_the_sweeps_replay_log_refined_bracket_and_provenance_are_rendered(report):
-    """What the sweep adds to the summary (a row's replay and log, a loop's refined bracket, the
-    provenance) is on the page where present; the page above was built without them ('-')."""
+def test_every_rows_replay_the_failures_logs_and_the_provenance_are_on_the_page(report):
+    import html
+    out, s = report
+    page = (out / "index.html").read_text()
+    text = html.unescape(page)
+    assert page.count("<details><summary>replay</summary>") == len(s["rows"])
+    for r in s["rows"]:
+        assert f"<code>{r['replay']}</code>" in text and r["replay"].startswith("twist-fmi cosim ")
+        if r["log"] is not None:   # the failures keep their MCAP log (--keep-logs failed), linked beside the file
+            assert f'<a href="{r["log"]}">log</a>' in page and (out / r["log"]).is_file()
+    assert any(r["log"] for r in s["rows"]) and all(r["log"] for r in s["rows"] if not r["passed"])
+    p = s["provenance"]
+    assert p["date"] in text and p["host"] in text and p["command"] in text
+    assert (p["git_commit"] is None) or p["git_commit"] in text
+    assert html.escape(p["report_file"]["text"], quote=False).strip() in page.replace("&#34;", '"').replace("&#39;", "'")
+    for f in p["fmus"]:
+        assert len(f["sha256"]) == 64 and f["sha256"] in page
+
+
+def test_a_refined_bracket_is_rendered_in_s_and_hz(report):
+    """The sweep's refined bracket (--refine, refine.py's entry) in the matrix and the verdict, not italic."""
     import copy
     import html
 
     from twist_fmi.studies import report_file, report_html
     out, s0 = report
-    page0 = html.unescape((out / "index.html").read_text())
-    assert "Provenance" in page0 and "No date, git commit or host recorded" in page0
     s = copy.deepcopy(s0)
-    r = s["rows"][0]
-    r["replay"] = f"twist-fmi cosim {PAPER} --h {r['h']} --ordering {r['ordering']} --out build/replay"
-    r["log"] = "logs/point-0.mcap"
     lp = next(lp for lp in s["loops"] if lp["grid"] == "sampling" and lp["ordering"] == "gauss-seidel")
-    lp["refined"] = {"passes_at": 1.23e-3, "fails_at": 1.28e-3, "rel_width": 0.0407, "steps": 5}
-    sha = "ab" * 32
-    s["provenance"] = {"date": "2026-12-19T01:00:00+00:00", "git_commit": "0123456789abcdef" * 2 + "01234567",
-                       "git_dirty": True, "host": "ci-host", "command": "twist-fmi report r.toml",
-                       "report_file": {"path": "r.toml", "text": 'title = "a <b> & c"\n'},
-                       "experiment_files": [{"path": "paper.toml", "text": "name = 'paper'\n"}],
-                       "fmus": [{"name": "Pendulum", "path": "fmi2/Pendulum.fmu", "sha256": sha}]}
+    lp["refined"] = {"passes_at": 1.23e-3, "fails_at": 1.28e-3, "passes_at_hz": 1 / 1.23e-3,
+                     "fails_at_hz": 1 / 1.28e-3, "rel_width": 0.0407, "points": 5, "stopped": None}
     spec = report_file.quick(report_file.load(s["source"]))
     page = report_html.render(spec, s, {})
     text = html.unescape(page)
-    assert f"<code>{r['replay']}</code>" in text and '<a href="logs/point-0.mcap">log</a>' in page
-    assert text.count("twist-fmi cosim") == 1
-    # the refined bracket in the matrix (s and Hz) and in the verdict, no longer italic
+    assert '<td class="num " data-tip="passes at h = 1.23 ms (813 Hz); fails at h = 1.28 ms (781 Hz) (refined by ' \
+           'bisection over 5 more h to 4.1 %)' in text
     assert "1.23 ms <small>813 Hz</small>" in page and "1.28 ms <small>781 Hz</small>" in page
     assert "passes at h = 1.23 ms (813 Hz), fails at h = 1.28 ms (781 Hz)" in text and "refined to 4.1 %" in text
-    # provenance: the files verbatim (escaped), the full hash, the commit with its dirty flag
-    assert "a &lt;b&gt; &amp; c" in page and 'title = "a <b> & c"' in text and "<b> & c" not in page
-    assert sha in page and "with uncommitted changes" in text
-    assert "2026-12-19T01:00:00+00:00" in text and "ci-host" in text
+    # without it, the grid's own values, in italics
+    assert 'class="num  grid"' in (out / "index.html").read_text()

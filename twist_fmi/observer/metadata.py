@@ -16,6 +16,7 @@ and, at the end, :func:`result_record` (how the run ended). The schemas' field c
 """
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
 from typing import Mapping
@@ -113,7 +114,17 @@ def own_clocks(exp, index: int, log) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple:
+    return tuple(_read_versions().items())
+
+
 def versions() -> dict:
+    """The versions of twist-fmi, fmpy, mcap, mcap-ros2-support, numpy and Python (read once per process)."""
+    return dict(_versions())
+
+
+def _read_versions() -> dict:
     from importlib.metadata import version
     from twist_fmi import __version__
     out = {"twist-fmi": __version__}
@@ -168,14 +179,17 @@ class RunMetadata:
         The ``units`` record: ``{"log_time": "ns", "/comp.field": unit}`` of the logged fields.
     timestamps : dict
         The ``timestamps`` record: the epoch, the ordering, h and what each logged value at t_k is.
+    extra : dict
+        More records by name, from whoever ran the run (a report's ``provenance``).
     """
 
     experiment: dict
     units: dict
     timestamps: dict
+    extra: dict = None
 
     @classmethod
-    def of(cls, exp, index: int, calculated: dict, derived=()) -> "RunMetadata":
+    def of(cls, exp, index: int, calculated: dict, derived=(), extra: dict | None = None) -> "RunMetadata":
         """The metadata of run ``index`` of ``exp`` (an :class:`~twist_fmi.files.experiment.Experiment`);
         ``derived``: the topics computed from the rows (their ``units()`` and ``timestamps()``)."""
         system, log = exp.system, exp.log
@@ -185,8 +199,10 @@ class RunMetadata:
                    units={"log_time": "ns", **units(system, log), **more_units},
                    timestamps={"epoch": EPOCH, "ordering": exp.ordering, "h": repr(exp.h),
                                **timestamps(system, log, exp.ordering), **own_clocks(exp, index, log),
-                               **more_times})
+                               **more_times},
+                   extra=dict(extra or {}))
 
     def records(self) -> list[tuple[str, dict]]:
         """(name, record) of the metadata written before the first step, in order."""
-        return [("experiment", self.experiment), ("units", self.units), ("timestamps", self.timestamps)]
+        return [("experiment", self.experiment), ("units", self.units), ("timestamps", self.timestamps),
+                *((name, rec) for name, rec in (self.extra or {}).items())]

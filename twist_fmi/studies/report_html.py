@@ -59,16 +59,19 @@ def limits(lp: dict) -> dict:
     if width is None and p and f:
         width = (f - p) / p
     t = lp.get("theorem") or {}
+    ref = ref or {}
     return {"passes_at": p, "fails_at": f, "refined": refined, "rel_width": width,
-            "steps": (ref or {}).get("steps"), "h_star": lp.get("certified_h"), "h_star_fail": t.get("h_fail")}
+            "steps": ref.get("points", ref.get("steps")), "stopped": ref.get("stopped"),
+            "h_star": lp.get("certified_h"), "h_star_fail": t.get("h_fail")}
 
 
 def _bracket(lp: dict) -> dict:
     """The measured limit's two cells (passes at, fails at) and its hover text."""
     lim = limits(lp)
     p, f = lim["passes_at"], lim["fails_at"]
-    how = ("refined by bisection" + (f" in {lim['steps']} steps" if lim.get("steps") else "")
-           + (f" to {100 * lim['rel_width']:.1f} %" if lim.get("rel_width") is not None else "")) if lim["refined"] \
+    how = ("refined by bisection" + (f" over {lim['steps']} more h" if lim.get("steps") else "")
+           + (f" to {100 * lim['rel_width']:.1f} %" if lim.get("rel_width") is not None else "")
+           + (f"; stopped: {lim['stopped']}" if lim.get("stopped") else "")) if lim["refined"] \
         else ("two values of the grid" + (f", {100 * lim['rel_width']:.0f} % apart" if lim.get("rel_width") else "")
               + ", not refined")
     if p is None and f is None:
@@ -273,13 +276,14 @@ def _cellv(c: str, v) -> tuple[str, str]:
 
 def _table(s: dict) -> dict:
     from twist_fmi.studies.report_page import COLUMNS
-    cols = [{"name": "outcome", "unit": ""}] + [{"name": c, "unit": UNITS.get(c, "")} for c in COLUMNS] + \
+    cols_data = [c for c in COLUMNS if c not in ("replay", "log")]   # those two as a command and a link, last
+    cols = [{"name": "outcome", "unit": ""}] + [{"name": c, "unit": UNITS.get(c, "")} for c in cols_data] + \
         [{"name": "replay", "unit": ""}, {"name": "log", "unit": "MCAP"}]
     out = []
     for r in s["rows"]:
         o = words.outcome(r)
         cells = []
-        for c in COLUMNS:
+        for c in cols_data:
             v = r.get(c)
             if c == "start":
                 cells.append((words.start(v, r.get("x0")), ""))
