@@ -212,14 +212,14 @@ def test_a_refined_bracket_is_rendered_in_s_and_hz(report):
     import copy
     import html
 
-    from twist_fmi.studies import report_file, report_html
+    from twist_fmi.studies import report_file, report_html, report_page
     out, s0 = report
     s = copy.deepcopy(s0)
     lp = next(lp for lp in s["loops"] if lp["grid"] == "sampling" and lp["ordering"] == "gauss-seidel")
     lp["refined"] = {"passes_at": 1.23e-3, "fails_at": 1.28e-3, "passes_at_hz": 1 / 1.23e-3,
                      "fails_at_hz": 1 / 1.28e-3, "rel_width": 0.0407, "points": 5, "stopped": None}
     spec = report_file.quick(report_file.load(s["source"]))
-    page = report_html.render(spec, s, {})
+    page = report_html.render(spec, s, {}, report_page.COLUMNS, report_page._base(spec, "sampling"))
     text = html.unescape(page)
     assert '<td class="num " data-tip="passes at h = 1.23 ms (813 Hz); fails at h = 1.28 ms (781 Hz) (refined by ' \
            'bisection over 5 more h to 4.1 %)' in text

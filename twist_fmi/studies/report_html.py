@@ -124,16 +124,11 @@ def _w_eq(lp: dict) -> dict:
     within = ("every h tried" if m["h_max"] is None else f"h <= {words.seconds(m['h_max'])}" if m["below_h_star"]
               else f"h = {words.seconds(m['h_max'])}, the smallest h tried (none at or below h*)")
     tip = (f"The certificate assumes |w| <= N = {m['N']:g} rad/s². Measured on this loop's {m['runs']} runs at "
-           f"{within}: |w_eq| <= N in {words_pct(m['share'])} of {m['steps']} steps; the largest |w_eq| = "
+           f"{within}: |w_eq| <= N in {words.percent(m['share'])} of {m['steps']} steps; the largest |w_eq| = "
            f"{m['max']:.4g} rad/s² at t = {m['t']:.4g} s, from {m.get('start_words') or m['start']}, "
            f"h = {words.seconds(m['h'])}.")
-    return {"main": words_pct(m["share"]), "sub": "", "cls": "ok" if m["held"] else "warn",
+    return {"main": words.percent(m["share"]), "sub": "", "cls": "ok" if m["held"] else "warn",
             "tip": tip}
-
-
-def words_pct(share) -> str:
-    from twist_fmi.studies.report_page import ed_pct
-    return ed_pct(share)
 
 
 def _axes_of(lps: list) -> list[str]:
@@ -223,11 +218,10 @@ def _matrices(spec, s: dict) -> list:
     return out
 
 
-def _top(spec, s: dict) -> list:
-    """The first grid's plain loop per ordering, in one line each."""
-    from twist_fmi.studies.report_page import _base
+def _top(spec, s: dict, base: tuple) -> list:
+    """The first grid's plain loop (``base``: its sample period, delay, actuator, disturbance, mismatch)
+    per ordering, in one line each."""
     g0 = spec.grids[0].name
-    base = _base(spec, g0)
     out = []
     for lp in s["loops"]:
         if lp["grid"] != g0 or (lp["sample_period"], lp["delay_samples"], lp["actuator_T"], lp["disturbance"],
@@ -257,7 +251,7 @@ def _top(spec, s: dict) -> list:
                           f"certificate does not cover it there"
                           + (f" (|w_eq| <= N up to h = {words.step(w['limit_h'])})" if w.get("limit_h") else ""))
         m = lp.get("w_eq_measured")
-        measured = (f"measured |w_eq| <= N in {words_pct(m['share'])} of {m['steps']} steps, max {m['max']:.3g} rad/s²"
+        measured = (f"measured |w_eq| <= N in {words.percent(m['share'])} of {m['steps']} steps, max {m['max']:.3g} rad/s²"
                     if m else "")
         out.append({"ordering": words.ordering(lp["ordering"]), "color": color(lp["ordering"]), "measured": meas,
                     "how": how, "cert": cert, "caveat": caveat, "w_eq": measured})
@@ -266,16 +260,14 @@ def _top(spec, s: dict) -> list:
 
 def _cellv(c: str, v) -> tuple[str, str]:
     """(shown text, sort key) of one table cell."""
-    from twist_fmi.studies.report_page import _fmt
     if isinstance(v, bool) or v is None:
-        return _fmt(v), ""
+        return words.fmt(v), ""
     if isinstance(v, (int, float)):
-        return _fmt(v), repr(float(v)) if math.isfinite(v) else ""
-    return _fmt(v), ""
+        return words.fmt(v), repr(float(v)) if math.isfinite(v) else ""
+    return words.fmt(v), ""
 
 
-def _table(s: dict) -> dict:
-    from twist_fmi.studies.report_page import COLUMNS
+def _table(s: dict, COLUMNS: tuple) -> dict:
     cols_data = [c for c in COLUMNS if c not in ("replay", "log")]   # those two as a command and a link, last
     cols = [{"name": "outcome", "unit": ""}] + [{"name": c, "unit": UNITS.get(c, "")} for c in cols_data] + \
         [{"name": "replay", "unit": ""}, {"name": "log", "unit": "MCAP"}]
@@ -344,20 +336,21 @@ def _env():
     env = jinja2.Environment(loader=jinja2.PackageLoader("twist_fmi.studies", "templates"),
                              autoescape=jinja2.select_autoescape(default=True, default_for_string=True),
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
-    from twist_fmi.studies.report_page import _fmt
-    env.filters["fmt"] = _fmt
+    env.filters["fmt"] = words.fmt
     return env
 
 
-def render(spec, s: dict, figs: dict) -> str:
-    """The page's HTML for a summary (report_page.build's) and its drawn figures ``{name: (title, drawing)}``."""
+def render(spec, s: dict, figs: dict, columns: tuple, base: tuple) -> str:
+    """The page's HTML for a summary (report_page.build's) and its drawn figures ``{name: (title, drawing)}``;
+    ``columns``: the point table's (report_page.COLUMNS); ``base``: the first grid's plain loop (its sample
+    period, delay, actuator, disturbance and mismatch), whose verdict opens the page."""
     from markupsafe import Markup
     figures = _figures(figs)
     for f in figures:   # matplotlib's SVG, with the titles report_figures escaped: trusted as is
         f["svg"] = Markup(f["svg"]) if f["svg"] else None
     ctx = {
-        "title": spec.title, "s": s, "top": _top(spec, s), "matrices": _matrices(spec, s),
-        "figures": figures, "loops": _loops_table(s), "table": _table(s), "prov": _provenance(s),
+        "title": spec.title, "s": s, "top": _top(spec, s, tuple(base)), "matrices": _matrices(spec, s),
+        "figures": figures, "loops": _loops_table(s), "table": _table(s, columns), "prov": _provenance(s),
         "fits": s.get("fits") or {}, "mismatch": s.get("mismatch") or [],
         "colors": ORDERING_COLORS, "names": words.ORDERING_NAMES, "markers": MARKERS,
     }

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import chattering, mismatch as mismatch_mod, verdict
-from twist_fmi.studies import report_html, sweep
+from twist_fmi.studies import report_html, report_words, sweep
 from twist_fmi.studies.report_figures import (fig_band, fig_df_ratio, fig_gs_jacobi, fig_maxV, fig_period,
                                               fig_portraits, fig_predicted, fig_settling)
 from twist_fmi.core import jsonout
@@ -189,10 +189,7 @@ def measured_w_eq(rows: list, h_max: float | None) -> dict | None:
             "start": top["start"], "h": top["h"], "N": top["w_eq_N"]}
 
 
-def ed_pct(share) -> str:
-    """A share of steps in per cent, never rounded to 100 % when a step was outside (0..1 in)."""
-    from analysis.equivalent_disturbance import pct
-    return "-" if share is None else pct(100.0 * share)
+ed_pct = report_words.percent   # a share of steps in per cent (report_words.percent)
 
 
 def sentence(lp: dict, V_target: float) -> str:
@@ -211,7 +208,7 @@ def sentence(lp: dict, V_target: float) -> str:
     refined = ""
     if rf:
         refined = (f" Bisected between them to {100 * rf['rel_width']:.2g} %: it passes at h = {rf['passes_at']:#.4g} s "
-                   f"({rf['passes_at_hz']:#.4g} Hz) and fails at h = {rf['fails_at']:#.4g} s ({rf['fails_at_hz']:#.4g} Hz)"
+                   f"({rf['passes_at_hz']:.4g} Hz) and fails at h = {rf['fails_at']:#.4g} s ({rf['fails_at_hz']:.4g} Hz)"
                    + (f" (stopped: {rf['stopped']})" if rf.get("stopped") else "") + ".")
     cert = ""
     if lp.get("certified"):
@@ -341,16 +338,6 @@ def df_sentence(rows) -> str:
 
 
 # --- output --------------------------------------------------------------------------
-def _fmt(v) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
 class Figure:
     """One figure of the report: ``fn(*args)`` gives its drawing (``{"png": base64, "svg": text or None}``,
     :mod:`~twist_fmi.studies.report_figures`), drawn wherever ``render`` runs it."""
@@ -537,6 +524,6 @@ def build(spec, raw_rows: list, out_dir, *, meta: dict | None = None, certified_
         with replacing(out / f"{k}.png") as tmp:
             tmp.write_bytes(base64.b64decode(drawn_k["png"]))
         done.append(f"{k}.png")
-    write_text_atomic(out / "index.html", report_html.render(spec, summary, figs))
+    write_text_atomic(out / "index.html", report_html.render(spec, summary, figs, COLUMNS, base))
     done.append("index.html")
     return summary

@@ -27,6 +27,23 @@ def outcome(r: dict) -> str:
     return FAIL
 
 
+def fmt(v) -> str:
+    """A value in a table cell: ``-`` for none, ``yes``/``no``, a float to 4 digits."""
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def percent(share) -> str:
+    """A share of steps in per cent, never rounded to 100 % when a step was outside (0..1 in)."""
+    from analysis.equivalent_disturbance import pct
+    return "-" if share is None else pct(100.0 * share)
+
+
 def ordering(o: str) -> str:
     return ORDERING_NAMES.get(o, o)
 
