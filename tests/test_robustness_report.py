@@ -49,6 +49,9 @@ def test_quick_report_end_to_end(tmp_path, fmu_dir):
     # one file, no network: nothing fetched (tests/test_report_browser.py watches the requests), inline script only
     assert not re.search(r"""(?:src|href)\s*=\s*["']?\s*(?:https?:)?//""", page) and "@import" not in page
     assert re.findall(r"<script[^>]*>", page) == ["<script>"]
+    # no LaTeX and no equation labels, in the words or the figures (the experiment files, verbatim, aside)
+    words = re.sub(r"<pre>.*?</pre>", "", page, flags=re.S)
+    assert "$" not in words and not re.search(r"\beqs?\. [A-Za-z]", words) and "\\mu" not in words
     s = _strict_json((out / "summary.json").read_text())
     assert s["n_points"] == 3 * 2 * 4 == len(s["rows"])        # --quick: the 3 largest h
     assert {r["h"] for r in s["rows"]} == {2e-3, 5e-3, 1e-2}

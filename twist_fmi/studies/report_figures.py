@@ -64,6 +64,7 @@ def _svg(fig, name: str, tips: dict) -> str:
     text = buf.getvalue()
     text = text[text.index("<svg"):]
     text = re.sub(r"<metadata>.*?</metadata>\s*", "", text, count=1, flags=re.S)   # the creator's URL, the RDF
+    text = re.sub(r"\s*<!--.*?-->", "", text, flags=re.S)   # each text's mathtext source, as a comment
 
     def title(m):
         gid = m.group(1)

@@ -84,9 +84,10 @@ def _bracket(lp: dict) -> dict:
         tip = f"passes at h = {words.step(p)}; fails at h = {words.step(f)} ({how})"
     if lp.get("failing_why"):
         tip += f"\nfirst failure: from {lp.get('failing_start_words') or lp.get('failing_start')}: {lp['failing_why']}"
-    cell = {"passes": {"main": words.seconds(p) if p is not None else "none",
+    # 3 digits in the matrix: the bracket is refined to 5 %; the hover and the verdict give 4
+    cell = {"passes": {"main": words.seconds(p, 3) if p is not None else "none",
                        "sub": words.hertz(p) if p is not None else "", "cls": "" if p is not None else "na"},
-            "fails": {"main": words.seconds(f) if f is not None else "none",
+            "fails": {"main": words.seconds(f, 3) if f is not None else "none",
                       "sub": words.hertz(f) if f is not None else "", "cls": "" if f is not None else "na"}}
     return {**cell, "refined": lim["refined"], "tip": tip, "how": how}
 
@@ -112,7 +113,7 @@ def _certified(lp: dict, V_target: float) -> dict:
         if c:
             cls = "warn"
             tip += f"\n{c}"
-    return {"main": words.seconds(hs) + (" ⚠" if cls == "warn" else ""), "sub": words.hertz(hs), "cls": cls,
+    return {"main": words.seconds(hs, 3) + ("⚠" if cls == "warn" else ""), "sub": words.hertz(hs), "cls": cls,
             "tip": tip}
 
 
@@ -148,11 +149,20 @@ def _loop_label(lp: dict, axes: list) -> str:
             parts.append(f"+{v} sample{'s' if v > 1 else ''} delay" if v else "no delay")
         elif k == "actuator_T":
             parts.append(f"lag {words.seconds(v)}" if v else "no lag")
-        elif k == "disturbance":
-            parts.append("the file's disturbance" if v == "file" else f"disturbance {v}")
-        elif k == "mismatch":
-            parts.append("nominal plant" if v == "nominal" else f"plant {v}")
+        elif k == "disturbance":   # the column head says "disturbance"
+            parts.append("the file's" if v == "file" else v)
+        elif k == "mismatch":      # the column head says "plant"
+            parts.append(v)
     return ", ".join(parts)
+
+
+#: The loop column's head names the axes whose bare values the labels show.
+_HEADS = {"disturbance": "disturbance", "mismatch": "plant"}
+
+
+def _loop_head(axes: list) -> str:
+    named = [_HEADS[k] for k in axes if k in _HEADS]
+    return "loop" + (f" (ordering, {', '.join(named)})" if named else "")
 
 
 def _constants(lps: list, axes: list) -> str:
@@ -211,7 +221,7 @@ def _matrices(spec, s: dict) -> list:
                           "color": color(lp["ordering"]), "label": _loop_label(lp, axes), "cells": cells,
                           "bracket": _bracket(lp), "cert": _certified(lp, s["V_target"]), "weq": _w_eq(lp)})
         exp_name = g.experiment.replace("\\", "/").rsplit("/", 1)[-1]
-        out.append({"name": g.name, "experiment": exp_name, "hs": [words.short(h) for h in hs],
+        out.append({"name": g.name, "experiment": exp_name, "hs": [words.short(h) for h in hs], "head": _loop_head(axes),
                     "h_tips": [words.step(h) for h in hs], "rows": mrows,
                     "constants": _constants(g_lps, axes), "starts": words.starts_summary(g_rows),
                     "n_points": len(g_rows), "n_passed": sum(1 for r in g_rows if r.get("passed"))})

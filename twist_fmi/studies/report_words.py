@@ -58,16 +58,16 @@ def short(h) -> str:
     return f"{h * 1e6:.3g}µ"
 
 
-def seconds(h) -> str:
-    """A time in s with an SI prefix: ``1.049 ms``, ``20 µs``, ``1.5 s``."""
+def seconds(h, digits: int = 4) -> str:
+    """A time in s with an SI prefix, to ``digits`` significant digits: ``1.049 ms``, ``20 µs``, ``1.5 s``."""
     if h is None:
         return "-"
     a = abs(h)
     if a >= 1 or a == 0:
-        return f"{h:.4g} s"
+        return f"{h:.{digits}g} s"
     if a >= 1e-3:
-        return f"{h * 1e3:.4g} ms"
-    return f"{h * 1e6:.4g} µs"
+        return f"{h * 1e3:.{digits}g} ms"
+    return f"{h * 1e6:.{digits}g} µs"
 
 
 def hertz(h) -> str:
