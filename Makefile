@@ -33,9 +33,7 @@ cosim: fmus
 # Then its first screen as a picture (build/report/first-screen.png, the README's), where Chromium is.
 report: fmus
 	$(BIN)/twist-fmi report examples/report.toml --out build/report --refine
-	@if command -v chromium >/dev/null || command -v chromium-browser >/dev/null; then \
-	  $(BIN)/python -m twist_fmi.studies.screenshot build/report/index.html build/report/first-screen.png; \
-	else echo "no chromium: no screenshot of the first screen (apt-get install chromium)"; fi
+	$(BIN)/python -m twist_fmi.studies.screenshot --optional build/report/index.html build/report/first-screen.png
 
 test: fmus
 	$(BIN)/python -m pytest

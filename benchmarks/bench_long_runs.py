@@ -161,6 +161,9 @@ def main() -> None:
     env = dict(os.environ)
     env["TWIST_FMI_STEPPER"] = str(result.stepper)
     if a.source:
+        if not (Path(a.source) / "twist_fmi" / "orchestration" / "cosim.py").is_file():
+            sys.exit(f"bench_long_runs.py: error: --source {a.source}: expected a checkout with "
+                     "twist_fmi/orchestration/cosim.py (the package layout of issue 18)")
         env["PYTHONPATH"] = str(Path(a.source).resolve())
     if a.cases:
         cases = [tuple(float(v) for v in c.split(":")) for c in a.cases.split(",")]

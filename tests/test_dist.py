@@ -448,6 +448,17 @@ def test_docs_platform_table_is_platforms_py():
     assert rows == [(p.tuple, f"`{p.fmi2}`" if p.fmi2 else "none", p.check) for p in platforms.PLATFORMS]
 
 
+def test_readme_platform_table_names_every_binary_directory_of_platforms_py():
+    """The README's short table (a platform a row, FMI 2 and FMI 3 columns) names exactly the binaries/
+    directories of twist_fmi/build/platforms.py, each in its FMI version's column."""
+    text = (ROOT / "README.md").read_text()
+    rows = re.findall(r"^\| [^|`]+ \| ([^|]*) \| ([^|]*) \|", text.split("| platform | FMI 2 | FMI 3 |")[1], flags=re.M)
+    fmi2 = {d for col, _ in rows for d in re.findall(r"`([\w-]+)`", col)}
+    fmi3 = {d for _, col in rows for d in re.findall(r"`([\w-]+)`", col)}
+    assert fmi2 == {p.fmi2 for p in platforms.PLATFORMS if p.fmi2}
+    assert fmi3 == {p.tuple for p in platforms.PLATFORMS}
+
+
 def test_a_missing_tool_fails_naming_the_package(monkeypatch):
     monkeypatch.setenv("PATH", "/nonexistent")
     with pytest.raises(pytest.fail.Exception, match="apt-get install qemu-user"):

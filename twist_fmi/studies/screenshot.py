@@ -74,7 +74,15 @@ def main(argv=None) -> int:
     ap.add_argument("png", help="the PNG to write, e.g. build/report/first-screen.png")
     ap.add_argument("--width", type=int, default=WIDTH)
     ap.add_argument("--height", type=int, default=HEIGHT)
+    ap.add_argument("--optional", action="store_true",
+                    help="without Chromium, say so and exit 0 (make report: the picture is a bonus there)")
     a = ap.parse_args(argv)
+    if a.optional:
+        try:
+            chromium()
+        except TwistFmiError as exc:
+            print(f"no screenshot of the first screen: {exc}")
+            return 0
     try:
         print(screenshot(a.page, a.png, a.width, a.height))
     except TwistFmiError as exc:
