@@ -21,9 +21,9 @@ from pathlib import Path
 
 #: A double-integrator plant ``q'' = tau`` (explicit Euler over ``substeps`` per step), inputs ``tau``,
 #: outputs ``q``, ``qd``, parameters ``q0``, ``qd0``. When the environment variable
-#: ``TWIST_FMI_TEST_GATE`` names a FIFO, the first ``do_step`` at or after ``gate_t`` [s] opens it and reads
-#: it to its end, blocking there until the test has opened it for writing (so "the FMU is inside do_step"
-#: is a fact the test waits on, not a time) and closed it again.
+#: ``TWIST_FMI_TEST_GATE`` names a FIFO, the first ``do_step`` at or after ``gate_t`` [s] waits at it
+#: (:func:`gates.wait_here`) until the test has opened it for writing (so "the FMU is inside do_step" is a
+#: fact the test waits on, not a time) and closed it again.
 CART = '''
 import os
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -54,11 +54,10 @@ class Cart(Fmi2Slave):
         self.q, self.qd = self.q0, self.qd0
 
     def do_step(self, current_time, step_size):
-        gate = os.environ.get("TWIST_FMI_TEST_GATE")
-        if gate and not self._gated and current_time >= self.gate_t:
+        if os.environ.get("TWIST_FMI_TEST_GATE") and not self._gated and current_time >= self.gate_t:
             self._gated = True
-            with open(gate) as fh:   # blocks until the test opens the FIFO for writing
-                fh.read()            # and until it closes it
+            import gates             # tests/gates.py, on the child's PYTHONPATH (Gate.env)
+            gates.wait_here()        # until the test has opened the FIFO for writing and closed it again
         n = max(1, int(self.substeps))
         dt = step_size / n
         for _ in range(n):

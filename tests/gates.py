@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import errno
 import os
+import select
 import sys
 import time
 from pathlib import Path
@@ -68,12 +69,28 @@ class Gate:
             self._fd = None
 
 
+#: How often a child at the gate gives its signal handlers a chance to run [s]. Not a clock the test
+#: relies on: whatever the load, a signal sent at the gate is acted on within one poll.
+POLL = 0.05
+
+
 def wait_here() -> None:
-    """In the child: block at the gate named by ``TWIST_FMI_TEST_GATE`` until the test releases it."""
+    """In the child: block at the gate named by ``TWIST_FMI_TEST_GATE`` until the test releases it.
+
+    The open blocks until the test opens the FIFO for writing (:meth:`Gate.wait`); the end of it is then
+    awaited in polls of :data:`POLL`, not one blocking read. A signal that came just before a blocking read
+    would not interrupt it: its C handler has already run, and Python runs the Python handler (which raises
+    KeyboardInterrupt here) only between bytecodes. The child would sit in the read with the handler pending,
+    the test waiting for it to stop. Each poll returns to the interpreter, which runs a pending handler.
+    """
     path = os.environ.get(ENV)
-    if path:
-        with open(path) as fh:
-            fh.read()
+    if not path:
+        return
+    with open(path, "rb", buffering=0) as fh:
+        while True:
+            ready, _, _ = select.select([fh], [], [], POLL)
+            if ready and not fh.read(4096):   # the end: the test closed its end (Gate.release)
+                return
 
 
 # --- what a child can gate -------------------------------------------------------------

@@ -80,6 +80,39 @@ def _one_line(err: str) -> str:
     return lines[0]
 
 
+#: A child at the gate whose main thread blocks SIGINT: the kernel hands the signal to the other thread, so
+#: its C handler runs there and the main thread's read never returns EINTR. That is the state a blocking read
+#: at the gate was left in when the signal came just before it (CI, 12-24: the child sat in the read for 300 s
+#: with the KeyboardInterrupt pending). Python runs the pending handler in the main thread.
+AT_GATE_ELSEWHERE = """
+import signal, sys, threading
+import gates
+threading.Thread(target=threading.Event().wait, daemon=True).start()   # SIGINT unblocked: it gets the signal
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+try:
+    gates.wait_here()
+except KeyboardInterrupt:
+    print("interrupted at the gate", file=sys.stderr)
+    sys.exit(130)
+print("released", file=sys.stderr)
+"""
+
+
+def test_a_signal_handled_in_another_thread_stops_a_child_at_the_gate(tmp_path):
+    """The gate itself: a signal whose handler ran outside the main thread's read is acted on at the gate."""
+    gate = Gate(tmp_path)
+    p = subprocess.Popen([sys.executable, "-c", AT_GATE_ELSEWHERE], env=gate.env(), stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        gate.wait(p)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=300)
+    finally:
+        gate.release()
+        p.kill()
+    assert p.returncode == 130 and err.strip() == "interrupted at the gate", err
+
+
 def test_a_pythonfmu_fmu_loads_with_our_loader_and_runs_in_cosim(tmp_path, fmu_dir, foreign_fmu):
     fmu = fmi.load_fmu(foreign_fmu(CART))
     assert fmu.fmi == 2 and fmu.name == "Cart" and {"q", "qd", "tau", "q0"} <= set(fmu.variables)
