@@ -6,8 +6,9 @@ about (inside a figure, before a point of a sweep, inside an FMU's
 end; that open blocks until the test opens the FIFO for writing
 (:meth:`Gate.wait`). So when :meth:`Gate.wait` returns, the child is at the
 gate, and stays there until :meth:`Gate.release`: the test sends its signal
-knowing where the child is. The only clock is a wide guard against a child
-that never gets there (a hang or a crash), which fails the test.
+knowing where the child is (:meth:`Gate.interrupt` does the three). The only
+clocks are wide guards against a child that never gets there or never stops
+(a hang or a crash), which fail the test.
 
 Run the CLI in a child with a gate installed::
 
@@ -30,6 +31,8 @@ ENV = "TWIST_FMI_TEST_GATE"
 H_ENV = "TWIST_FMI_TEST_GATE_H"
 #: How long a test waits for a child to reach its gate before failing [s]: a guard against a hang only.
 GUARD = 600.0
+#: How long a test waits for a signalled child to exit [s]: a guard against a hang only.
+STOP_GUARD = 300.0
 
 
 class Gate:
@@ -61,6 +64,19 @@ class Gate:
                 proc.kill()
                 raise AssertionError(f"the child did not reach the gate within {GUARD:g} s")
             time.sleep(0.01)
+
+    def interrupt(self, proc, send) -> str | None:
+        """Wait until ``proc`` is at the gate (:meth:`wait`), call ``send()`` (the signal the test sends), and
+        return the child's stderr once it has exited; :data:`STOP_GUARD` guards against a child that does not.
+        Whatever happens, the gate is released and the child killed after."""
+        try:
+            self.wait(proc)
+            send()
+            _, err = proc.communicate(timeout=STOP_GUARD)
+        finally:
+            self.release()
+            proc.kill()
+        return err
 
     def release(self) -> None:
         """Let a child still at the gate go on (it reads the end of the FIFO)."""

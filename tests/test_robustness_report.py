@@ -260,13 +260,7 @@ def test_a_killed_report_resumes_with_only_the_missing_points(tmp_path, fmu_dir)
                          start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                          env=gate.env(**{H_ENV: repr(5e-5)}), cwd=Path(__file__).resolve().parent.parent)
     cache = out / "cache"
-    try:
-        gate.wait(p)
-        os.killpg(p.pid, signal.SIGKILL)
-        p.wait()
-    finally:
-        gate.release()
-        p.kill()
+    gate.interrupt(p, lambda: os.killpg(p.pid, signal.SIGKILL))
     first = {c.name: c.stat().st_mtime_ns for c in cache.glob("*.json")}
     before_gate = {f"{pt.key()}.json" for pt in pts[:pts.index(next(q for q in pts if q.h == 5e-5))]}
     assert len(pts) == 12 and set(first) & point_files == before_gate and len(before_gate) == 4

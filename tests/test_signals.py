@@ -103,13 +103,7 @@ def test_a_signal_handled_in_another_thread_stops_a_child_at_the_gate(tmp_path):
     gate = Gate(tmp_path)
     p = subprocess.Popen([sys.executable, "-c", AT_GATE_ELSEWHERE], env=gate.env(), stderr=subprocess.PIPE,
                          text=True)
-    try:
-        gate.wait(p)
-        p.send_signal(signal.SIGINT)
-        _, err = p.communicate(timeout=300)
-    finally:
-        gate.release()
-        p.kill()
+    err = gate.interrupt(p, lambda: p.send_signal(signal.SIGINT))
     assert p.returncode == 130 and err.strip() == "interrupted at the gate", err
 
 
@@ -133,13 +127,8 @@ def test_a_signal_inside_a_pythonfmu_do_step_interrupts_the_run_and_no_later_run
     gate = Gate(tmp_path)
     out = tmp_path / "o"
     p = _child(gate, "none", "cosim", _cart(tmp_path, foreign_fmu), "--out", out, "--fmu-dir", fmu_dir)
-    try:
-        gate.wait(p)                       # the Cart FMU is inside do_step at t = 0.05 s, reading the FIFO
-        p.send_signal(getattr(signal, sig))
-        _, err = p.communicate(timeout=300)
-    finally:
-        gate.release()
-        p.kill()
+    # sent once the Cart FMU is inside do_step at t = 0.05 s, at the gate
+    err = gate.interrupt(p, lambda: p.send_signal(getattr(signal, sig)))
     assert p.returncode == CODES[sig], err
     line = _one_line(err)
     assert line.startswith(f"twist-fmi: interrupted by {SHOWN[sig]}: run 0 of 2 was cut after 51 of 2001 points"), line
@@ -155,13 +144,8 @@ def test_ctrl_c_during_the_figures_says_which_files_were_written(tmp_path, fmu_d
     gate = Gate(tmp_path)
     out = tmp_path / "o"
     p = _child(gate, "fig2", "cosim", PAPER, "--out", out, "--fmu-dir", fmu_dir)
-    try:
-        gate.wait(p)                       # both runs are complete, summary.json and fig1.png written
-        p.send_signal(signal.SIGINT)
-        _, err = p.communicate(timeout=300)
-    finally:
-        gate.release()
-        p.kill()
+    # sent once both runs are complete, summary.json and fig1.png written: the child is at Fig. 2's gate
+    err = gate.interrupt(p, lambda: p.send_signal(signal.SIGINT))
     assert p.returncode == 130, err
     line = _one_line(err)
     assert line == ("twist-fmi: interrupted by SIGINT (Ctrl-C): all 2 runs completed (their logs are finished); "
@@ -219,16 +203,10 @@ def test_a_signal_in_report_says_what_is_cached_and_a_rerun_resumes_to_the_same_
     # the points at h = 1e-2 (the last two) wait at the gate; every task before them is done and cached
     p = _child(gate, "points", *args, env=gate.env(**{H_ENV: repr(1e-2), "TMPDIR": str(tmp)}),
                start_new_session=True)
-    try:
-        gate.wait(p)
-        if sig == "SIGINT":   # as a terminal sends Ctrl-C: to the whole process group (the workers ignore it)
-            os.killpg(p.pid, signal.SIGINT)
-        else:                 # as `kill` or a service manager sends it: to the command alone
-            p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=300)
-    finally:
-        gate.release()
-        p.kill()
+    if sig == "SIGINT":   # as a terminal sends Ctrl-C: to the whole process group (the workers ignore it)
+        err = gate.interrupt(p, lambda: os.killpg(p.pid, signal.SIGINT))
+    else:                 # as `kill` or a service manager sends it: to the command alone
+        err = gate.interrupt(p, lambda: p.send_signal(signal.SIGTERM))
     assert p.returncode == CODES[sig], err
     line = _one_line(err)
     assert line == (f"twist-fmi: interrupted by {SHOWN[sig]}: 4 of 6 points are cached in {out}/cache/, and the same "
